@@ -1,1 +1,28 @@
-"""ieho_jax: JAX-vectorised batch tuning of super-twisting sliding-mode controllers."""
+"""ieho_jax: JAX-vectorised batch tuning of super-twisting sliding-mode controllers.
+
+Public API (re-exports only):
+
+* :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
+* :class:`RobotParams`, :class:`KinematicParams`, :class:`DisturbanceParams`, ``SCENARIOS``.
+"""
+
+from ieho_jax.controller import KinematicParams
+from ieho_jax.disturbance import DisturbanceParams
+from ieho_jax.robot import PRESETS, RobotParams
+from ieho_jax.rollout import METRIC_NAMES, Metrics, Trajectory, evaluate, simulate
+from ieho_jax.scenarios import SCENARIOS
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DisturbanceParams",
+    "KinematicParams",
+    "METRIC_NAMES",
+    "Metrics",
+    "PRESETS",
+    "RobotParams",
+    "SCENARIOS",
+    "Trajectory",
+    "evaluate",
+    "simulate",
+]

@@ -1,0 +1,35 @@
+"""Matched acceleration-level disturbance pulses (MODEL.md §8)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+
+class DisturbanceParams(NamedTuple):
+    """Two rectangular pulses, d_u on the linear and d_ω on the angular acceleration."""
+
+    u_amp: float = 3.5  # m/s^2
+    u_start: float = 20.0  # s
+    u_end: float = 22.0  # s
+    w_amp: float = 7.0  # rad/s^2
+    w_start: float = 40.0  # s
+    w_end: float = 42.0  # s
+
+
+NO_DISTURBANCE = DisturbanceParams(u_amp=0.0, w_amp=0.0)
+
+
+def _window(t, start, end, dt):
+    # `start <= t < end` on the time grid, made immune to the rounding of n * dt by testing
+    # against the half-step points (identical in exact arithmetic for grid times).
+    half = 0.5 * dt
+    return (t >= start - half) & (t < end - half)
+
+
+def pulses(t, dist: DisturbanceParams, dt):
+    """d_u(t), d_ω(t) for time(s) t on the grid n * dt."""
+    d_u = jnp.where(_window(t, dist.u_start, dist.u_end, dt), dist.u_amp, 0.0)
+    d_w = jnp.where(_window(t, dist.w_start, dist.w_end, dt), dist.w_amp, 0.0)
+    return d_u, d_w

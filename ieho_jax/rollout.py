@@ -1,0 +1,557 @@
+"""The batched closed-loop rollout (MODEL.md §6): one `lax.scan` per run, vmapped populations.
+
+Two public entry points:
+
+* :func:`evaluate` — metrics only (MODEL.md §9) for gains shaped (3,) or (P, 3);
+* :func:`simulate` — the time series for plotting.
+
+Performance notes (see benchmarks/RESULTS.md). XLA:CPU turns every loop-carried array and
+every fusion of a scan body into a separate kernel launch per time step, and it re-computes
+shared transcendentals (cos ψ, sin ψ, tanh) inside every consumer fusion. The step below
+therefore (1) carries the state as three stacked arrays (plant, controller, accumulators)
+instead of eighteen separate ones and (2) materialises the expensive shared intermediates
+once per step with ``lax.optimization_barrier``. The maths is unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Any, Mapping, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.controller import KinematicParams, super_twist
+from ieho_jax.disturbance import NO_DISTURBANCE, DisturbanceParams, pulses
+from ieho_jax.robot import PRESETS, DerivedRobot, RobotParams, derive
+from ieho_jax.scenarios import get_scenario
+
+METRIC_NAMES = (
+    "ise_x",
+    "ise_y",
+    "iae_x",
+    "iae_y",
+    "fitness",
+    "peak_error",
+    "effort",
+    "max_torque",
+    "final_error",
+)
+PEAK_FROM_S = 15.0  # s; peak distance error is tracked from here on (MODEL.md §9)
+DEFAULT_T = 63.0  # s
+DEFAULT_DT = 5e-3  # s
+DEFAULT_PENALTY = 1e6
+
+
+@chex.dataclass(frozen=True)
+class Metrics:
+    """MODEL.md §9 metrics, each shaped () for one gain set or (P,) for a population.
+
+    Behaves as a mapping too: ``m["fitness"]``, ``dict(m)``. Diverged rollouts carry the
+    finite ``penalty`` in every float metric and ``diverged=True``.
+    """
+
+    ise_x: jax.Array  # m^2 s, ∫ x̃² dt
+    ise_y: jax.Array  # m^2 s
+    iae_x: jax.Array  # m s, ∫ |x̃| dt
+    iae_y: jax.Array  # m s
+    fitness: jax.Array  # ISE_x + ISE_y (eq. 28)
+    peak_error: jax.Array  # m, max distance error for t >= 15 s
+    effort: jax.Array  # N^2 m^2 s, ∫ (τR² + τL²) dt
+    max_torque: jax.Array  # N m, max |τ|
+    final_error: jax.Array  # m, distance error at T
+    diverged: jax.Array  # bool, the state became non-finite
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain Python floats/bools (or lists for populations), for JSON."""
+        out = {}
+        for name in METRIC_NAMES + ("diverged",):
+            value = np.asarray(self[name])
+            out[name] = value.tolist()
+        return out
+
+
+@chex.dataclass(frozen=True)
+class Trajectory:
+    """Time series of one or more rollouts; each field (T_s,) or (T_s, P), T_s samples."""
+
+    t: jax.Array  # s
+    x: jax.Array  # m
+    y: jax.Array  # m
+    psi: jax.Array  # rad
+    u: jax.Array  # m/s
+    omega: jax.Array  # rad/s
+    x_d: jax.Array  # m
+    y_d: jax.Array  # m
+    tau_r: jax.Array  # N m
+    tau_l: jax.Array  # N m
+    distance_error: jax.Array  # m
+    metrics: Metrics
+
+
+class RolloutParams(NamedTuple):
+    """Every number of a rollout, as traced arrays: new values never recompile."""
+
+    robot: RobotParams
+    kinematic: KinematicParams
+    disturbance: DisturbanceParams
+    dt: jax.Array  # s
+    tau_max: jax.Array  # N m; +inf for no limit
+    k2_sign: jax.Array  # +1 (derived eq. 22) or -1 (as printed)
+    start: jax.Array  # (3,) x, y, psi at rest
+    penalty: jax.Array  # fitness of a diverged rollout
+
+
+class _Plant(NamedTuple):
+    x: jax.Array
+    y: jax.Array
+    psi: jax.Array
+    u: jax.Array
+    w: jax.Array
+
+
+class _Ctrl(NamedTuple):
+    int_e_v: jax.Array
+    int_e_w: jax.Array
+    int_sign_s1: jax.Array
+    int_sign_s2: jax.Array
+    prev_u_ref: jax.Array
+    prev_w_ref: jax.Array
+
+
+class _Acc(NamedTuple):
+    ise_x: jax.Array
+    ise_y: jax.Array
+    iae_x: jax.Array
+    iae_y: jax.Array
+    peak: jax.Array
+    effort: jax.Array
+    max_tau: jax.Array
+
+
+def _materialise(*arrays):
+    """Compute `arrays` once, in one fused kernel, before their many consumers use them."""
+    stacked = jax.lax.optimization_barrier(jnp.stack(arrays))
+    return tuple(stacked[i] for i in range(len(arrays)))
+
+
+def _reference_table(scenario: str, num_steps: int, p: RolloutParams):
+    """Per-step inputs shared by every candidate: reference, disturbance, peak mask."""
+    t = jnp.arange(num_steps, dtype=p.dt.dtype) * p.dt
+    x_d, y_d, x_d_dot, y_d_dot = get_scenario(scenario).reference(t)
+    d_u, d_w = pulses(t, p.disturbance, p.dt)
+    peak_mask = (t >= PEAK_FROM_S - 0.5 * p.dt).astype(t.dtype)
+    return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask
+
+
+def _initial_carry(gains, scenario, p: RolloutParams, ref0):
+    num = gains.shape[0]
+    dtype = p.dt.dtype
+    full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
+    plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
+    # The backward differences of u_ref, ω_ref are 0 at the first step (MODEL.md §5): start
+    # the "previous" references at the first step's own references.
+    x_d, y_d, x_d_dot, y_d_dot = ref0
+    kp = p.kinematic
+    c, s = jnp.cos(plant.psi), jnp.sin(plant.psi)
+    v_x = x_d_dot + kp.l_x * jnp.tanh(kp.k_x * (x_d - plant.x) / kp.l_x)
+    v_y = y_d_dot + kp.l_y * jnp.tanh(kp.k_y * (y_d - plant.y) / kp.l_y)
+    u_ref0 = c * v_x + s * v_y
+    w_ref0 = (c * v_y - s * v_x) / kp.a
+    ctrl = _Ctrl(full(0.0), full(0.0), full(0.0), full(0.0), u_ref0, w_ref0)
+    acc = _Acc(*(full(0.0) for _ in _Acc._fields))
+    return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
+
+
+def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
+    """One explicit-Euler step in the exact order of MODEL.md §6."""
+    k1, lam, k2 = gains[:, 0], gains[:, 1], gains[:, 2] * p.k2_sign
+    kp = p.kinematic
+    dt = p.dt
+    inv_dt = 1.0 / dt
+
+    def step(carry, xs):
+        plant, ctrl, acc = _Plant(*carry[0]), _Ctrl(*carry[1]), _Acc(*carry[2])
+        x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask = xs  # 1. reference at t
+        # 2. errors and their integrals
+        x_err = x_d - plant.x
+        y_err = y_d - plant.y
+        dist_err = jnp.sqrt(x_err * x_err + y_err * y_err)
+        # 3. kinematic law (eq. 9); cos ψ, sin ψ and tanh computed once for all consumers
+        c, s, v_x, v_y = _materialise(
+            jnp.cos(plant.psi),
+            jnp.sin(plant.psi),
+            x_d_dot + kp.l_x * jnp.tanh(kp.k_x * x_err / kp.l_x),
+            y_d_dot + kp.l_y * jnp.tanh(kp.k_y * y_err / kp.l_y),
+        )
+        u_ref = c * v_x + s * v_y
+        w_ref = (c * v_y - s * v_x) / kp.a
+        u_ref_dot = (u_ref - ctrl.prev_u_ref) * inv_dt
+        w_ref_dot = (w_ref - ctrl.prev_w_ref) * inv_dt
+        # 4. STSM law (eqs. 12, 22), eq. 11 inverted, optional saturation
+        e_v = u_ref - plant.u
+        e_w = w_ref - plant.w
+        s1 = e_v + k1 * ctrl.int_e_v
+        s2 = e_w + k1 * ctrl.int_e_w
+        u1 = (u_ref_dot + k1 * e_v + lam * super_twist(s1) + k2 * ctrl.int_sign_s1) / dr.g1
+        u2 = (w_ref_dot + k1 * e_w + lam * super_twist(s2) + k2 * ctrl.int_sign_s2) / dr.g2
+        tau_r = jnp.clip(0.5 * (u1 + u2), -p.tau_max, p.tau_max)
+        tau_l = jnp.clip(0.5 * (u1 - u2), -p.tau_max, p.tau_max)
+        u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l = _materialise(
+            u_ref, w_ref, e_v, e_w, jnp.sign(s1), jnp.sign(s2), tau_r, tau_l
+        )
+        # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
+        u, w = plant.u, plant.w
+        x_dot = u * c - kp.a * w * s
+        y_dot = u * s + kp.a * w * c
+        u_dot = ((tau_r + tau_l) * dr.inv_b + dr.m_c_d_c * w * w) / dr.M11 + d_u
+        w_dot = (dr.half_d_over_b * (tau_r - tau_l) - dr.m_c_d_c * w * u) / dr.M22 + d_w
+        # 6. Euler update of the plant and of the controller integrals
+        new_plant = _Plant(
+            plant.x + x_dot * dt,
+            plant.y + y_dot * dt,
+            plant.psi + w * dt,
+            u + u_dot * dt,
+            w + w_dot * dt,
+        )
+        new_ctrl = _Ctrl(
+            ctrl.int_e_v + e_v * dt,
+            ctrl.int_e_w + e_w * dt,
+            ctrl.int_sign_s1 + sign_s1 * dt,
+            ctrl.int_sign_s2 + sign_s2 * dt,
+            u_ref,
+            w_ref,
+        )
+        new_acc = _Acc(
+            acc.ise_x + x_err * x_err * dt,
+            acc.ise_y + y_err * y_err * dt,
+            acc.iae_x + jnp.abs(x_err) * dt,
+            acc.iae_y + jnp.abs(y_err) * dt,
+            jnp.maximum(acc.peak, peak_mask * dist_err),
+            acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
+            jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
+        )
+        out = (jnp.stack(new_plant), jnp.stack(new_ctrl), jnp.stack(new_acc))
+        ys = None
+        if record:
+            ys = jnp.stack([plant.x, plant.y, plant.psi, u, w, tau_r, tau_l, dist_err])
+        return out, ys
+
+    return step
+
+
+def _finalise(carry, gains, scenario, num_steps, p: RolloutParams) -> Metrics:
+    plant, acc = _Plant(*carry[0]), _Acc(*carry[2])
+    t_end = num_steps * p.dt
+    x_d, y_d, _, _ = get_scenario(scenario).reference(t_end)
+    final_error = jnp.sqrt((x_d - plant.x) ** 2 + (y_d - plant.y) ** 2)
+    values = {
+        "ise_x": acc.ise_x,
+        "ise_y": acc.ise_y,
+        "iae_x": acc.iae_x,
+        "iae_y": acc.iae_y,
+        "fitness": acc.ise_x + acc.ise_y,
+        "peak_error": acc.peak,
+        "effort": acc.effort,
+        "max_torque": acc.max_tau,
+        "final_error": final_error,
+    }
+    finite = jnp.all(jnp.isfinite(carry[0]), axis=0) & jnp.all(jnp.isfinite(carry[1]), axis=0)
+    for v in values.values():
+        finite &= jnp.isfinite(v)
+    diverged = ~finite | (values["fitness"] >= p.penalty)
+    clean = {k: jnp.where(diverged, p.penalty, v) for k, v in values.items()}
+    return Metrics(**clean, diverged=diverged)
+
+
+_TRACES = {"evaluate": 0, "simulate": 0}
+
+
+def trace_count(name: str = "evaluate") -> int:
+    """How often the jitted rollout was traced (compiled); for recompilation tests."""
+    return _TRACES[name]
+
+
+def rollout(gains, p: RolloutParams, scenario: str, num_steps: int, record: bool = False):
+    """Pure rollout of a population. gains: (P, 3) (k1, λ, k2). Returns (Metrics, ys | None).
+
+    ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL, distance error at the start of each step.
+    """
+    dr = derive(p.robot)
+    xs = _reference_table(scenario, num_steps, p)
+    ref0 = tuple(a[0] for a in xs[:4])
+    carry = _initial_carry(gains, scenario, p, ref0)
+    step = _make_step(gains, p, dr, record)
+    carry, ys = jax.lax.scan(step, carry, xs)
+    return _finalise(carry, gains, scenario, num_steps, p), ys
+
+
+@partial(jax.jit, static_argnames=("scenario", "num_steps"))
+def _evaluate_jit(gains, p, *, scenario, num_steps):
+    _TRACES["evaluate"] += 1
+    return rollout(gains, p, scenario, num_steps)[0]
+
+
+@partial(jax.jit, static_argnames=("scenario", "num_steps", "every"))
+def _simulate_jit(gains, p, *, scenario, num_steps, every):
+    _TRACES["simulate"] += 1
+    metrics, ys = rollout(gains, p, scenario, num_steps, record=True)
+    ys = ys[::every]
+    t = jnp.arange(num_steps, dtype=p.dt.dtype)[::every] * p.dt
+    x_d, y_d, _, _ = get_scenario(scenario).reference(t)
+    return metrics, ys, t, x_d, y_d
+
+
+# ----------------------------------------------------------------------------------------
+# Input handling: everything is checked here, in Python, before anything compiles.
+
+
+def _float_dtype():
+    return jnp.result_type(float)
+
+
+def _merge(kind: str, cls, value, defaults):
+    if value is None:
+        return defaults
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(cls._fields))
+        if unknown:
+            raise ValueError(
+                f"unknown {kind} parameter(s) {', '.join(unknown)}; valid: {', '.join(cls._fields)}"
+            )
+        return defaults._replace(**value)
+    raise TypeError(f"{kind} must be a {cls.__name__}, a dict of overrides or None, got {value!r}")
+
+
+def _check_finite(kind: str, params) -> None:
+    for name, v in params._asdict().items():
+        if not (isinstance(v, (int, float, np.floating, np.integer)) or np.ndim(v) == 0):
+            raise TypeError(f"{kind} parameter {name} must be a number, got {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{kind} parameter {name} must be finite, got {v!r}")
+
+
+def resolve_robot(robot) -> RobotParams:
+    """None | preset name | RobotParams | dict of overrides -> validated RobotParams."""
+    if isinstance(robot, str):
+        if robot not in PRESETS:
+            raise ValueError(f"unknown robot preset {robot!r}; choose one of {', '.join(PRESETS)}")
+        robot = PRESETS[robot]
+    params = _merge("robot", RobotParams, robot, PRESETS["dhaouadi"])
+    _check_finite("robot", params)
+    for name in ("m_c", "m_w", "b", "L"):
+        if float(getattr(params, name)) <= 0:
+            raise ValueError(f"robot parameter {name} must be > 0, got {getattr(params, name)!r}")
+    for name in ("I_c", "I_w", "I_m"):
+        if float(getattr(params, name)) < 0:
+            raise ValueError(f"robot parameter {name} must be >= 0, got {getattr(params, name)!r}")
+    return params
+
+
+def resolve_kinematic(kinematic) -> KinematicParams:
+    params = _merge("kinematic", KinematicParams, kinematic, KinematicParams())
+    _check_finite("kinematic", params)
+    for name in params._fields:
+        if float(getattr(params, name)) <= 0:
+            raise ValueError(
+                f"kinematic parameter {name} must be > 0, got {getattr(params, name)!r}"
+            )
+    return params
+
+
+def resolve_disturbance(disturbance) -> DisturbanceParams:
+    if disturbance is True:
+        return DisturbanceParams()
+    if disturbance is False:
+        return NO_DISTURBANCE
+    params = _merge("disturbance", DisturbanceParams, disturbance, DisturbanceParams())
+    _check_finite("disturbance", params)
+    if params.u_end < params.u_start or params.w_end < params.w_start:
+        raise ValueError(f"disturbance windows must have start <= end, got {params}")
+    return params
+
+
+def check_gains(gains) -> np.ndarray:
+    """gains (3,) or (P, 3), finite -> float64 NumPy array (P, 3) and whether it was (3,)."""
+    arr = np.asarray(gains, dtype=float) if not isinstance(gains, jax.Array) else np.asarray(gains)
+    if arr.ndim not in (1, 2) or arr.shape[-1] != 3 or (arr.ndim == 2 and arr.shape[0] < 1):
+        raise ValueError(f"gains must be shaped (3,) or (P, 3) as (k1, lam, k2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("gains must be finite (found NaN or inf)")
+    return arr
+
+
+def num_steps_for(T: float, dt: float) -> int:
+    """N = round(T / dt), after checking 0 < dt <= T."""
+    for name, v in (("T", T), ("dt", dt)):
+        if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+            raise ValueError(f"{name} must be a finite number, got {v!r}")
+    if dt <= 0:
+        raise ValueError(f"dt must be > 0, got {dt!r}")
+    if T <= 0:
+        raise ValueError(f"T must be > 0, got {T!r}")
+    if dt > T:
+        raise ValueError(f"dt ({dt!r}) must not exceed the horizon T ({T!r})")
+    return int(round(T / dt))
+
+
+def make_params(
+    dt: float = DEFAULT_DT,
+    *,
+    robot=None,
+    kinematic=None,
+    disturbance=True,
+    tau_max=None,
+    literal_k2_sign: bool = False,
+    start=None,
+    scenario: str = "scenario1",
+    penalty: float = DEFAULT_PENALTY,
+) -> RolloutParams:
+    """Validate the options and pack them as traced arrays (RolloutParams)."""
+    sc = get_scenario(scenario)
+    robot_p = resolve_robot(robot)
+    kin_p = resolve_kinematic(kinematic)
+    dist_p = resolve_disturbance(disturbance)
+    if tau_max is not None:
+        if not math.isfinite(float(tau_max)) or float(tau_max) <= 0:
+            raise ValueError(f"tau_max must be a positive finite torque (N m) or None, got {tau_max!r}")
+    start_arr = np.asarray(sc.start if start is None else start, dtype=float)
+    if start_arr.shape != (3,) or not np.all(np.isfinite(start_arr)):
+        raise ValueError(f"start must be a finite (x, y, psi) triple, got {start!r}")
+    if not isinstance(literal_k2_sign, (bool, np.bool_)):
+        raise TypeError(f"literal_k2_sign must be a bool, got {literal_k2_sign!r}")
+    if not math.isfinite(float(penalty)) or float(penalty) <= 0:
+        raise ValueError(f"penalty must be a positive finite number, got {penalty!r}")
+    f = _float_dtype()
+    as_arr = lambda tree: jax.tree.map(lambda v: jnp.asarray(v, f), tree)  # noqa: E731
+    return RolloutParams(
+        robot=as_arr(robot_p),
+        kinematic=as_arr(kin_p),
+        disturbance=as_arr(dist_p),
+        dt=jnp.asarray(dt, f),
+        tau_max=jnp.asarray(np.inf if tau_max is None else tau_max, f),
+        k2_sign=jnp.asarray(-1.0 if literal_k2_sign else 1.0, f),
+        start=jnp.asarray(start_arr, f),
+        penalty=jnp.asarray(penalty, f),
+    )
+
+
+def evaluate(
+    gains,
+    scenario: str = "scenario1",
+    dt: float = DEFAULT_DT,
+    *,
+    T: float = DEFAULT_T,
+    robot=None,
+    kinematic=None,
+    disturbance=True,
+    tau_max=None,
+    literal_k2_sign: bool = False,
+    start=None,
+    penalty: float = DEFAULT_PENALTY,
+) -> Metrics:
+    """Closed-loop metrics of STSM gain sets on a scenario (MODEL.md §6, §9).
+
+    Args:
+      gains: (3,) or (P, 3) array of (k1, λ, k2).
+      scenario: "fixed_point", "scenario1" (circle) or "scenario2" (figure-eight).
+      dt: Euler step, s (5e-3 for tuning, 1e-3 for reported tables).
+      T: horizon, s (63 s); the run has N = round(T / dt) steps.
+      robot: None (preset "dhaouadi"), a preset name, a RobotParams or a dict of overrides.
+      kinematic: None, a KinematicParams or a dict of overrides (a, k_x, k_y, l_x, l_y).
+      disturbance: True (MODEL.md §8 pulses), False (none), a DisturbanceParams or a dict.
+      tau_max: wheel-torque limit, N m (None: unlimited).
+      literal_k2_sign: use the printed −k2 of eq. 22 instead of the derived +k2.
+      start: optional (x, y, ψ) replacing the scenario's start pose (at rest).
+      penalty: finite fitness given to a diverged rollout.
+
+    Returns:
+      Metrics, fields shaped () for gains (3,) or (P,) for gains (P, 3). Compiled once per
+      (P, N, scenario); new gains or parameter values reuse the compiled rollout. Only the
+      metrics leave the device.
+    """
+    arr = check_gains(gains)
+    num_steps = num_steps_for(T, dt)
+    p = make_params(
+        dt,
+        robot=robot,
+        kinematic=kinematic,
+        disturbance=disturbance,
+        tau_max=tau_max,
+        literal_k2_sign=literal_k2_sign,
+        start=start,
+        scenario=scenario,
+        penalty=penalty,
+    )
+    batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
+    m = _evaluate_jit(batch, p, scenario=scenario, num_steps=num_steps)
+    if arr.ndim == 1:
+        m = jax.tree.map(lambda a: a[0], m)
+    return m
+
+
+def simulate(
+    gains,
+    scenario: str = "scenario1",
+    dt: float = DEFAULT_DT,
+    *,
+    every: int = 1,
+    T: float = DEFAULT_T,
+    robot=None,
+    kinematic=None,
+    disturbance=True,
+    tau_max=None,
+    literal_k2_sign: bool = False,
+    start=None,
+    penalty: float = DEFAULT_PENALTY,
+) -> Trajectory:
+    """Time series of a closed-loop run, for plots; same options as :func:`evaluate`.
+
+    Samples are taken at the start of steps n = 0, every, 2·every, … (state at t_n and the
+    torque applied over [t_n, t_n + dt)). Fields are (S,) for gains (3,) and (S, P) for (P, 3).
+    """
+    if not isinstance(every, (int, np.integer)) or isinstance(every, bool) or every < 1:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    arr = check_gains(gains)
+    num_steps = num_steps_for(T, dt)
+    p = make_params(
+        dt,
+        robot=robot,
+        kinematic=kinematic,
+        disturbance=disturbance,
+        tau_max=tau_max,
+        literal_k2_sign=literal_k2_sign,
+        start=start,
+        scenario=scenario,
+        penalty=penalty,
+    )
+    batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
+    metrics, ys, t, x_d, y_d = _simulate_jit(
+        batch, p, scenario=scenario, num_steps=num_steps, every=int(every)
+    )
+    if arr.ndim == 1:
+        metrics = jax.tree.map(lambda a: a[0], metrics)
+        ys = ys[:, :, 0]
+    else:
+        x_d, y_d = x_d[:, None], y_d[:, None]
+        x_d = jnp.broadcast_to(x_d, ys[:, 0].shape)
+        y_d = jnp.broadcast_to(y_d, ys[:, 0].shape)
+    return Trajectory(
+        t=t,
+        x=ys[:, 0],
+        y=ys[:, 1],
+        psi=ys[:, 2],
+        u=ys[:, 3],
+        omega=ys[:, 4],
+        x_d=x_d,
+        y_d=y_d,
+        tau_r=ys[:, 5],
+        tau_l=ys[:, 6],
+        distance_error=ys[:, 7],
+        metrics=metrics,
+    )
