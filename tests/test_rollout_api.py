@@ -1,0 +1,195 @@
+"""evaluate()/simulate(): shapes, batching, compilation behaviour, bad input, the CLI."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ieho_jax
+from ieho_jax import rollout
+from ieho_jax.cli import main as cli_main
+
+from conftest import TABLE4
+
+GAINS = np.array(list(TABLE4.values()))
+T_SHORT = 8.0  # s; short horizons keep these tests fast, the physics tests run 63 s
+
+
+def test_metric_shapes_and_mapping_access():
+    single = ieho_jax.evaluate(GAINS[0], T=T_SHORT)
+    batch = ieho_jax.evaluate(GAINS, T=T_SHORT)
+    for name in ieho_jax.METRIC_NAMES + ("diverged",):
+        assert np.shape(single[name]) == ()
+        assert np.shape(getattr(batch, name)) == (4,)
+    assert single["fitness"] == single.fitness
+    assert set(dict(batch)) == set(ieho_jax.METRIC_NAMES) | {"diverged"}
+    assert batch.diverged.dtype == jnp.bool_
+    np.testing.assert_allclose(batch.fitness, batch.ise_x + batch.ise_y, rtol=1e-6)
+
+
+def test_vmap_equals_loop_of_single_evaluations():
+    batch = ieho_jax.evaluate(GAINS, T=T_SHORT)
+    for i, g in enumerate(GAINS):
+        single = ieho_jax.evaluate(g, T=T_SHORT)
+        for name in ieho_jax.METRIC_NAMES:
+            np.testing.assert_allclose(single[name], batch[name][i], rtol=2e-6, atol=1e-9)
+
+
+def test_jit_equals_eager():
+    p = rollout.make_params(5e-3)
+    g = jnp.asarray(GAINS, jnp.float32)
+    n = 150  # eager mode runs the scan as a Python loop: keep it short
+    jitted = rollout._evaluate_jit(g, p, scenario="scenario1", num_steps=n)
+    with jax.disable_jit():
+        eager = rollout.rollout(g, p, "scenario1", n)[0]
+    for name in ieho_jax.METRIC_NAMES:
+        np.testing.assert_allclose(jitted[name], eager[name], rtol=1e-4, atol=1e-7)
+
+
+def test_float32_agrees_with_float64():
+    m32 = ieho_jax.evaluate(GAINS, T=20.0)
+    with jax.enable_x64(True):
+        m64 = ieho_jax.evaluate(GAINS, T=20.0)
+        assert m64.fitness.dtype == jnp.float64
+    assert m32.fitness.dtype == jnp.float32
+    for name in ("ise_x", "ise_y", "iae_x", "iae_y", "fitness", "effort"):
+        np.testing.assert_allclose(m32[name], m64[name], rtol=1e-3)
+
+
+def test_new_values_do_not_recompile():
+    ieho_jax.evaluate(GAINS, T=T_SHORT)  # compile this shape once
+    before = rollout.trace_count()
+    ieho_jax.evaluate(GAINS * 1.1, T=T_SHORT)
+    ieho_jax.evaluate(GAINS, T=T_SHORT, robot={"m_c": 20.0, "b": 0.1})
+    ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance={"u_amp": 1.0, "w_start": 3.0})
+    ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance=False, tau_max=10.0)
+    ieho_jax.evaluate(GAINS, T=T_SHORT, literal_k2_sign=True, kinematic={"k_x": 1.0})
+    ieho_jax.evaluate(GAINS, T=T_SHORT, start=(0.5, 0.5, 0.3))
+    assert rollout.trace_count() == before
+    ieho_jax.evaluate(GAINS[:2], T=T_SHORT)  # a new population size compiles once
+    assert rollout.trace_count() == before + 1
+
+
+def test_parameter_values_matter():
+    base = ieho_jax.evaluate(GAINS[1], T=T_SHORT)
+    heavier = ieho_jax.evaluate(GAINS[1], T=T_SHORT, robot={"m_c": 30.0})
+    assert abs(float(heavier.fitness) - float(base.fitness)) > 1e-5
+
+
+def test_torque_limit_holds():
+    m = ieho_jax.evaluate(GAINS, T=T_SHORT, tau_max=2.0)
+    assert np.all(np.asarray(m.max_torque) <= 2.0 + 1e-6)
+    free = ieho_jax.evaluate(GAINS, T=T_SHORT)
+    assert np.all(np.asarray(free.max_torque) > 2.0)
+
+
+def test_simulate_series_and_decimation():
+    tr = ieho_jax.simulate(GAINS[0], dt=5e-3, T=T_SHORT)
+    n = int(round(T_SHORT / 5e-3))
+    assert tr.x.shape == (n,) and tr.t.shape == (n,)
+    np.testing.assert_allclose(tr.t[:3], [0.0, 5e-3, 1e-2], atol=1e-7)
+    np.testing.assert_allclose(tr.x[0], 0.28, atol=1e-7)  # scenario1 start pose
+    np.testing.assert_allclose(tr.x_d, np.cos(0.1 * np.asarray(tr.t)), atol=1e-6)
+    np.testing.assert_allclose(
+        tr.distance_error, np.hypot(tr.x_d - tr.x, tr.y_d - tr.y), rtol=1e-5, atol=1e-6
+    )
+    # ISE from the recorded series equals the metric (same rectangle rule).
+    ise_x = float(np.sum((np.asarray(tr.x_d) - np.asarray(tr.x)) ** 2) * 5e-3)
+    np.testing.assert_allclose(ise_x, tr.metrics.ise_x, rtol=1e-4)
+    dec = ieho_jax.simulate(GAINS[0], dt=5e-3, T=T_SHORT, every=10)
+    assert dec.x.shape == (n // 10,)
+    np.testing.assert_allclose(dec.x, tr.x[::10])
+    batch = ieho_jax.simulate(GAINS, dt=5e-3, T=T_SHORT, every=4)
+    assert batch.x.shape == (n // 4, 4) and batch.x_d.shape == (n // 4, 4)
+    np.testing.assert_allclose(batch.tau_r[:, 0], tr.tau_r[::4], rtol=1e-5, atol=1e-5)
+
+
+def test_divergence_gives_finite_penalty():
+    m = ieho_jax.evaluate(np.array([[1e6, 1e6, 1e6], list(TABLE4["EHO"])]), T=T_SHORT)
+    assert bool(m.diverged[0]) and not bool(m.diverged[1])
+    for name in ieho_jax.METRIC_NAMES:
+        assert np.all(np.isfinite(np.asarray(m[name])))
+    assert float(m.fitness[0]) == 1e6
+    assert float(m.fitness[1]) < 10
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(gains=[1.0, 2.0]), "shaped (3,) or (P, 3)"),
+        (dict(gains=np.ones((2, 4))), "shaped (3,) or (P, 3)"),
+        (dict(gains=np.ones((2, 2, 3))), "shaped (3,) or (P, 3)"),
+        (dict(gains=[1.0, np.nan, 0.1]), "finite"),
+        (dict(gains=[1.0, np.inf, 0.1]), "finite"),
+        (dict(scenario="circle"), "unknown scenario 'circle'"),
+        (dict(dt=0.0), "dt must be > 0"),
+        (dict(dt=-1e-3), "dt must be > 0"),
+        (dict(dt=100.0), "must not exceed the horizon"),
+        (dict(dt=float("nan")), "dt must be a finite"),
+        (dict(T=-1.0), "T must be > 0"),
+        (dict(robot={"m_c": 0.0}), "m_c must be > 0"),
+        (dict(robot={"m_w": -1.0}), "m_w must be > 0"),
+        (dict(robot={"b": 0.0}), "b must be > 0"),
+        (dict(robot={"L": -0.2}), "L must be > 0"),
+        (dict(robot={"mass": 3.0}), "unknown robot parameter"),
+        (dict(robot="nope"), "unknown robot preset"),
+        (dict(kinematic={"a": 0.0}), "a must be > 0"),
+        (dict(disturbance={"u_start": 5.0, "u_end": 1.0}), "start <= end"),
+        (dict(tau_max=-1.0), "tau_max must be a positive"),
+        (dict(start=(1.0, 2.0)), "start must be"),
+    ],
+)
+def test_bad_input_raises_before_compiling(kwargs, message):
+    kwargs = dict(kwargs)
+    gains = kwargs.pop("gains", GAINS[0])
+    before = rollout.trace_count()
+    with pytest.raises((ValueError, TypeError), match=__import__("re").escape(message)):
+        ieho_jax.evaluate(gains, **kwargs)
+    assert rollout.trace_count() == before
+
+
+def test_simulate_bad_every():
+    with pytest.raises(ValueError, match="every must be a positive integer"):
+        ieho_jax.simulate(GAINS[0], every=0)
+
+
+def test_cli_json_has_metric_keys(capsys):
+    rc = cli_main(["simulate", "--gains", "4.759", "3.791", "0.416", "--dt", "5e-3",
+                   "--T", str(T_SHORT), "--json"])
+    out = capsys.readouterr().out.strip().splitlines()
+    assert rc == 0 and len(out) == 1
+    data = json.loads(out[0])
+    assert set(data) == set(ieho_jax.METRIC_NAMES) | {"diverged"}
+    ref = ieho_jax.evaluate(TABLE4["EHO"], T=T_SHORT)
+    assert data["fitness"] == pytest.approx(float(ref.fitness), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--gains", "1", "2", "nan"], "gains must be finite"),
+        (["--dt", "-1"], "dt must be > 0"),
+        (["--dt", "0.5", "--T", "0.1"], "must not exceed the horizon"),
+    ],
+)
+def test_cli_bad_input_is_one_line_no_traceback(args, message):
+    proc = subprocess.run(
+        [sys.executable, "-m", "ieho_jax", "simulate", *args],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_cli_help_explains_flags():
+    proc = subprocess.run([sys.executable, "-m", "ieho_jax", "simulate", "--help"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0
+    for flag in ("--gains", "--scenario", "--dt", "--json", "--tau-max", "--literal-k2-sign"):
+        assert flag in proc.stdout
