@@ -26,6 +26,7 @@ import numpy as np
 
 from ieho_jax.controller import KinematicParams, super_twist
 from ieho_jax.disturbance import NO_DISTURBANCE, DisturbanceParams, pulses
+from ieho_jax.fastmath import sincos
 from ieho_jax.robot import PRESETS, DerivedRobot, RobotParams, derive
 from ieho_jax.scenarios import get_scenario
 
@@ -171,7 +172,12 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
     k1, lam, k2 = gains[:, 0], gains[:, 1], gains[:, 2] * p.k2_sign
     kp = p.kinematic
     dt = p.dt
+    # Scalar reciprocals once per rollout: XLA keeps x / c as a (slow) vector division.
     inv_dt = 1.0 / dt
+    inv_a = 1.0 / kp.a
+    inv_g1, inv_g2 = 1.0 / dr.g1, 1.0 / dr.g2
+    inv_m11, inv_m22 = 1.0 / dr.M11, 1.0 / dr.M22
+    kx_over_lx, ky_over_ly = kp.k_x / kp.l_x, kp.k_y / kp.l_y
 
     def step(carry, xs):
         plant, ctrl, acc = _Plant(*carry[0]), _Ctrl(*carry[1]), _Acc(*carry[2])
@@ -181,14 +187,15 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         y_err = y_d - plant.y
         dist_err = jnp.sqrt(x_err * x_err + y_err * y_err)
         # 3. kinematic law (eq. 9); cos ψ, sin ψ and tanh computed once for all consumers
+        sin_psi, cos_psi = sincos(plant.psi)
         c, s, v_x, v_y = _materialise(
-            jnp.cos(plant.psi),
-            jnp.sin(plant.psi),
-            x_d_dot + kp.l_x * jnp.tanh(kp.k_x * x_err / kp.l_x),
-            y_d_dot + kp.l_y * jnp.tanh(kp.k_y * y_err / kp.l_y),
+            cos_psi,
+            sin_psi,
+            x_d_dot + kp.l_x * jnp.tanh(kx_over_lx * x_err),
+            y_d_dot + kp.l_y * jnp.tanh(ky_over_ly * y_err),
         )
         u_ref = c * v_x + s * v_y
-        w_ref = (c * v_y - s * v_x) / kp.a
+        w_ref = (c * v_y - s * v_x) * inv_a
         u_ref_dot = (u_ref - ctrl.prev_u_ref) * inv_dt
         w_ref_dot = (w_ref - ctrl.prev_w_ref) * inv_dt
         # 4. STSM law (eqs. 12, 22), eq. 11 inverted, optional saturation
@@ -196,8 +203,11 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         e_w = w_ref - plant.w
         s1 = e_v + k1 * ctrl.int_e_v
         s2 = e_w + k1 * ctrl.int_e_w
-        u1 = (u_ref_dot + k1 * e_v + lam * super_twist(s1) + k2 * ctrl.int_sign_s1) / dr.g1
-        u2 = (w_ref_dot + k1 * e_w + lam * super_twist(s2) + k2 * ctrl.int_sign_s2) / dr.g2
+        u1 = (u_ref_dot + k1 * e_v + lam * super_twist(s1) + k2 * ctrl.int_sign_s1) * inv_g1
+        u2 = (w_ref_dot + k1 * e_w + lam * super_twist(s2) + k2 * ctrl.int_sign_s2) * inv_g2
+        u1, u2, s1, s2, u_ref, w_ref, e_v, e_w = _materialise(
+            u1, u2, s1, s2, u_ref, w_ref, e_v, e_w
+        )
         tau_r = jnp.clip(0.5 * (u1 + u2), -p.tau_max, p.tau_max)
         tau_l = jnp.clip(0.5 * (u1 - u2), -p.tau_max, p.tau_max)
         u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l = _materialise(
@@ -207,8 +217,8 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         u, w = plant.u, plant.w
         x_dot = u * c - kp.a * w * s
         y_dot = u * s + kp.a * w * c
-        u_dot = ((tau_r + tau_l) * dr.inv_b + dr.m_c_d_c * w * w) / dr.M11 + d_u
-        w_dot = (dr.half_d_over_b * (tau_r - tau_l) - dr.m_c_d_c * w * u) / dr.M22 + d_w
+        u_dot = ((tau_r + tau_l) * dr.inv_b + dr.m_c_d_c * w * w) * inv_m11 + d_u
+        w_dot = (dr.half_d_over_b * (tau_r - tau_l) - dr.m_c_d_c * w * u) * inv_m22 + d_w
         # 6. Euler update of the plant and of the controller integrals
         new_plant = _Plant(
             plant.x + x_dot * dt,

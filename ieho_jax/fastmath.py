@@ -1,0 +1,38 @@
+"""Cheap elementwise maths for the rollout's hot loop.
+
+XLA:CPU evaluates `sin` and `cos` in float32 at several nanoseconds per element, more than the
+rest of a robot step together. :func:`sincos` computes both from one range reduction with
+short minimax polynomials (Cephes coefficients), accurate to about 1 ulp for |x| < 8000 rad.
+In float64 (``jax_enable_x64``) it defers to ``jnp.sin``/``jnp.cos``: x64 is for accuracy.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+# π/2 split into three parts with few mantissa bits, so k * part is exact for |k| < 2^13.
+_PIO2_1 = 1.5703125
+_PIO2_2 = 4.837512969970703125e-4
+_PIO2_3 = 7.54978995489188216e-8
+_TWO_OVER_PI = 2.0 / np.pi
+
+
+def sincos(x):
+    """(sin x, cos x) elementwise; one shared range reduction in float32."""
+    if x.dtype != jnp.float32:
+        return jnp.sin(x), jnp.cos(x)
+    k = jnp.round(x * _TWO_OVER_PI)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3  # r in [-π/4, π/4]
+    r2 = r * r
+    sin_r = r + r * r2 * (-1.6666654611e-1 + r2 * (8.3321608736e-3 + r2 * -1.9515295891e-4))
+    cos_r = 1.0 - 0.5 * r2 + r2 * r2 * (
+        4.166664568298827e-2 + r2 * (-1.388731625493765e-3 + r2 * 2.443315711809948e-5)
+    )
+    quadrant = k.astype(jnp.int32) & 3
+    swap = (quadrant & 1) == 1
+    s = jnp.where(swap, cos_r, sin_r)
+    c = jnp.where(swap, sin_r, cos_r)
+    s = jnp.where(quadrant >= 2, -s, s)
+    c = jnp.where((quadrant == 1) | (quadrant == 2), -c, c)
+    return s, c
