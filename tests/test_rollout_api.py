@@ -58,8 +58,11 @@ def test_float32_agrees_with_float64():
         m64 = ieho_jax.evaluate(GAINS, T=20.0)
         assert m64.fitness.dtype == jnp.float64
     assert m32.fitness.dtype == jnp.float32
-    for name in ("ise_x", "ise_y", "iae_x", "iae_y", "fitness", "effort"):
-        np.testing.assert_allclose(m32[name], m64[name], rtol=1e-3)
+    for name in ("ise_x", "ise_y", "iae_x", "iae_y", "fitness", "max_torque"):
+        np.testing.assert_allclose(m32[name], m64[name], rtol=1e-4)
+    # The effort integrates the chattering of sign(S): where S crosses 0 within rounding,
+    # float32 and float64 switch on different steps, so it agrees less tightly.
+    np.testing.assert_allclose(m32.effort, m64.effort, rtol=5e-3)
 
 
 def test_new_values_do_not_recompile():
