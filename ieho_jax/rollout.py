@@ -104,6 +104,8 @@ class RolloutParams(NamedTuple):
     k2_sign: jax.Array  # +1 (derived eq. 22) or -1 (as printed)
     start: jax.Array  # (3,) x, y, psi at rest
     penalty: jax.Array  # fitness of a diverged rollout
+    noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
+    rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort (MODEL.md §10)
 
 
 class _Plant(NamedTuple):
@@ -139,13 +141,19 @@ def _materialise(*arrays):
     return tuple(stacked[i] for i in range(len(arrays)))
 
 
-def _reference_table(scenario: str, num_steps: int, p: RolloutParams):
-    """Per-step inputs shared by every candidate: reference, disturbance, peak mask."""
+def _reference_table(scenario: str, num_steps: int, p: RolloutParams, noise_key):
+    """Per-step inputs shared by every candidate: reference, disturbance, peak mask, noise.
+
+    The measurement noise is one sequence per rollout, the same for every candidate of the
+    population (common random numbers, MODEL.md §10); sigma = 0 gives exact zeros.
+    """
     t = jnp.arange(num_steps, dtype=p.dt.dtype) * p.dt
     x_d, y_d, x_d_dot, y_d_dot = get_scenario(scenario).reference(t)
     d_u, d_w = pulses(t, p.disturbance, p.dt)
     peak_mask = (t >= PEAK_FROM_S - 0.5 * p.dt).astype(t.dtype)
-    return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask
+    z = jax.random.normal(noise_key, (2, num_steps), t.dtype)
+    n_u, n_w = z[0] * p.noise_sigma[0], z[1] * p.noise_sigma[1]
+    return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w
 
 
 def _initial_carry(gains, scenario, p: RolloutParams, ref0):
@@ -181,7 +189,7 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
 
     def step(carry, xs):
         plant, ctrl, acc = _Plant(*carry[0]), _Ctrl(*carry[1]), _Acc(*carry[2])
-        x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask = xs  # 1. reference at t
+        x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
         # 2. errors and their integrals
         x_err = x_d - plant.x
         y_err = y_d - plant.y
@@ -198,9 +206,10 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         w_ref = (c * v_y - s * v_x) * inv_a
         u_ref_dot = (u_ref - ctrl.prev_u_ref) * inv_dt
         w_ref_dot = (w_ref - ctrl.prev_w_ref) * inv_dt
-        # 4. STSM law (eqs. 12, 22), eq. 11 inverted, optional saturation
-        e_v = u_ref - plant.u
-        e_w = w_ref - plant.w
+        # 4. STSM law (eqs. 12, 22) on the measured (optionally noisy) velocities, eq. 11
+        # inverted, optional saturation
+        e_v = u_ref - (plant.u + n_u)
+        e_w = w_ref - (plant.w + n_w)
         s1 = e_v + k1 * ctrl.int_e_v
         s2 = e_w + k1 * ctrl.int_e_w
         u1 = (u_ref_dot + k1 * e_v + lam * super_twist(s1) + k2 * ctrl.int_sign_s1) * inv_g1
@@ -263,7 +272,7 @@ def _finalise(carry, gains, scenario, num_steps, p: RolloutParams) -> Metrics:
         "ise_y": acc.ise_y,
         "iae_x": acc.iae_x,
         "iae_y": acc.iae_y,
-        "fitness": acc.ise_x + acc.ise_y,
+        "fitness": acc.ise_x + acc.ise_y + p.rho * acc.effort,
         "peak_error": acc.peak,
         "effort": acc.effort,
         "max_torque": acc.max_tau,
@@ -285,13 +294,18 @@ def trace_count(name: str = "evaluate") -> int:
     return _TRACES[name]
 
 
-def rollout(gains, p: RolloutParams, scenario: str, num_steps: int, record: bool = False):
+def rollout(
+    gains, p: RolloutParams, scenario: str, num_steps: int, noise_key=None, record: bool = False
+):
     """Pure rollout of a population. gains: (P, 3) (k1, λ, k2). Returns (Metrics, ys | None).
 
+    noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
     ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL, distance error at the start of each step.
     """
     dr = derive(p.robot)
-    xs = _reference_table(scenario, num_steps, p)
+    if noise_key is None:
+        noise_key = jax.random.key(0)
+    xs = _reference_table(scenario, num_steps, p, noise_key)
     ref0 = tuple(a[0] for a in xs[:4])
     carry = _initial_carry(gains, scenario, p, ref0)
     step = _make_step(gains, p, dr, record)
@@ -300,15 +314,15 @@ def rollout(gains, p: RolloutParams, scenario: str, num_steps: int, record: bool
 
 
 @partial(jax.jit, static_argnames=("scenario", "num_steps"))
-def _evaluate_jit(gains, p, *, scenario, num_steps):
+def _evaluate_jit(gains, p, noise_key, *, scenario, num_steps):
     _TRACES["evaluate"] += 1
-    return rollout(gains, p, scenario, num_steps)[0]
+    return rollout(gains, p, scenario, num_steps, noise_key)[0]
 
 
 @partial(jax.jit, static_argnames=("scenario", "num_steps", "every"))
-def _simulate_jit(gains, p, *, scenario, num_steps, every):
+def _simulate_jit(gains, p, noise_key, *, scenario, num_steps, every):
     _TRACES["simulate"] += 1
-    metrics, ys = rollout(gains, p, scenario, num_steps, record=True)
+    metrics, ys = rollout(gains, p, scenario, num_steps, noise_key, record=True)
     ys = ys[::every]
     t = jnp.arange(num_steps, dtype=p.dt.dtype)[::every] * p.dt
     x_d, y_d, _, _ = get_scenario(scenario).reference(t)
@@ -421,6 +435,8 @@ def make_params(
     start=None,
     scenario: str = "scenario1",
     penalty: float = DEFAULT_PENALTY,
+    noise=None,
+    rho: float = 0.0,
 ) -> RolloutParams:
     """Validate the options and pack them as traced arrays (RolloutParams)."""
     sc = get_scenario(scenario)
@@ -437,6 +453,13 @@ def make_params(
         raise TypeError(f"literal_k2_sign must be a bool, got {literal_k2_sign!r}")
     if not math.isfinite(float(penalty)) or float(penalty) <= 0:
         raise ValueError(f"penalty must be a positive finite number, got {penalty!r}")
+    sigma = np.zeros(2) if noise is None else np.asarray(noise, dtype=float)
+    if sigma.shape != (2,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+        raise ValueError(
+            f"noise must be None or (sigma_u, sigma_omega), two finite values >= 0, got {noise!r}"
+        )
+    if not isinstance(rho, (int, float, np.floating, np.integer)) or not math.isfinite(rho) or rho < 0:
+        raise ValueError(f"rho (effort weight) must be a finite number >= 0, got {rho!r}")
     f = _float_dtype()
     as_arr = lambda tree: jax.tree.map(lambda v: jnp.asarray(v, f), tree)  # noqa: E731
     return RolloutParams(
@@ -448,7 +471,26 @@ def make_params(
         k2_sign=jnp.asarray(-1.0 if literal_k2_sign else 1.0, f),
         start=jnp.asarray(start_arr, f),
         penalty=jnp.asarray(penalty, f),
+        noise_sigma=jnp.asarray(sigma, f),
+        rho=jnp.asarray(rho, f),
     )
+
+
+def resolve_key(key, noise):
+    """The noise key: required (explicit) when noise is on; a fixed dummy key otherwise."""
+    if key is None:
+        if noise is not None and np.any(np.asarray(noise, dtype=float) > 0):
+            raise ValueError("noise needs an explicit PRNG key: pass key=jax.random.key(seed)")
+        return jax.random.key(0)
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        return jax.random.key(int(key))
+    if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape != ():
+            raise ValueError(f"key must be a single PRNG key, got shape {key.shape}")
+        return key
+    if isinstance(key, jax.Array) and key.shape == (2,) and key.dtype == jnp.uint32:
+        return jax.random.wrap_key_data(key)
+    raise TypeError(f"key must be a jax.random.key, a raw uint32[2] key or an int seed, got {key!r}")
 
 
 def evaluate(
@@ -464,6 +506,9 @@ def evaluate(
     literal_k2_sign: bool = False,
     start=None,
     penalty: float = DEFAULT_PENALTY,
+    noise=None,
+    key=None,
+    rho: float = 0.0,
 ) -> Metrics:
     """Closed-loop metrics of STSM gain sets on a scenario (MODEL.md §6, §9).
 
@@ -479,9 +524,14 @@ def evaluate(
       literal_k2_sign: use the printed −k2 of eq. 22 instead of the derived +k2.
       start: optional (x, y, ψ) replacing the scenario's start pose (at rest).
       penalty: finite fitness given to a diverged rollout.
+      noise: None or (σ_u m/s, σ_ω rad/s): Gaussian noise on the u, ω fed to the controller,
+        a new sample every step, one sequence shared by the whole population (MODEL.md §10).
+      key: PRNG key (or int seed) of the noise; required when noise is on. Same key, same noise.
+      rho: effort weight; fitness = ISE_x + ISE_y + rho * effort (0: the paper's eq. 28).
 
     Returns:
-      Metrics, fields shaped () for gains (3,) or (P,) for gains (P, 3). Compiled once per
+      Metrics, fields shaped () for gains (3,) or (P,) for gains (P, 3); fitness includes
+      rho * effort. Compiled once per
       (P, N, scenario); new gains or parameter values reuse the compiled rollout. Only the
       metrics leave the device.
     """
@@ -497,9 +547,12 @@ def evaluate(
         start=start,
         scenario=scenario,
         penalty=penalty,
+        noise=noise,
+        rho=rho,
     )
+    noise_key = resolve_key(key, noise)
     batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
-    m = _evaluate_jit(batch, p, scenario=scenario, num_steps=num_steps)
+    m = _evaluate_jit(batch, p, noise_key, scenario=scenario, num_steps=num_steps)
     if arr.ndim == 1:
         m = jax.tree.map(lambda a: a[0], m)
     return m
@@ -519,6 +572,9 @@ def simulate(
     literal_k2_sign: bool = False,
     start=None,
     penalty: float = DEFAULT_PENALTY,
+    noise=None,
+    key=None,
+    rho: float = 0.0,
 ) -> Trajectory:
     """Time series of a closed-loop run, for plots; same options as :func:`evaluate`.
 
@@ -539,10 +595,13 @@ def simulate(
         start=start,
         scenario=scenario,
         penalty=penalty,
+        noise=noise,
+        rho=rho,
     )
+    noise_key = resolve_key(key, noise)
     batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
     metrics, ys, t, x_d, y_d = _simulate_jit(
-        batch, p, scenario=scenario, num_steps=num_steps, every=int(every)
+        batch, p, noise_key, scenario=scenario, num_steps=num_steps, every=int(every)
     )
     if arr.ndim == 1:
         metrics = jax.tree.map(lambda a: a[0], metrics)

@@ -31,21 +31,29 @@ def test_metric_shapes_and_mapping_access():
     np.testing.assert_allclose(batch.fitness, batch.ise_x + batch.ise_y, rtol=1e-6)
 
 
-def test_vmap_equals_loop_of_single_evaluations():
+def _assert_batch_equals_singles(rtol, effort_rtol):
     batch = ieho_jax.evaluate(GAINS, T=T_SHORT)
     for i, g in enumerate(GAINS):
         single = ieho_jax.evaluate(g, T=T_SHORT)
         for name in ieho_jax.METRIC_NAMES:
-            # P = 1 and P = 4 compile to different kernels (vector body vs scalar tail), so
-            # float32 rounding may differ in the last bits; a batching bug would be far larger.
-            np.testing.assert_allclose(single[name], batch[name][i], rtol=2e-5, atol=1e-7)
+            tol = effort_rtol if name == "effort" else rtol
+            np.testing.assert_allclose(single[name], batch[name][i], rtol=tol, atol=1e-7)
+
+
+def test_vmap_equals_loop_of_single_evaluations():
+    # P = 1 and P = 4 compile to different kernels (vector body vs scalar tail), so float32
+    # rounding differs in the last bits; the effort integrates sign(S) chattering, which
+    # amplifies such differences. A batching bug would be orders of magnitude larger.
+    _assert_batch_equals_singles(rtol=2e-5, effort_rtol=5e-4)
+    with jax.enable_x64(True):
+        _assert_batch_equals_singles(rtol=1e-10, effort_rtol=1e-10)
 
 
 def test_jit_equals_eager():
     p = rollout.make_params(5e-3)
     g = jnp.asarray(GAINS, jnp.float32)
     n = 150  # eager mode runs the scan as a Python loop: keep it short
-    jitted = rollout._evaluate_jit(g, p, scenario="scenario1", num_steps=n)
+    jitted = rollout._evaluate_jit(g, p, jax.random.key(0), scenario="scenario1", num_steps=n)
     with jax.disable_jit():
         eager = rollout.rollout(g, p, "scenario1", n)[0]
     for name in ieho_jax.METRIC_NAMES:
@@ -198,3 +206,32 @@ def test_cli_help_explains_flags():
     assert proc.returncode == 0
     for flag in ("--gains", "--scenario", "--dt", "--json", "--tau-max", "--literal-k2-sign"):
         assert flag in proc.stdout
+
+
+def test_noise_off_is_exactly_deterministic_and_keys_reproduce():
+    base = ieho_jax.evaluate(GAINS, T=T_SHORT)
+    zero = ieho_jax.evaluate(GAINS, T=T_SHORT, noise=(0.0, 0.0), key=jax.random.key(3))
+    for name in ieho_jax.METRIC_NAMES:
+        np.testing.assert_array_equal(base[name], zero[name])
+    a = ieho_jax.evaluate(GAINS, T=T_SHORT, noise=(0.01, 0.02), key=jax.random.key(1))
+    b = ieho_jax.evaluate(GAINS, T=T_SHORT, noise=(0.01, 0.02), key=jax.random.key(1))
+    c = ieho_jax.evaluate(GAINS, T=T_SHORT, noise=(0.01, 0.02), key=jax.random.key(2))
+    np.testing.assert_array_equal(a.fitness, b.fitness)
+    assert not np.allclose(a.effort, c.effort)
+    assert not np.allclose(a.effort, base.effort)
+    # Noise on the measured velocities makes the high-gain controller chatter: more effort.
+    assert float(a.effort[0]) > float(base.effort[0])
+
+
+def test_noise_needs_an_explicit_key():
+    with pytest.raises(ValueError, match="explicit PRNG key"):
+        ieho_jax.evaluate(GAINS[0], noise=(0.01, 0.02))
+    with pytest.raises(ValueError, match="noise must be None or"):
+        ieho_jax.evaluate(GAINS[0], noise=(0.01,), key=0)
+    with pytest.raises(ValueError, match="rho"):
+        ieho_jax.evaluate(GAINS[0], rho=-1.0)
+
+
+def test_rho_adds_weighted_effort():
+    m = ieho_jax.evaluate(GAINS, T=T_SHORT, rho=1e-3)
+    np.testing.assert_allclose(m.fitness, m.ise_x + m.ise_y + 1e-3 * m.effort, rtol=1e-6)
