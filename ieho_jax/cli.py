@@ -127,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # One XLA host device per CPU core, before JAX starts: populations are split over them.
+    from ieho_jax.sharding import use_cpu_cores
+
+    use_cpu_cores()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

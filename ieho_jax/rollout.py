@@ -29,6 +29,7 @@ from ieho_jax.disturbance import NO_DISTURBANCE, DisturbanceParams, pulses
 from ieho_jax.fastmath import sincos
 from ieho_jax.robot import PRESETS, DerivedRobot, RobotParams, derive
 from ieho_jax.scenarios import get_scenario
+from ieho_jax.sharding import pad_population, population_mesh, population_sharding
 
 METRIC_NAMES = (
     "ise_x",
@@ -509,6 +510,7 @@ def evaluate(
     noise=None,
     key=None,
     rho: float = 0.0,
+    devices=None,
 ) -> Metrics:
     """Closed-loop metrics of STSM gain sets on a scenario (MODEL.md §6, §9).
 
@@ -528,6 +530,8 @@ def evaluate(
         a new sample every step, one sequence shared by the whole population (MODEL.md §10).
       key: PRNG key (or int seed) of the noise; required when noise is on. Same key, same noise.
       rho: effort weight; fitness = ISE_x + ISE_y + rho * effort (0: the paper's eq. 28).
+      devices: where the population runs: None (all local devices, the population split
+        over them), an int n (the first n) or a list of devices.
 
     Returns:
       Metrics, fields shaped () for gains (3,) or (P,) for gains (P, 3); fitness includes
@@ -551,10 +555,19 @@ def evaluate(
         rho=rho,
     )
     noise_key = resolve_key(key, noise)
-    batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
+    mesh = population_mesh(devices)
+    batch = np.atleast_2d(arr)
+    size = batch.shape[0]
+    if mesh is None:
+        batch = jnp.asarray(batch, _float_dtype())
+    else:
+        batch = pad_population(batch, mesh.size)
+        batch = jax.device_put(batch.astype(_float_dtype()), population_sharding(mesh, 2))
     m = _evaluate_jit(batch, p, noise_key, scenario=scenario, num_steps=num_steps)
     if arr.ndim == 1:
-        m = jax.tree.map(lambda a: a[0], m)
+        return jax.tree.map(lambda a: a[0], m)
+    if batch.shape[0] != size:
+        m = jax.tree.map(lambda a: a[:size], m)
     return m
 
 
