@@ -3,11 +3,13 @@
 Public API (re-exports only):
 
 * :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
+* :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO (MODEL.md §12);
 * :class:`RobotParams`, :class:`KinematicParams`, :class:`DisturbanceParams`, ``SCENARIOS``.
 """
 
 from ieho_jax.controller import KinematicParams
 from ieho_jax.disturbance import DisturbanceParams
+from ieho_jax.optimizers import OPTIMIZERS, OptimizeResult, get_optimizer, make_run, minimize
 from ieho_jax.robot import PRESETS, RobotParams
 from ieho_jax.rollout import METRIC_NAMES, Metrics, Trajectory, evaluate, simulate
 from ieho_jax.scenarios import SCENARIOS
@@ -19,10 +21,15 @@ __all__ = [
     "KinematicParams",
     "METRIC_NAMES",
     "Metrics",
+    "OPTIMIZERS",
+    "OptimizeResult",
     "PRESETS",
     "RobotParams",
     "SCENARIOS",
     "Trajectory",
     "evaluate",
+    "get_optimizer",
+    "make_run",
+    "minimize",
     "simulate",
 ]

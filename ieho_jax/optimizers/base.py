@@ -1,0 +1,187 @@
+"""Shared pieces of every optimiser: the ``Strategy`` interface, the NaN guard, best-so-far, checks.
+
+Generation convention (the same for every algorithm, so equal ``population_size`` and
+``num_generations`` mean equal budgets):
+
+* ``init`` draws the initial population uniformly in the bounds (nothing is evaluated yet).
+* A *generation* is one ``ask`` → evaluate → ``tell``. Generation 0 asks for the initial
+  uniform population unchanged; generation ``t >= 1`` asks for the population produced by the
+  ``t``-th update, computed from what generation ``t - 1`` evaluated. Every generation evaluates
+  exactly ``population_size`` candidates, so ``G`` generations cost ``P * G`` evaluations and
+  perform ``G - 1`` updates (an update whose result would never be evaluated is not computed).
+* ``state.generation`` counts the generations told so far. At the ``t``-th update it equals
+  ``t`` (``1 <= t <= G - 1``). The schedules read it as their reference codes do in a loop of
+  ``G`` iterations that each evaluate and then update (the last update being dropped):
+  IEHO eq. 6 uses ``it = t`` (1-based) and ``MaxIt = G``, so ``alpha = 2 t / G``;
+  GWO uses Mirjalili's 0-based iteration ``l = t - 1`` and ``a = 2 - 2 l / G``.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class Strategy(NamedTuple):
+    """An optimiser built for static sizes (evosax-style, all functions pure).
+
+    ``init(key, lower (D,), upper (D,), params) -> state``
+    ``ask(key, state, params) -> (population (P, D), state)``
+    ``tell(population (P, D), fitness (P,), state, params) -> state``
+
+    Every state holds at least ``best_solution (D,)``, ``best_fitness ()`` (best-so-far, never
+    worse), ``generation ()`` (generations told so far), ``lower (D,)`` and ``upper (D,)``.
+    Params are a NamedTuple of scalar arrays: changing their values never recompiles, and they
+    can be batched with ``vmap``.
+    """
+
+    name: str
+    population_size: int
+    num_dims: int
+    num_generations: int  # schedule length used by IEHO eq. 6 and GWO's ``a``
+    default_params: Any
+    init: Callable[..., Any]
+    ask: Callable[..., Any]
+    tell: Callable[..., Any]
+    options: Mapping[str, Any]  # the static options the strategy was built with
+
+
+def float_dtype():
+    """The default float dtype (float32 unless ``jax_enable_x64``)."""
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def sanitize_fitness(fitness: jax.Array) -> jax.Array:
+    """Map NaN and ±inf fitness to +inf so it can never become the best. ``(P,) -> (P,)``."""
+    fitness = jnp.asarray(fitness, dtype=float_dtype())
+    return jnp.where(jnp.isfinite(fitness), fitness, jnp.inf)
+
+
+def update_best(best_solution, best_fitness, population, fitness):
+    """Best-so-far: replace only on strict improvement. ``fitness`` must be sanitised."""
+    idx = jnp.argmin(fitness)
+    better = fitness[idx] < best_fitness
+    return (
+        jnp.where(better, population[idx], best_solution),
+        jnp.where(better, fitness[idx], best_fitness),
+    )
+
+
+def uniform_draws(key, shapes: Sequence[tuple], dtype=None) -> list:
+    """Uniform ``[0, 1)`` arrays of the given shapes from ONE flat draw, split in order.
+
+    One flat ``jax.random.uniform`` call per update (reshaped, row-major) compiles several
+    times faster on CPU than one multi-dimensional call per array.
+    """
+    dtype = dtype or float_dtype()
+    sizes = [int(np.prod(s)) for s in shapes]
+    flat = jax.random.uniform(key, (sum(sizes),), dtype=dtype)
+    out, start = [], 0
+    for shape, size in zip(shapes, sizes):
+        out.append(flat[start : start + size].reshape(shape))
+        start += size
+    return out
+
+
+def uniform_population(key, lower, upper, population_size):
+    """``(P, D)`` uniform in the box: ``lower + (upper - lower) * U[0, 1)``."""
+    (u,) = uniform_draws(key, [(population_size, lower.shape[0])], lower.dtype)
+    return lower[None] + (upper - lower)[None] * u
+
+
+def clip(x, lower, upper):
+    """Clip positions ``(..., D)`` into the box (every optimiser does this after each update)."""
+    return jnp.clip(x, jnp.broadcast_to(lower, x.shape), jnp.broadcast_to(upper, x.shape))
+
+
+# --------------------------------------------------------------------------------------------
+# Checks (raised in Python, before anything is traced or compiled)
+# --------------------------------------------------------------------------------------------
+
+
+def check_int(name: str, value, minimum: int) -> int:
+    """A Python int ``>= minimum`` (bools rejected)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def check_choice(name: str, value, choices: Sequence[Any]):
+    """``value`` must be one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_bounds(lower, upper, num_dims: int | None = None):
+    """Validate and convert bounds; return ``(lower (D,), upper (D,))`` float arrays.
+
+    Shapes are always checked; values (finite, ``lower < upper``) whenever they are concrete.
+    """
+    dtype = float_dtype()
+    arrays = []
+    for name, b in (("lower", lower), ("upper", upper)):
+        if _is_concrete(b):
+            try:
+                a = np.asarray(b)
+            except Exception as err:  # pragma: no cover - exotic inputs
+                raise TypeError(f"bound {name} is not array-like: {b!r}") from err
+            if a.dtype == object or not np.issubdtype(a.dtype, np.number):
+                raise TypeError(f"bound {name} must be numeric, got dtype {a.dtype}")
+        arrays.append(b)
+    lower, upper = arrays
+    lshape, ushape = jnp.shape(lower), jnp.shape(upper)
+    if len(lshape) != 1 or len(ushape) != 1:
+        raise ValueError(
+            f"bounds must be 1-D arrays of shape (num_dims,), got lower {lshape} and upper {ushape}"
+        )
+    if lshape != ushape:
+        raise ValueError(f"lower and upper must have the same shape, got {lshape} and {ushape}")
+    if lshape[0] < 1:
+        raise ValueError("bounds must have at least one dimension")
+    if num_dims is not None and lshape[0] != num_dims:
+        raise ValueError(f"bounds have {lshape[0]} dimensions but num_dims={num_dims}")
+    if _is_concrete(lower) and _is_concrete(upper):
+        lo, up = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(up))):
+            raise ValueError(f"bounds must be finite, got lower={lo} upper={up}")
+        if not np.all(lo < up):
+            bad = np.flatnonzero(~(lo < up)).tolist()
+            raise ValueError(f"need lower < upper in every dimension; violated at indices {bad}")
+    return jnp.asarray(lower, dtype=dtype), jnp.asarray(upper, dtype=dtype)
+
+
+def replace_params(params, overrides: Mapping[str, Any]):
+    """``params`` with fields overridden; unknown names raise a ValueError listing the valid ones."""
+    valid = list(params._fields)
+    unknown = [k for k in overrides if k not in valid]
+    if unknown:
+        raise ValueError(f"unknown hyper-parameter(s) {unknown}; valid names are {valid}")
+    new = {}
+    for k, v in overrides.items():
+        if isinstance(v, (str, bytes)) or v is None:
+            raise TypeError(f"hyper-parameter {k} must be a number, got {v!r}")
+        if _is_concrete(v):
+            a = np.asarray(v)
+            if not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+                raise TypeError(f"hyper-parameter {k} must be numeric, got dtype {a.dtype}")
+            if not np.all(np.isfinite(a.astype(np.float64))):
+                raise ValueError(f"hyper-parameter {k} must be finite, got {v!r}")
+        new[k] = jnp.asarray(v, dtype=float_dtype())
+    return params._replace(**new)
+
+
+def scalar(value) -> jax.Array:
+    """A default hyper-parameter value as a 0-d float array."""
+    return jnp.asarray(value, dtype=float_dtype())

@@ -1,0 +1,135 @@
+"""Improved Elephant Herding Optimisation (paper section 3, Table 2, eqs. 5-7).
+
+EHO (``eho.py``: sort, clans, eq. 1 for every member) with three changes, read literally:
+
+* eq. 6: ``alpha = 2 it / MaxIt`` with ``it = t`` (the update index, ``1 <= t <= G - 1``, equal
+  to ``state.generation`` when the update is made) and ``MaxIt = G = num_generations``;
+  ``alpha_schedule="falling"`` uses ``2 (1 - it / MaxIt)`` instead.
+* eq. 5 (matriarch): ``x_new = m_i + beta x_center + Gamma (m_g - m_i) + R0 r`` with ``m_g`` the
+  best elephant of the last evaluated population (the best matriarch; not the best-so-far);
+  ``center_mode="relative"`` uses ``beta (x_center - m_i)``.
+* eq. 7 (worst of each clan): ``x = x_worst + Gamma (m_g - x_worst) + R0 r``.
+* ``r0_mode="symmetric"`` replaces ``R0 r`` by ``R0 (2 r - 1)`` in eqs. 5 and 7.
+* Positions are clipped into the box after the update. ``Gamma`` is just a value (the text says
+  ``[0, 1]``, Table 3 uses 1.9).
+
+``R0 r`` is an absolute offset (not scaled by the box width), as printed.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .base import Strategy, check_choice, check_int, clip, float_dtype, scalar
+from .eho import (
+    CLAN_LAYOUTS,
+    check_clans,
+    clan_center,
+    clan_updating,
+    make_elephant_strategy,
+)
+
+CENTER_MODES = ("literal", "relative")
+R0_MODES = ("one_sided", "symmetric")
+ALPHA_SCHEDULES = ("rising", "falling")
+
+
+class IEHOParams(NamedTuple):
+    gamma: jax.Array  # () Gamma of eqs. 5 and 7 (Table 3: 1.9)
+    beta: jax.Array  # () beta of eq. 5 (Table 3: 0.4)
+    r0: jax.Array  # () R0 of eqs. 5 and 7 (Table 3: 2.0)
+
+
+def ieho_alpha(generation, num_generations: int, schedule: str = "rising"):
+    """eq. 6 with ``it = generation`` and ``MaxIt = num_generations``."""
+    frac = jnp.asarray(generation).astype(float_dtype()) / num_generations
+    return 2.0 * frac if schedule == "rising" else 2.0 * (1.0 - frac)
+
+
+def make_ieho(
+    population_size: int = 400,
+    num_dims: int = 3,
+    *,
+    num_clans: int = 50,
+    num_generations: int = 60,
+    elitism: int = 0,
+    clan_layout: str = "round_robin",
+    center_mode: str = "literal",
+    r0_mode: str = "one_sided",
+    alpha_schedule: str = "rising",
+) -> Strategy:
+    """Build IEHO (paper Table 2) for static sizes.
+
+    Args:
+      population_size: P (Table 3: 400).
+      num_dims: D.
+      num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50).
+      num_generations: G, the ``MaxIt`` of eq. 6 (Table 3: 60).
+      elitism: E best kept between generations as in EHO (default 0).
+      clan_layout: ``"round_robin"`` (default) or ``"contiguous"``.
+      center_mode: ``"literal"`` (``beta x_center``, default) or ``"relative"``
+        (``beta (x_center - m_i)``) in eq. 5.
+      r0_mode: ``"one_sided"`` (``R0 r``, default) or ``"symmetric"`` (``R0 (2r - 1)``).
+      alpha_schedule: ``"rising"`` (``2 it / MaxIt``, default) or ``"falling"``.
+
+    Returns:
+      A ``Strategy`` whose params are ``IEHOParams(gamma, beta, r0)``.
+    """
+    population_size = check_int("population_size", population_size, 2)
+    num_dims = check_int("num_dims", num_dims, 1)
+    num_generations = check_int("num_generations", num_generations, 1)
+    num_clans = check_clans(population_size, num_clans)
+    elitism = check_int("elitism", elitism, 0)
+    if elitism >= population_size:
+        raise ValueError(f"elitism={elitism} must be < population_size={population_size}")
+    check_choice("clan_layout", clan_layout, CLAN_LAYOUTS)
+    check_choice("center_mode", center_mode, CENTER_MODES)
+    check_choice("r0_mode", r0_mode, R0_MODES)
+    check_choice("alpha_schedule", alpha_schedule, ALPHA_SCHEDULES)
+    default_params = IEHOParams(gamma=scalar(1.9), beta=scalar(0.4), r0=scalar(2.0))
+
+    def offset(r, r0):
+        return r0 * r if r0_mode == "one_sided" else r0 * (2.0 * r - 1.0)
+
+    def update(clans, m_g, noise, lower, upper, params, generation):
+        alpha = ieho_alpha(generation, num_generations, alpha_schedule)  # eq. 6
+        new = clan_updating(clans, alpha, noise.clan)  # eq. 1
+        matriarch = clans[:, 0]
+        center = clan_center(clans)  # eq. 3
+        pull = center if center_mode == "literal" else center - matriarch
+        new_matriarch = (  # eq. 5
+            matriarch
+            + params.beta * pull
+            + params.gamma * (m_g[None] - matriarch)
+            + offset(noise.matriarch, params.r0)
+        )
+        worst = clans[:, -1]
+        new_worst = (  # eq. 7
+            worst + params.gamma * (m_g[None] - worst) + offset(noise.worst, params.r0)
+        )
+        new = new.at[:, 0].set(new_matriarch).at[:, -1].set(new_worst)
+        return clip(new, lower, upper)
+
+    options = dict(
+        num_clans=num_clans,
+        elitism=elitism,
+        clan_layout=clan_layout,
+        center_mode=center_mode,
+        r0_mode=r0_mode,
+        alpha_schedule=alpha_schedule,
+    )
+    return make_elephant_strategy(
+        "ieho",
+        population_size,
+        num_dims,
+        num_generations,
+        num_clans,
+        elitism,
+        clan_layout,
+        default_params,
+        update,
+        options,
+    )
