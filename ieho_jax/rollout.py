@@ -131,7 +131,7 @@ class _Acc(NamedTuple):
     ise_y: jax.Array
     iae_x: jax.Array
     iae_y: jax.Array
-    peak: jax.Array
+    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
     effort: jax.Array
     max_tau: jax.Array
 
@@ -194,7 +194,7 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         # 2. errors and their integrals
         x_err = x_d - plant.x
         y_err = y_d - plant.y
-        dist_err = jnp.sqrt(x_err * x_err + y_err * y_err)
+        dist_sq = x_err * x_err + y_err * y_err
         # 3. kinematic law (eq. 9); cos ψ, sin ψ and tanh computed once for all consumers
         sin_psi, cos_psi = sincos(plant.psi)
         c, s, v_x, v_y = _materialise(
@@ -250,14 +250,14 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
             acc.ise_y + y_err * y_err * dt,
             acc.iae_x + jnp.abs(x_err) * dt,
             acc.iae_y + jnp.abs(y_err) * dt,
-            jnp.maximum(acc.peak, peak_mask * dist_err),
+            jnp.maximum(acc.peak_sq, peak_mask * dist_sq),
             acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
             jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
         )
         out = (jnp.stack(new_plant), jnp.stack(new_ctrl), jnp.stack(new_acc))
         ys = None
         if record:
-            ys = jnp.stack([plant.x, plant.y, plant.psi, u, w, tau_r, tau_l, dist_err])
+            ys = jnp.stack([plant.x, plant.y, plant.psi, u, w, tau_r, tau_l, jnp.sqrt(dist_sq)])
         return out, ys
 
     return step
@@ -274,7 +274,7 @@ def _finalise(carry, gains, scenario, num_steps, p: RolloutParams) -> Metrics:
         "iae_x": acc.iae_x,
         "iae_y": acc.iae_y,
         "fitness": acc.ise_x + acc.ise_y + p.rho * acc.effort,
-        "peak_error": acc.peak,
+        "peak_error": jnp.sqrt(acc.peak_sq),
         "effort": acc.effort,
         "max_torque": acc.max_tau,
         "final_error": final_error,
@@ -461,19 +461,21 @@ def make_params(
         )
     if not isinstance(rho, (int, float, np.floating, np.integer)) or not math.isfinite(rho) or rho < 0:
         raise ValueError(f"rho (effort weight) must be a finite number >= 0, got {rho!r}")
-    f = _float_dtype()
-    as_arr = lambda tree: jax.tree.map(lambda v: jnp.asarray(v, f), tree)  # noqa: E731
+    # NumPy arrays of JAX's default float dtype: jit takes them without per-leaf dispatch
+    # (building ~30 device scalars one by one costs ~10 ms, as much as a small rollout).
+    f = np.dtype(_float_dtype())
+    as_arr = lambda tree: type(tree)(*(np.asarray(v, f) for v in tree))  # noqa: E731
     return RolloutParams(
         robot=as_arr(robot_p),
         kinematic=as_arr(kin_p),
         disturbance=as_arr(dist_p),
-        dt=jnp.asarray(dt, f),
-        tau_max=jnp.asarray(np.inf if tau_max is None else tau_max, f),
-        k2_sign=jnp.asarray(-1.0 if literal_k2_sign else 1.0, f),
-        start=jnp.asarray(start_arr, f),
-        penalty=jnp.asarray(penalty, f),
-        noise_sigma=jnp.asarray(sigma, f),
-        rho=jnp.asarray(rho, f),
+        dt=np.asarray(dt, f),
+        tau_max=np.asarray(np.inf if tau_max is None else tau_max, f),
+        k2_sign=np.asarray(-1.0 if literal_k2_sign else 1.0, f),
+        start=np.asarray(start_arr, f),
+        penalty=np.asarray(penalty, f),
+        noise_sigma=np.asarray(sigma, f),
+        rho=np.asarray(rho, f),
     )
 
 
