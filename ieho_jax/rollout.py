@@ -107,6 +107,7 @@ class RolloutParams(NamedTuple):
     penalty: jax.Array  # fitness of a diverged rollout
     noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
     rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort (MODEL.md §10)
+    smooth_eps: jax.Array  # width of the smooth surrogate (used only by smooth rollouts)
 
 
 class _Plant(NamedTuple):
@@ -176,8 +177,12 @@ def _initial_carry(gains, scenario, p: RolloutParams, ref0):
     return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
 
 
-def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
-    """One explicit-Euler step in the exact order of MODEL.md §6."""
+def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool, smooth: bool = False):
+    """One explicit-Euler step in the exact order of MODEL.md §6.
+
+    smooth=True replaces the non-smooth STSM terms by a differentiable surrogate (for
+    gradients): sign(S) -> tanh(S / eps) and sqrt(|S|) -> (S^2 + eps^2)^(1/4).
+    """
     k1, lam, k2 = gains[:, 0], gains[:, 1], gains[:, 2] * p.k2_sign
     kp = p.kinematic
     dt = p.dt
@@ -213,15 +218,23 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool):
         e_w = w_ref - (plant.w + n_w)
         s1 = e_v + k1 * ctrl.int_e_v
         s2 = e_w + k1 * ctrl.int_e_w
-        u1 = (u_ref_dot + k1 * e_v + lam * super_twist(s1) + k2 * ctrl.int_sign_s1) * inv_g1
-        u2 = (w_ref_dot + k1 * e_w + lam * super_twist(s2) + k2 * ctrl.int_sign_s2) * inv_g2
-        u1, u2, s1, s2, u_ref, w_ref, e_v, e_w = _materialise(
-            u1, u2, s1, s2, u_ref, w_ref, e_v, e_w
+        if smooth:
+            sign_s1, sign_s2 = jnp.tanh(s1 / p.smooth_eps), jnp.tanh(s2 / p.smooth_eps)
+            eps2 = p.smooth_eps * p.smooth_eps
+            twist1 = jnp.sqrt(jnp.sqrt(s1 * s1 + eps2)) * sign_s1
+            twist2 = jnp.sqrt(jnp.sqrt(s2 * s2 + eps2)) * sign_s2
+        else:
+            sign_s1, sign_s2 = jnp.sign(s1), jnp.sign(s2)
+            twist1, twist2 = super_twist(s1), super_twist(s2)
+        u1 = (u_ref_dot + k1 * e_v + lam * twist1 + k2 * ctrl.int_sign_s1) * inv_g1
+        u2 = (w_ref_dot + k1 * e_w + lam * twist2 + k2 * ctrl.int_sign_s2) * inv_g2
+        u1, u2, sign_s1, sign_s2, u_ref, w_ref, e_v, e_w = _materialise(
+            u1, u2, sign_s1, sign_s2, u_ref, w_ref, e_v, e_w
         )
         tau_r = jnp.clip(0.5 * (u1 + u2), -p.tau_max, p.tau_max)
         tau_l = jnp.clip(0.5 * (u1 - u2), -p.tau_max, p.tau_max)
         u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l = _materialise(
-            u_ref, w_ref, e_v, e_w, jnp.sign(s1), jnp.sign(s2), tau_r, tau_l
+            u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l
         )
         # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
         u, w = plant.u, plant.w
@@ -296,11 +309,19 @@ def trace_count(name: str = "evaluate") -> int:
 
 
 def rollout(
-    gains, p: RolloutParams, scenario: str, num_steps: int, noise_key=None, record: bool = False
+    gains,
+    p: RolloutParams,
+    scenario: str,
+    num_steps: int,
+    noise_key=None,
+    record: bool = False,
+    smooth: bool = False,
 ):
     """Pure rollout of a population. gains: (P, 3) (k1, λ, k2). Returns (Metrics, ys | None).
 
     noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
+    smooth: use the differentiable surrogate of the STSM law (width p.smooth_eps), for
+      jax.grad through the whole scan; the exact law otherwise.
     ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL, distance error at the start of each step.
     """
     dr = derive(p.robot)
@@ -309,7 +330,7 @@ def rollout(
     xs = _reference_table(scenario, num_steps, p, noise_key)
     ref0 = tuple(a[0] for a in xs[:4])
     carry = _initial_carry(gains, scenario, p, ref0)
-    step = _make_step(gains, p, dr, record)
+    step = _make_step(gains, p, dr, record, smooth)
     carry, ys = jax.lax.scan(step, carry, xs)
     return _finalise(carry, gains, scenario, num_steps, p), ys
 
@@ -438,6 +459,7 @@ def make_params(
     penalty: float = DEFAULT_PENALTY,
     noise=None,
     rho: float = 0.0,
+    smooth_eps: float = 1e-2,
 ) -> RolloutParams:
     """Validate the options and pack them as traced arrays (RolloutParams)."""
     sc = get_scenario(scenario)
@@ -463,6 +485,8 @@ def make_params(
         raise ValueError(f"rho (effort weight) must be a finite number >= 0, got {rho!r}")
     # NumPy arrays of JAX's default float dtype: jit takes them without per-leaf dispatch
     # (building ~30 device scalars one by one costs ~10 ms, as much as a small rollout).
+    if not math.isfinite(float(smooth_eps)) or float(smooth_eps) <= 0:
+        raise ValueError(f"smooth_eps must be a positive finite number, got {smooth_eps!r}")
     f = np.dtype(_float_dtype())
     as_arr = lambda tree: type(tree)(*(np.asarray(v, f) for v in tree))  # noqa: E731
     return RolloutParams(
@@ -476,6 +500,7 @@ def make_params(
         penalty=np.asarray(penalty, f),
         noise_sigma=np.asarray(sigma, f),
         rho=np.asarray(rho, f),
+        smooth_eps=np.asarray(smooth_eps, f),
     )
 
 

@@ -235,3 +235,25 @@ def test_noise_needs_an_explicit_key():
 def test_rho_adds_weighted_effort():
     m = ieho_jax.evaluate(GAINS, T=T_SHORT, rho=1e-3)
     np.testing.assert_allclose(m.fitness, m.ise_x + m.ise_y + 1e-3 * m.effort, rtol=1e-6)
+
+
+def test_smooth_surrogate_is_close_and_differentiable():
+    p = rollout.make_params(5e-3, smooth_eps=1e-3)
+    n = 400
+    g = jnp.asarray(GAINS[1], jnp.float32)
+
+    def fitness(gains, smooth):
+        return rollout.rollout(gains[None], p, "scenario1", n, smooth=smooth)[0].fitness[0]
+
+    exact = float(jax.jit(lambda g: fitness(g, False))(g))
+    smooth = jax.jit(lambda g: fitness(g, True))
+    assert abs(float(smooth(g)) - exact) < 1e-3 * exact
+    grad = jax.jit(jax.grad(lambda g: fitness(g, True)))(g)
+    assert np.all(np.isfinite(np.asarray(grad)))
+    h = 1e-2
+    for i in range(3):
+        e = jnp.zeros(3).at[i].set(h)
+        fd = (float(smooth(g + e)) - float(smooth(g - e))) / (2 * h)
+        assert float(grad[i]) == pytest.approx(fd, rel=0.05, abs=1e-5)
+    with pytest.raises(ValueError, match="smooth_eps"):
+        rollout.make_params(5e-3, smooth_eps=0.0)
