@@ -6,8 +6,10 @@ Measured in one run on one machine:
   on one XLA device and on one host device per core (``--host-devices``, a subprocess each,
   because XLA's device count is fixed when JAX starts);
 * (a) the same model vectorised over the population in NumPy, a Python loop over time;
-* (b) a per-candidate loop in plain Python floats, as mealpy- or NiaPy-style libraries call a
-  fitness once per candidate (timed on a few candidates, per-candidate time extrapolated).
+* (b) a per-candidate loop, as mealpy- or NiaPy-style libraries call a fitness once per
+  candidate, in two forms: (b1) the NumPy model called with one candidate (what a user who
+  wrote the model in NumPy passes to such a library) and (b2) the fastest per-candidate form,
+  plain Python floats with ``math`` (both timed on a few candidates, extrapolated to P).
 
 Usage::
 
@@ -107,12 +109,22 @@ def measure_numpy(populations, dt, T):
 
 def measure_per_candidate(dt, T, num_candidates):
     sys.path.insert(0, HERE)
-    from baselines import python_rollout
+    from baselines import numpy_rollout, python_rollout
 
+    gains = (23.740, 16.843, 4.889e-4)
     t0 = time.perf_counter()
-    fit = [python_rollout((23.740, 16.843, 4.889e-4), dt=dt, T=T) for _ in range(num_candidates)]
-    per = (time.perf_counter() - t0) / num_candidates
-    return {"per_candidate_s": per, "fitness0": fit[0], "timed_candidates": num_candidates}
+    fit = [python_rollout(gains, dt=dt, T=T) for _ in range(num_candidates)]
+    per_python = (time.perf_counter() - t0) / num_candidates
+    t0 = time.perf_counter()
+    for _ in range(num_candidates):
+        numpy_rollout([gains], dt=dt, T=T)
+    per_numpy = (time.perf_counter() - t0) / num_candidates
+    return {
+        "per_candidate_s": per_python,
+        "per_candidate_numpy_s": per_numpy,
+        "fitness0": fit[0],
+        "timed_candidates": num_candidates,
+    }
 
 
 def run_benchmark(populations, dt, T, repeats, host_devices, per_candidate_n):
@@ -126,6 +138,7 @@ def run_benchmark(populations, dt, T, repeats, host_devices, per_candidate_n):
     for num in populations:
         np_s = numpy_res[num]["run_s"]
         loop_s = per_cand["per_candidate_s"] * num
+        loop_np_s = per_cand["per_candidate_numpy_s"] * num
         for ndev, res in jax_runs.items():
             r = res["results"][str(num)] if str(num) in res["results"] else res["results"][num]
             rows.append(
@@ -138,8 +151,10 @@ def run_benchmark(populations, dt, T, repeats, host_devices, per_candidate_n):
                     "numpy_run_s": np_s,
                     "numpy_steps_per_s": num * num_steps / np_s,
                     "loop_run_s_extrapolated": loop_s,
+                    "loop_numpy_run_s_extrapolated": loop_np_s,
                     "speedup_vs_numpy": np_s / r["run_s"],
                     "speedup_vs_loop": loop_s / r["run_s"],
+                    "speedup_vs_loop_numpy": loop_np_s / r["run_s"],
                     "fitness0_jax": r["fitness0"],
                     "fitness0_numpy": numpy_res[num]["fitness0"],
                 }
@@ -159,17 +174,19 @@ def format_table(report) -> str:
     lines = [
         f"machine: {report['machine']}; devices: {report['device']}",
         f"horizon {report['T']} s at dt = {report['dt']} s ({report['num_steps']} steps); "
-        f"per-candidate Python loop: {report['per_candidate']['per_candidate_s']:.3f} s per "
+        f"per-candidate loops: {report['per_candidate']['per_candidate_numpy_s']:.3f} s (NumPy, "
+        f"b1) and {report['per_candidate']['per_candidate_s']:.3f} s (Python floats, b2) per "
         f"candidate (timed on {report['per_candidate']['timed_candidates']})",
         "",
-        "| P | devices | compile s | evaluate s | robot-steps/s | NumPy s | x NumPy | "
-        "loop s (extrap.) | x loop | fitness[0] JAX / NumPy |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| P | devices | compile s | evaluate s | robot-steps/s | (a) NumPy s | x NumPy | "
+        "(b1) loop s | x (b1) | (b2) loop s | x (b2) | fitness[0] JAX / NumPy |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in report["rows"]:
         lines.append(
             f"| {r['P']} | {r['devices']} | {r['jax_compile_s']:.2f} | {r['jax_run_s']:.4f} | "
             f"{r['jax_steps_per_s']:.3g} | {r['numpy_run_s']:.3f} | {r['speedup_vs_numpy']:.1f} | "
+            f"{r['loop_numpy_run_s_extrapolated']:.1f} | {r['speedup_vs_loop_numpy']:.0f} | "
             f"{r['loop_run_s_extrapolated']:.1f} | {r['speedup_vs_loop']:.0f} | "
             f"{r['fitness0_jax']:.5f} / {r['fitness0_numpy']:.5f} |"
         )
