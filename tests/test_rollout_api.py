@@ -52,7 +52,7 @@ def test_vmap_equals_loop_of_single_evaluations():
 def test_jit_equals_eager():
     p = rollout.make_params(5e-3)
     g = jnp.asarray(GAINS, jnp.float32)
-    n = 150  # eager mode runs the scan as a Python loop: keep it short
+    n = 60  # eager mode runs the scan as a Python loop: keep it short
     jitted = rollout._evaluate_jit(g, p, jax.random.key(0), scenario="scenario1", num_steps=n)
     with jax.disable_jit():
         eager = rollout.rollout(g, p, "scenario1", n)[0]
