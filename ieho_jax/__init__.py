@@ -4,6 +4,7 @@ Public API (re-exports only):
 
 * :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
 * :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO (MODEL.md §12);
+* :func:`tune`, :func:`compare`, :class:`TuneResult` — whole tuning runs (MODEL.md §9-§13);
 * :class:`RobotParams`, :class:`KinematicParams`, :class:`DisturbanceParams`, ``SCENARIOS``.
 """
 
@@ -13,6 +14,7 @@ from ieho_jax.optimizers import OPTIMIZERS, OptimizeResult, get_optimizer, make_
 from ieho_jax.robot import PRESETS, RobotParams
 from ieho_jax.rollout import METRIC_NAMES, Metrics, Trajectory, evaluate, simulate
 from ieho_jax.scenarios import SCENARIOS
+from ieho_jax.tuning import TuneResult, compare, tune
 
 __version__ = "0.1.0"
 
@@ -27,9 +29,12 @@ __all__ = [
     "RobotParams",
     "SCENARIOS",
     "Trajectory",
+    "TuneResult",
+    "compare",
     "evaluate",
     "get_optimizer",
     "make_run",
     "minimize",
     "simulate",
+    "tune",
 ]

@@ -110,8 +110,283 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------------------
+# tune and compare
+
+
+def _one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Make argparse report bad flags of this sub-command as one line (exit status 2)."""
+
+    def error(message: str):
+        parser.exit(2, f"{parser.prog}: error: {message}\n")
+
+    parser.error = error
+    return parser
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def hyperparameter_flags() -> tuple[dict, dict]:
+    """From the optimiser registry: ({numeric name: {algorithm: default}},
+    {static option name: {algorithm: default}}) over every registered algorithm."""
+    import inspect
+
+    from ieho_jax.optimizers import OPTIMIZERS, get_optimizer
+
+    numeric: dict = {}
+    options: dict = {}
+    for algorithm, factory in OPTIMIZERS.items():
+        defaults = get_optimizer(algorithm).default_params
+        for name, value in defaults._asdict().items():
+            numeric.setdefault(name, {})[algorithm] = float(value)
+        for name, param in inspect.signature(factory).parameters.items():
+            if param.kind is inspect.Parameter.KEYWORD_ONLY and name != "num_generations":
+                options.setdefault(name, {})[algorithm] = param.default
+    return numeric, options
+
+
+def _add_hyperparameter_flags(parser: argparse.ArgumentParser) -> None:
+    numeric, options = hyperparameter_flags()
+    group = parser.add_argument_group(
+        "hyper-parameters (defaults: the paper's Table 3; each applies to the algorithms named)"
+    )
+    for name, by_alg in numeric.items():
+        defaults = ", ".join(f"{a} {v:g}" for a, v in by_alg.items())
+        group.add_argument(_flag(name), dest="hp_" + name, type=_float, default=argparse.SUPPRESS,
+                           metavar="X", help=f"default: {defaults}")
+    for name, by_alg in options.items():
+        defaults = ", ".join(f"{a} {v!r}" for a, v in by_alg.items())
+        known = [v for v in by_alg.values() if v is not None]
+        kind = type(known[0]) if known else str
+        help_text = f"static option; default: {defaults}"
+        if kind is bool:
+            group.add_argument(_flag(name), dest="hp_" + name,
+                               action=argparse.BooleanOptionalAction,
+                               default=argparse.SUPPRESS, help=help_text)
+        else:
+            group.add_argument(_flag(name), dest="hp_" + name, type=kind,
+                               default=argparse.SUPPRESS, metavar=kind.__name__.upper(),
+                               help=help_text)
+
+
+def _chosen_hyperparameters(args: argparse.Namespace) -> dict:
+    """The hyper-parameter flags given, checked against the chosen algorithm's names."""
+    given = {k[3:]: v for k, v in vars(args).items() if k.startswith("hp_")}
+    numeric, options = hyperparameter_flags()
+    algorithm = args.algorithm
+    valid_numeric = [n for n, by_alg in numeric.items() if algorithm in by_alg]
+    valid_options = [n for n, by_alg in options.items() if algorithm in by_alg]
+    bad = [n for n in given if n not in valid_numeric + valid_options]
+    if bad:
+        have = ", ".join(_flag(n) for n in valid_numeric) or "none"
+        opts = ", ".join(_flag(n) for n in valid_options) or "none"
+        raise CLIError(
+            f"{', '.join(_flag(n) for n in bad)} is not a hyper-parameter of {algorithm} "
+            f"(its hyper-parameters: {have}; its options: {opts})"
+        )
+    return given
+
+
+def _show_progress(args: argparse.Namespace) -> bool:
+    return bool(args.progress) or (not args.json and sys.stderr.isatty())
+
+
+def _add_tune(sub) -> None:
+    from ieho_jax.objectives import OBJECTIVES
+    from ieho_jax.optimizers import OPTIMIZERS
+
+    p = _one_line_errors(sub.add_parser(
+        "tune",
+        help="tune the STSM gains with one optimiser run (default: the paper's IEHO run)",
+        description="Tune the STSM gains (k1, λ, k2) in the box k1, λ ∈ [0.01, 30], "
+        "k2 ∈ [0, 1] with one optimiser run, then re-evaluate the best gains at --eval-dt. "
+        "Defaults are the paper's IEHO run: P = 400, G = 60, scenario1, ISE_x + ISE_y. "
+        "Without --tau-max the objective's torque limit applies (realistic: 20 N·m).",
+    ))
+    p.add_argument("--algorithm", default="ieho", choices=list(OPTIMIZERS),
+                   help="optimiser (default ieho)")
+    p.add_argument("--objective", default="paper", choices=list(OBJECTIVES),
+                   help="paper: ISE_x + ISE_y (eq. 28); realistic: with measurement noise, "
+                   "|τ| <= 20 N·m and 1e-3·effort (MODEL.md §10); default paper")
+    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
+    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    add_rollout_options(p, dt_default=5e-3)
+    p.add_argument("--eval-dt", type=_float, default=1e-3,
+                   help="step of the final re-evaluation in seconds (default 0.001)")
+    _add_hyperparameter_flags(p)
+    p.add_argument("--json", action="store_true",
+                   help="print the result as one JSON object (no progress bar unless --progress)")
+    p.add_argument("--out", metavar="DIR",
+                   help="write result.json, convergence.png and trajectory.png to DIR")
+    p.add_argument("--progress", action="store_true",
+                   help="show the progress bar even with --json or when stderr is not a terminal")
+    p.set_defaults(func=_cmd_tune)
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    hyperparams = _chosen_hyperparameters(args)
+    from ieho_jax import io
+
+    if args.out:
+        io.ensure_out_dir(args.out)
+    from ieho_jax.tuning import simulate_config, tune
+
+    bar = io.ProgressBar(f"{args.algorithm} {args.scenario}") if _show_progress(args) else None
+    try:
+        result = tune(
+            args.algorithm, args.scenario, args.objective, args.population_size,
+            args.num_generations, args.seed, args.dt, eval_dt=args.eval_dt,
+            hyperparams=hyperparams, progress=bar, **rollout_kwargs(args),
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    out = result.to_dict()
+    if args.out:
+        every = max(1, int(round(0.01 / result.config["eval_dt"])))
+        traj = simulate_config(result.config, result.best_gains, result.scenario, every=every)
+        out["files"] = io.write_tune_outputs(args.out, out, traj)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    k1, lam, k2 = result.best_gains
+    print(f"{result.algorithm} on {result.scenario} ({result.objective} objective), "
+          f"P = {result.config['population_size']}, G = {result.config['num_generations']}, "
+          f"seed {result.seed}, {result.num_devices} device(s)")
+    print(f"  best gains   k1={k1:.6g} lam={lam:.6g} k2={k2:.6g}")
+    print(f"  best fitness {result.best_fitness:.6g} (dt = {result.config['dt']:g} s)")
+    print(f"  metrics at dt = {result.config['eval_dt']:g} s:")
+    for name, value in result.metrics.items():
+        print(f"    {name:12s} {value}")
+    print(f"  wall time {result.wall_time_s:.2f} s (compile {result.compile_time_s:.2f} s, "
+          f"generations {result.run_time_s:.2f} s)")
+    for path in out.get("files", []):
+        print(f"  wrote {path}")
+    return 0
+
+
+def _names(text: str) -> list[str]:
+    return [t for t in text.replace(" ", ",").split(",") if t]
+
+
+def _add_compare(sub) -> None:
+    from ieho_jax.objectives import OBJECTIVES
+
+    p = _one_line_errors(sub.add_parser(
+        "compare",
+        help="tune with every algorithm over several seeds; write Tables 4-5 and Figs. 4-7",
+        description="Run every algorithm over --seeds seeds (one compiled, seed-batched call "
+        "per algorithm), evaluate every winner on the fixed point and the scenarios at "
+        "--eval-dt, and write to --out: table4/table5/ranksum (.md, .csv) beside the paper's "
+        "numbers, fig4-fig7 PNGs, records. Rerun with the same --out to resume.",
+    ))
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--seeds", type=int, default=5, help="number of seeds 0..N-1 (default 5)")
+    p.add_argument("--algorithms", type=_names, default=["ieho", "eho", "pso", "gwo"],
+                   help="comma-separated algorithms (default ieho,eho,pso,gwo)")
+    p.add_argument("--scenarios", type=_names, default=["scenario1", "scenario2"],
+                   help="comma-separated evaluation scenarios besides the fixed point "
+                   "(default scenario1,scenario2)")
+    p.add_argument("--tuning-scenario", default="scenario1",
+                   help="scenario of the tuning objective (default scenario1)")
+    p.add_argument("--objective", default="paper", choices=list(OBJECTIVES),
+                   help="tuning objective (default paper)")
+    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
+    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    p.add_argument("--num-clans", type=int, default=None,
+                   help="clans of IEHO and EHO (default 50); must divide P into clans of >= 2")
+    p.add_argument("--dt", type=_float, default=5e-3, help="tuning step in seconds (default 0.005)")
+    p.add_argument("--eval-dt", type=_float, default=1e-3,
+                   help="step of the reported metrics and figures in seconds (default 0.001)")
+    p.add_argument("--T", dest="T", type=_float, default=63.0,
+                   help="horizon in seconds (default 63)")
+    p.add_argument("--no-disturbance", action="store_true",
+                   help="switch off the disturbance pulses")
+    p.add_argument("--tau-max", type=_float, default=None,
+                   help="wheel-torque limit in N·m (default: the objective's)")
+    p.add_argument("--literal-k2-sign", action="store_true",
+                   help="use the −k2 printed in eq. 22 instead of the derived +k2")
+    p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress bars even with --json or when stderr is not a terminal")
+    p.set_defaults(func=_cmd_compare)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import time
+
+    from ieho_jax import io
+    from ieho_jax.tuning import prepare_compare, run_compare, simulate_config, summarize
+
+    t0 = time.perf_counter()
+    if args.seeds < 1:
+        raise CLIError(f"--seeds must be >= 1, got {args.seeds}")
+    algorithms = [a.lower() for a in args.algorithms]
+    hyperparams = {}
+    if args.num_clans is not None:
+        hyperparams = {a: {"num_clans": args.num_clans} for a in algorithms if a in ("ieho", "eho")}
+    setup = prepare_compare(
+        algorithms, args.scenarios, range(args.seeds),
+        tuning_scenario=args.tuning_scenario, objective=args.objective,
+        population_size=args.population_size, num_generations=args.num_generations,
+        dt=args.dt, eval_dt=args.eval_dt, hyperparams=hyperparams,
+        T=args.T, disturbance=not args.no_disturbance, tau_max=args.tau_max,
+        literal_k2_sign=args.literal_k2_sign,
+    )
+    config = setup.config
+    done = io.open_compare_dir(args.out, config)
+    log = sys.stderr if args.json else sys.stdout
+    resumed = sorted({r["algorithm"] for r in done}, key=algorithms.index)
+    for a in resumed:
+        seeds = sorted(r["seed"] for r in done if r["algorithm"] == a)
+        print(f"resumed {a}: seeds {seeds} from {io.RECORDS_DIR}/{a}.json", file=log)
+    ran = []
+
+    def on_batch(algorithm, records):
+        path = io.save_records(args.out, algorithm, records)
+        ran.append(algorithm)
+        run_s = records[0]["batch_run_time_s"]
+        compile_s = records[0]["batch_compile_time_s"]
+        print(f"ran {algorithm}: seeds {[r['seed'] for r in records]} in {run_s:.2f} s "
+              f"(+ {compile_s:.2f} s compiling) -> {path}", file=log, flush=True)
+
+    records = run_compare(setup, done=done, progress=True if _show_progress(args) else None,
+                          on_batch=on_batch)
+    summary = summarize(records, algorithms, setup.eval_scenarios)
+    files = io.write_compare_tables(args.out, summary, config)
+    gains = []
+    for a in algorithms:
+        seed = summary["representative"][a]
+        gains.append(next(r["best_gains"] for r in records
+                          if r["algorithm"] == a and r["seed"] == seed))
+    every = max(1, int(round(0.01 / config["eval_dt"])))
+    trajectories = {sc: simulate_config(config, gains, sc, every=every)
+                    for sc in setup.eval_scenarios}
+    files += io.write_compare_figures(args.out, records, summary, config, trajectories)
+    all_path = f"{args.out.rstrip('/')}/records.json"
+    io.atomic_write_json(all_path, records)
+    files.append(all_path)
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps({"out": args.out, "ran": ran, "resumed": resumed, "files": files,
+                          "representative": summary["representative"],
+                          "ranksum": summary["ranksum"], "wall_time_s": wall}))
+        return 0
+    for t in summary["ranksum"]:
+        print(f"rank-sum {t['reference']} vs {t['other']:5s} {t['quantity']:28s} "
+              f"p = {t['p_value']:.4g}")
+    for path in files:
+        print(f"wrote {path}")
+    print(f"compare finished in {wall:.1f} s")
+    return 0
+
+
 # Commands register themselves here: name -> function adding its sub-parser.
-COMMANDS: dict[str, Callable] = {"simulate": _add_simulate}
+COMMANDS: dict[str, Callable] = {"simulate": _add_simulate, "tune": _add_tune,
+                                 "compare": _add_compare}
 
 
 def build_parser() -> argparse.ArgumentParser:

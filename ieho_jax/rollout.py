@@ -423,7 +423,7 @@ def resolve_disturbance(disturbance) -> DisturbanceParams:
 
 
 def check_gains(gains) -> np.ndarray:
-    """gains (3,) or (P, 3), finite -> float64 NumPy array (P, 3) and whether it was (3,)."""
+    """Check gains are shaped (3,) or (P, 3) and finite; returns them as a NumPy array."""
     arr = np.asarray(gains, dtype=float) if not isinstance(gains, jax.Array) else np.asarray(gains)
     if arr.ndim not in (1, 2) or arr.shape[-1] != 3 or (arr.ndim == 2 and arr.shape[0] < 1):
         raise ValueError(f"gains must be shaped (3,) or (P, 3) as (k1, lam, k2), got {arr.shape}")
