@@ -5,6 +5,7 @@ Public API (re-exports only):
 * :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
 * :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO (MODEL.md §12);
 * :func:`tune`, :func:`compare`, :class:`TuneResult` — whole tuning runs (MODEL.md §9-§13);
+* :func:`sweep` — algorithms × grids × scenarios × seeds, streamed to a JSON-lines file;
 * :class:`RobotParams`, :class:`KinematicParams`, :class:`DisturbanceParams`, ``SCENARIOS``.
 """
 
@@ -15,6 +16,7 @@ from ieho_jax.robot import PRESETS, RobotParams
 from ieho_jax.rollout import METRIC_NAMES, Metrics, Trajectory, evaluate, simulate
 from ieho_jax.scenarios import SCENARIOS
 from ieho_jax.tuning import TuneResult, compare, tune
+from ieho_jax.sweep import sweep  # noqa: E402  (the function shadows the module name)
 
 __version__ = "0.1.0"
 
@@ -36,5 +38,6 @@ __all__ = [
     "make_run",
     "minimize",
     "simulate",
+    "sweep",
     "tune",
 ]

@@ -176,6 +176,8 @@ def _chosen_hyperparameters(args: argparse.Namespace) -> dict:
     given = {k[3:]: v for k, v in vars(args).items() if k.startswith("hp_")}
     numeric, options = hyperparameter_flags()
     algorithm = args.algorithm
+    if algorithm.startswith("ieho+"):  # the hybrid takes IEHO's flags
+        algorithm = "ieho"
     valid_numeric = [n for n, by_alg in numeric.items() if algorithm in by_alg]
     valid_options = [n for n, by_alg in options.items() if algorithm in by_alg]
     bad = [n for n in given if n not in valid_numeric + valid_options]
@@ -205,11 +207,32 @@ def _add_tune(sub) -> None:
         "Defaults are the paper's IEHO run: P = 400, G = 60, scenario1, ISE_x + ISE_y. "
         "Without --tau-max the objective's torque limit applies (realistic: 20 N·m).",
     ))
-    p.add_argument("--algorithm", default="ieho", choices=list(OPTIMIZERS),
-                   help="optimiser (default ieho)")
+    from ieho_jax.gradient import CLI_CHOICES
+
+    p.add_argument("--algorithm", default="ieho", choices=list(OPTIMIZERS) + list(CLI_CHOICES),
+                   help="optimiser (default ieho); adam/sgd/adamw: gradient descent through the "
+                   "smooth surrogate (P starts, G steps); ieho+adam: IEHO then Adam refinement")
+    p.add_argument("--learning-rate", type=float, default=None,
+                   help="gradient algorithms only: optax learning rate in log-gain units (0.05)")
     p.add_argument("--objective", default="paper", choices=list(OBJECTIVES),
                    help="paper: ISE_x + ISE_y (eq. 28); realistic: with measurement noise, "
-                   "|τ| <= 20 N·m and 1e-3·effort (MODEL.md §10); default paper")
+                   "|τ| <= 20 N·m and 1e-3·effort (MODEL.md §10); robust: the realistic "
+                   "fitness aggregated over --ensemble noise/disturbance realisations; "
+                   "default paper")
+    p.add_argument("--ensemble", type=int, default=None, metavar="K",
+                   help="robust: realisations per generation (default 8)")
+    p.add_argument("--risk", default=None, choices=["mean", "worst", "cvar"],
+                   help="robust: aggregate over the realisations (default mean)")
+    p.add_argument("--cvar-alpha", type=_float, default=None,
+                   help="robust: worst fraction averaged by --risk cvar (default 0.2)")
+    p.add_argument("--heldout", type=int, default=None, metavar="N",
+                   help="robust: size of the fixed held-out report ensemble (default 16)")
+    p.add_argument("--noise", type=_float, nargs=2, default=None, metavar=("SU", "SW"),
+                   help="measurement-noise std on u (m/s) and omega (rad/s) "
+                   "(default: the objective's; realistic/robust 0.01 0.02)")
+    p.add_argument("--rho", type=_float, default=None,
+                   help="effort weight: fitness = ISE_x + ISE_y + rho*effort "
+                   "(default: the objective's; realistic/robust 1e-3)")
     p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
     p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -223,11 +246,37 @@ def _add_tune(sub) -> None:
                    help="write result.json, convergence.png and trajectory.png to DIR")
     p.add_argument("--progress", action="store_true",
                    help="show the progress bar even with --json or when stderr is not a terminal")
+    p.add_argument("--checkpoint", metavar="FILE.npz", default=None,
+                   help="save the optimiser state there between chunks; rerun with the same "
+                   "file to resume (bitwise equal to an uninterrupted run)")
+    p.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
+                   help="save every K generations (default: every chunk)")
     p.set_defaults(func=_cmd_tune)
+
+
+def _robust_kwargs(args: argparse.Namespace) -> dict:
+    """tune() noise/rho/robust keyword arguments from the tune flags, checked (one line)."""
+    from ieho_jax.objectives import get_objective
+
+    if args.noise is not None and (min(args.noise) < 0 or not all(v == v and abs(v) != float("inf")
+                                                                   for v in args.noise)):
+        raise CLIError(f"--noise needs two finite values >= 0, got {args.noise}")
+    if args.rho is not None and not (args.rho >= 0 and args.rho != float("inf")):
+        raise CLIError(f"--rho must be a finite number >= 0, got {args.rho}")
+    if args.heldout is not None and args.objective != "robust":
+        raise CLIError("--heldout applies only to --objective robust")
+    # Checks --ensemble, --risk, --cvar-alpha (and that they go with --objective robust).
+    get_objective(args.objective, ensemble=args.ensemble, risk=args.risk,
+                  cvar_alpha=args.cvar_alpha)
+    kw = dict(noise=args.noise, rho=args.rho, ensemble=args.ensemble, risk=args.risk,
+              cvar_alpha=args.cvar_alpha, heldout=args.heldout)
+    return {k: v for k, v in kw.items() if v is not None}
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
     hyperparams = _chosen_hyperparameters(args)
+    if getattr(args, "learning_rate", None) is not None:  # gradient algorithms (issue 8)
+        hyperparams["learning_rate"] = args.learning_rate
     from ieho_jax import io
 
     if args.out:
@@ -240,6 +289,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             args.algorithm, args.scenario, args.objective, args.population_size,
             args.num_generations, args.seed, args.dt, eval_dt=args.eval_dt,
             hyperparams=hyperparams, progress=bar, **rollout_kwargs(args),
+            **_robust_kwargs(args),
+            checkpoint=args.checkpoint, checkpoint_every=args.checkpoint_every,
         )
     finally:
         if bar is not None:
@@ -261,6 +312,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     print(f"  metrics at dt = {result.config['eval_dt']:g} s:")
     for name, value in result.metrics.items():
         print(f"    {name:12s} {value}")
+    rm = result.robust_metrics
+    if rm:
+        print(f"  held-out ensemble ({rm['heldout']} realisations): mean / worst / "
+              f"CVaR({rm['cvar_alpha']:g})")
+        for name in ("fitness", "effort", "max_torque", "peak_error", "chattering"):
+            v = rm[name]
+            print(f"    {name:12s} {v['mean']:.6g} / {v['worst']:.6g} / {v['cvar']:.6g}")
     print(f"  wall time {result.wall_time_s:.2f} s (compile {result.compile_time_s:.2f} s, "
           f"generations {result.run_time_s:.2f} s)")
     for path in out.get("files", []):
@@ -384,9 +442,154 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------------------
+# sweep
+
+
+def _grid_arg(text: str) -> tuple[str, list[str]]:
+    name, sep, values = text.partition("=")
+    name = name.strip().replace("-", "_")
+    if not sep or not name or not _names(values):
+        raise argparse.ArgumentTypeError(f"expected NAME=V1,V2,..., got {text!r}")
+    return name, _names(values)
+
+
+def _grid_values(name: str, texts: list[str], numeric: dict, options: dict) -> list:
+    """Convert one --grid's values with the type of the hyper-parameter or option."""
+    if name in numeric:
+        kind = float
+    elif name in options:
+        known = [v for v in options[name].values() if v is not None]
+        kind = type(known[0]) if known else str
+    else:
+        raise CLIError(
+            f"unknown grid name {name!r}; hyper-parameters: {', '.join(numeric)}; options: "
+            f"{', '.join(options)}"
+        )
+    out = []
+    for text in texts:
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise CLIError(f"--grid {name}: not a boolean: {text!r}")
+            out.append(text.lower() in ("true", "1", "yes"))
+            continue
+        try:
+            out.append(kind(text))
+        except ValueError:
+            raise CLIError(f"--grid {name}: not a{'n' if kind is int else ''} "
+                           f"{kind.__name__}: {text!r}") from None
+    return out
+
+
+def _part_arg(text: str) -> tuple[int, int]:
+    index, sep, count = text.partition("/")
+    try:
+        if not sep:
+            raise ValueError
+        return int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected I/N (e.g. 0/4), got {text!r}") from None
+
+
+def _add_sweep(sub) -> None:
+    from ieho_jax.objectives import OBJECTIVES
+
+    p = _one_line_errors(sub.add_parser(
+        "sweep",
+        help="tune over algorithms x hyper-parameter grids x scenarios x seeds, one JSON "
+        "line per run",
+        description="Run every algorithm x grid point x scenario x seed (all seeds of a "
+        "point in one compiled call; numeric hyper-parameters reuse the compiled program) and "
+        "append one JSON-lines record per finished run to --out. Rerun with the same --out to "
+        "resume: finished runs are skipped, a partial last line is repaired.",
+    ))
+    p.add_argument("--out", metavar="FILE.jsonl", required=True, help="records file (appended)")
+    p.add_argument("--algorithms", type=_names, default=["ieho"],
+                   help="comma-separated algorithms (default ieho)")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds 0..N-1 (default 1)")
+    p.add_argument("--grid", type=_grid_arg, action="append", default=[],
+                   metavar="NAME=V1,V2",
+                   help="hyper-parameter or static option values to sweep (repeatable), e.g. "
+                   "--grid gamma=0.3,0.5 --grid w=0.5,0.7; each algorithm sweeps the names it has")
+    p.add_argument("--scenarios", type=_names, default=["scenario1"],
+                   help="comma-separated tuning scenarios (default scenario1)")
+    p.add_argument("--part", type=_part_arg, default=None, metavar="I/N",
+                   help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
+                   "e.g. one per host, each with its own --out")
+    p.add_argument("--objective", default="paper", choices=list(OBJECTIVES),
+                   help="tuning objective (default paper)")
+    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
+    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    p.add_argument("--dt", type=_float, default=5e-3, help="tuning step in seconds (default 0.005)")
+    p.add_argument("--eval-dt", type=_float, default=1e-3,
+                   help="step of the reported metrics in seconds (default 0.001)")
+    p.add_argument("--T", dest="T", type=_float, default=63.0,
+                   help="horizon in seconds (default 63)")
+    p.add_argument("--no-disturbance", action="store_true",
+                   help="switch off the disturbance pulses")
+    p.add_argument("--tau-max", type=_float, default=None,
+                   help="wheel-torque limit in N·m (default: the objective's)")
+    p.add_argument("--literal-k2-sign", action="store_true",
+                   help="use the −k2 printed in eq. 22 instead of the derived +k2")
+    p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress bars even with --json or when stderr is not a terminal")
+    p.set_defaults(func=_cmd_sweep)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import time
+
+    t0 = time.perf_counter()
+    if args.seeds < 1:
+        raise CLIError(f"--seeds must be >= 1, got {args.seeds}")
+    numeric, options = hyperparameter_flags()
+    grid: dict = {}
+    for name, texts in args.grid:
+        if name in grid:
+            raise CLIError(f"--grid {name} given twice")
+        grid[name] = _grid_values(name, texts, numeric, options)
+    from ieho_jax.sweep import prepare_sweep, run_sweep
+
+    setup = prepare_sweep(
+        args.out, [a.lower() for a in args.algorithms], grid, args.scenarios, args.seeds,
+        objective=args.objective, population_size=args.population_size,
+        num_generations=args.num_generations, dt=args.dt, eval_dt=args.eval_dt,
+        T=args.T, disturbance=not args.no_disturbance, tau_max=args.tau_max,
+        literal_k2_sign=args.literal_k2_sign, part=args.part,
+    )
+    log = sys.stderr if args.json else sys.stdout
+    ran = []
+
+    def on_batch(label, records):
+        ran.extend(r["run_id"] for r in records)
+        print(f"ran {label} in {records[0]['batch_run_time_s']:.2f} s (+ "
+              f"{records[0]['batch_compile_time_s']:.2f} s compiling) -> {args.out}",
+              file=log, flush=True)
+
+    records = run_sweep(setup, progress=True if _show_progress(args) else None,
+                        on_batch=on_batch)
+    wall = time.perf_counter() - t0
+    if not records:
+        raise CLIError("this part of the sweep holds no runs (more parts than batches)")
+    best = min(records, key=lambda r: r["best_fitness"])
+    if args.json:
+        print(json.dumps({"out": args.out, "runs": len(records), "ran": len(ran),
+                          "resumed": len(records) - len(ran), "best": {
+                              k: best[k] for k in ("run_id", "algorithm", "scenario", "seed",
+                                                   "grid", "best_gains", "best_fitness")},
+                          "wall_time_s": wall}))
+        return 0
+    print(f"sweep of {len(records)} runs: {len(ran)} ran, {len(records) - len(ran)} already "
+          f"in {args.out}; best fitness {best['best_fitness']:.6g} ({best['algorithm']} "
+          f"{best['grid']} {best['scenario']} seed {best['seed']}); {wall:.1f} s")
+    return 0
+
+
 # Commands register themselves here: name -> function adding its sub-parser.
 COMMANDS: dict[str, Callable] = {"simulate": _add_simulate, "tune": _add_tune,
                                  "compare": _add_compare}
+COMMANDS["sweep"] = _add_sweep
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -106,6 +106,9 @@ class TuneResult:
     num_devices: int
     num_evaluations: int
     config: dict
+    # objective="robust": {"heldout": n, "risk", "cvar_alpha", metric: {mean, worst, cvar}}
+    # over the fixed held-out realisations (ieho_jax.ensemble) at eval_dt; None otherwise.
+    robust_metrics: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain JSON-serialisable dict (lists for tuples)."""
@@ -339,8 +342,11 @@ def _population_fitness(plan: _Plan) -> Callable:
     return fitness
 
 
-def _run_generations(plan: _Plan, keys, progress: Callable | None):
+def _run_generations(plan: _Plan, keys, progress: Callable | None, checkpoint=None):
     """Run the plan's generations in chunks. keys: () or (S,) typed keys.
+
+    checkpoint: an ``ieho_jax.checkpoint.RunCheckpoint`` or None; the run starts from its
+    saved carry (if any) and saves the carry between chunks.
 
     Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
     """
@@ -358,7 +364,18 @@ def _run_generations(plan: _Plan, keys, progress: Callable | None):
     carry = init(keys, lower, upper, plan.hyper)
     history, done, run_s = [], 0, 0.0
     total = s.num_generations
-    for n in plan.chunks:
+    restored = checkpoint.restore(carry) if checkpoint is not None else None
+    if restored is not None:
+        carry, h0, done = restored
+        history.append(h0)
+        if progress is not None and done:
+            progress(done, total, float(np.min(h0[..., -1])))
+    ends = np.cumsum(plan.chunks)
+    if done and done not in ends:
+        raise ValueError(f"checkpoint at generation {done} is not a chunk boundary of this run")
+    for n, end in zip(plan.chunks, ends):
+        if end <= done:
+            continue  # restored from the checkpoint
         chunk, c = _compiled(
             name + ("chunk", n),
             lambda carry, hyper, data, n=n: run.run_chunk(carry, hyper, n, data),
@@ -371,6 +388,8 @@ def _run_generations(plan: _Plan, keys, progress: Callable | None):
         run_s += time.perf_counter() - start
         history.append(h)
         done += n
+        if checkpoint is not None:
+            checkpoint.maybe_save(carry, np.concatenate(history, axis=-1), done, total)
         if progress is not None:
             progress(done, total, float(np.min(h[..., -1])))
     return carry.state, np.concatenate(history, axis=-1), compile_s, run_s
@@ -437,6 +456,8 @@ def tune(
     hyperparams: Mapping[str, Any] | None = None,
     progress: bool | Callable | None = None,
     devices=None,
+    checkpoint=None,
+    checkpoint_every: int | None = None,
     T: float = DEFAULT_T,
     robot=None,
     kinematic=None,
@@ -447,14 +468,24 @@ def tune(
     penalty: float = DEFAULT_PENALTY,
     noise=None,
     rho=None,
+    ensemble=None,
+    risk=None,
+    cvar_alpha=None,
+    ranges=None,
+    heldout=None,
     **more_hyperparams,
 ) -> TuneResult:
     """Tune the STSM gains (k1, λ, k2) with one optimiser run (MODEL.md §9-§12).
 
     Args:
-      algorithm: "ieho" (default), "eho", "pso" or "gwo".
+      algorithm: "ieho" (default), "eho", "pso" or "gwo"; gradient tuning through the smooth
+        surrogate: "adam" or any optax optimiser name (or an optax.GradientTransformation),
+        population_size = starts, num_generations = steps; "ieho+adam" (hybrid) — see
+        :func:`ieho_jax.gradient.tune_gradient` (options learning_rate, space, smooth_eps,
+        hybrid_fraction, refine_top_k, grad_cost).
       scenario: tuning scenario, "scenario1" (circle, default), "scenario2" or "fixed_point".
-      objective: "paper" (ISE_x + ISE_y, eq. 28) or "realistic" (MODEL.md §10).
+      objective: "paper" (ISE_x + ISE_y, eq. 28), "realistic" (MODEL.md §10) or "robust"
+        (the realistic fitness over an ensemble of noise/disturbance realisations).
       population_size: P (Table 3: 400); generations: G (60). Cost: P·G rollouts.
       seed: int seed of the run (initial population, updates, per-generation noise keys).
       dt: tuning Euler step, s (5e-3).
@@ -467,9 +498,19 @@ def tune(
       progress: None/False (silent), True (a tqdm bar on stderr) or a callable
         ``progress(done_generations, num_generations, best_fitness)`` called between chunks.
       devices: None (all local devices), an int n or a list: the population is split over them.
+      checkpoint: None or a ``.npz`` path: the optimiser's carry is saved there (atomically)
+        between chunks, and a call finding a checkpoint of the same run resumes from it; the
+        result is bitwise identical to an uninterrupted run (same seed, same devices).
+      checkpoint_every: save at the first chunk boundary >= this many generations after the
+        last save (None: every chunk); the finished run is always saved.
       T, robot, kinematic, disturbance, tau_max, literal_k2_sign, start, penalty, noise, rho:
         rollout options as in :func:`ieho_jax.evaluate`; noise, tau_max and rho left as None
         take the objective's values (realistic: (0.01, 0.02), 20 N·m, 1e-3).
+      ensemble, risk, cvar_alpha, ranges, heldout: objective="robust" only (MODEL.md §10):
+        K realisations per generation (8), the aggregate "mean" | "worst" | "cvar" (mean),
+        the CVaR fraction (0.2), {u_amp, w_amp, u_start, w_start: (lo, hi)} (ieho_jax.ensemble
+        DEFAULT_RANGES) and the size of the fixed held-out report ensemble (16); the result's
+        ``robust_metrics`` hold mean, worst and CVaR of every metric over it.
 
     Returns:
       TuneResult. All input is checked before anything compiles. Noise (if any) is drawn
@@ -482,24 +523,46 @@ def tune(
     if overlap:
         raise ValueError(f"hyper-parameter(s) {sorted(overlap)} given twice")
     hp.update(more_hyperparams)
-    obj = get_objective(objective)
+    obj = get_objective(objective, ensemble=ensemble, risk=risk, cvar_alpha=cvar_alpha,
+                        ranges=ranges)
+    if heldout is not None and obj.robust is None:
+        raise ValueError(f"heldout applies only to objective='robust', not {objective!r}")
+    if obj.robust is not None:
+        from ieho_jax import ensemble as _ens
+
+        heldout = _ens.check_ensemble(_ens.DEFAULT_HELDOUT if heldout is None else heldout,
+                                      "heldout")
     seed = _check_seed(seed)
     cfg = rollout_config(obj, T=T, robot=robot, kinematic=kinematic, disturbance=disturbance,
                          tau_max=tau_max, literal_k2_sign=literal_k2_sign, start=start,
                          penalty=penalty, noise=noise, rho=rho)
     dt = _check_dt("dt", dt, cfg["T"])
     eval_dt = _check_dt("eval_dt", eval_dt, cfg["T"])
+    from ieho_jax import gradient  # adam / any optax name / "ieho+adam" (issue 8)
+
+    if gradient.is_gradient_algorithm(algorithm):
+        if checkpoint is not None:
+            raise ValueError("checkpoint is not supported for gradient algorithms")
+        return gradient.tune_gradient(algorithm, scenario, obj, population_size,
+                                      num_generations, seed, dt, bounds, eval_dt, hp, cfg,
+                                      progress, t0)
     plan = _plan(algorithm, scenario, obj, population_size, num_generations, dt, bounds, hp,
                  cfg, devices)
+    from ieho_jax import checkpoint as _ckpt
+
+    saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed, cfg)
     callback, close = _progress_callback(progress, f"{plan.algorithm} {scenario}")
     try:
         state, history, compile_s, run_s = _run_generations(
-            plan, jax.random.key(seed), callback
+            plan, jax.random.key(seed), callback, saver
         )
     finally:
         close()
     best = np.asarray(state.best_solution, dtype=float)
     (metrics,), eval_compile_s = _evaluate_gains(best[None], scenario, cfg, eval_dt, True)
+    robust_metrics = None
+    if obj.robust is not None:
+        robust_metrics = _robust_report(best, scenario, cfg, eval_dt, obj.robust, heldout)
     config = {
         "algorithm": plan.algorithm,
         "scenario": scenario,
@@ -513,6 +576,8 @@ def tune(
         "hyperparams": plan.hyper_record,
         **cfg,
     }
+    if obj.robust is not None:
+        config.update(_jsonable(obj.robust), heldout=heldout)
     return TuneResult(
         algorithm=plan.algorithm,
         scenario=scenario,
@@ -528,7 +593,24 @@ def tune(
         num_devices=num_devices(plan.mesh),
         num_evaluations=plan.strategy.population_size * plan.strategy.num_generations,
         config=config,
+        robust_metrics=robust_metrics,
     )
+
+
+def _robust_report(best, scenario: str, cfg: Mapping, eval_dt: float, robust: Mapping,
+                   heldout: int) -> dict:
+    """Mean, worst and CVaR of every metric of ``best`` over the fixed held-out ensemble."""
+    from ieho_jax import ensemble as _ens
+
+    kwargs = _param_kwargs(cfg)
+    per = _ens.evaluate_ensemble(best, scenario, eval_dt, num_realisations=heldout,
+                                 ranges=robust["ranges"], T=cfg["T"], **kwargs)
+    alpha = robust["cvar_alpha"]
+    out = {"heldout": heldout, "risk": robust["risk"], "cvar_alpha": alpha,
+           "eval_dt": eval_dt}
+    out.update(_ens.summarize(per, alpha))
+    out["objective"] = float(np.asarray(_ens.aggregate(per["fitness"], robust["risk"], alpha)))
+    return out
 
 
 # ----------------------------------------------------------------------------------------

@@ -193,7 +193,11 @@ def minimize(
     Args:
       fitness_fn: ``(P, D) -> (P,)``, jax-traceable; NaN/inf fitness is treated as +inf.
       bounds: ``(lower, upper)``, each of shape ``(D,)``, finite, ``lower < upper``.
-      algorithm: "ieho" (default), "eho", "pso" or "gwo".
+      algorithm: "ieho" (default), "eho", "pso" or "gwo"; or a gradient optimiser: an optax
+        name ("adam", "sgd", "adamw", ...) or an ``optax.GradientTransformation``, which needs
+        a DIFFERENTIABLE ``fitness_fn`` (see ``ieho_jax.gradient.minimize_gradient``:
+        population_size = number of starts, num_generations = gradient steps,
+        hyper-parameters learning_rate, space ("log"/"linear"), grad_cost).
       population_size: P (Table 3: 400).
       num_generations: G (Table 3: 60); the run evaluates exactly ``P * G`` candidates.
       seed: an int, or a sequence of ints to run one independent run per seed in the same
@@ -212,6 +216,11 @@ def minimize(
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
+    from ieho_jax import gradient  # optax optimisers by name or instance (issue 8)
+
+    if gradient.is_gradient_algorithm(algorithm):
+        return gradient.minimize_gradient(fitness_fn, bounds, algorithm, population_size,
+                                          num_generations, seed, key, **hyperparams)
     factory = get_factory(algorithm)
     algorithm = algorithm.lower()
     population_size = check_int("population_size", population_size, 2)

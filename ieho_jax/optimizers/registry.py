@@ -29,7 +29,8 @@ def get_factory(name: str) -> Callable[..., Strategy]:
         return OPTIMIZERS[name.lower()]
     except KeyError:
         raise ValueError(
-            f"unknown algorithm {name!r}; available: {sorted(OPTIMIZERS)}"
+            f"unknown algorithm {name!r}; available: {sorted(OPTIMIZERS)}, or a gradient "
+            f"optimiser: an optax name (adam, sgd, adamw, ...) or 'ieho+adam' (tune only)"
         ) from None
 
 

@@ -1,0 +1,214 @@
+"""Checkpoints of long tuning runs: the scanned optimiser state saved between chunks.
+
+A checkpoint is one ``.npz`` file (written atomically, :func:`ieho_jax.io.atomic_write_bytes`)
+holding
+
+* ``leaf_0 .. leaf_{n-1}``: the flattened leaves of the run's carry
+  (:class:`ieho_jax.optimizers.minimize.RunCarry`: PRNG key and strategy state); typed PRNG
+  keys are stored as their raw ``key_data`` and rebuilt with their implementation;
+* ``history``: the best-so-far fitness after each generation run so far;
+* ``meta``: JSON with the tree structure (``str(treedef)``), every leaf's shape and dtype, the
+  generations done and the run's fingerprint (every input that shapes the generations).
+
+Loading checks the fingerprint, the tree structure, shapes and dtypes against a fresh carry
+of the same run and puts every leaf back with that fresh leaf's sharding, so the resumed
+chunks run the same compiled program on the same values: the resumed run ends bitwise
+identical to an uninterrupted one (same key, same devices).
+"""
+
+from __future__ import annotations
+
+import io as _io
+import json
+import os
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.io import atomic_write_bytes
+
+FORMAT = "ieho_jax.checkpoint/1"
+
+
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _differences(old: Mapping, new: Mapping) -> list[str]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "<missing>"), new.get(k, "<missing>")
+        if a != b:
+            out.append(f"{k} ({a!r} there, {b!r} now)"[:160])
+    return out
+
+
+def check_path(path) -> str:
+    """Validate a checkpoint path before anything compiles (ValueError if unusable)."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"checkpoint must be a file path, got {path!r}")
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise ValueError(f"checkpoint {path!r} is a directory; give a file path (e.g. run.npz)")
+    if not os.path.isdir(directory):
+        raise ValueError(f"cannot write checkpoint {path!r}: no directory {directory!r}")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write checkpoint {path!r}: {directory!r} is not writable")
+    return path
+
+
+def save(path: str, carry: Any, history: np.ndarray, done: int, fingerprint: Mapping) -> None:
+    """Write the carry (any pytree of arrays), history and generations done, atomically."""
+    leaves, treedef = jax.tree.flatten(carry)
+    arrays, specs = {}, []
+    for i, leaf in enumerate(leaves):
+        if _is_key(leaf):
+            arrays[f"leaf_{i}"] = np.asarray(jax.random.key_data(leaf))
+            specs.append({"key_impl": str(jax.random.key_impl(leaf)),
+                          "shape": list(leaf.shape)})
+        else:
+            a = np.asarray(leaf)
+            arrays[f"leaf_{i}"] = a
+            specs.append({"dtype": str(a.dtype), "shape": list(a.shape)})
+    meta = {
+        "format": FORMAT,
+        "treedef": str(treedef),
+        "leaves": specs,
+        "done": int(done),
+        "fingerprint": json.loads(json.dumps(fingerprint)),
+    }
+    buf = _io.BytesIO()
+    np.savez(buf, meta=np.asarray(json.dumps(meta)), history=np.asarray(history), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def read(path: str) -> tuple[dict, np.ndarray, list[np.ndarray]]:
+    """(meta, history, raw leaves) of a checkpoint file (ValueError if unreadable)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            history = np.array(z["history"])
+            leaves = [np.array(z[f"leaf_{i}"]) for i in range(len(meta["leaves"]))]
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read checkpoint {path!r}: {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path!r} is not an ieho_jax checkpoint ({meta.get('format')!r})")
+    return meta, history, leaves
+
+
+def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping) -> None:
+    """ValueError naming what differs when a checkpoint belongs to another run."""
+    wanted = json.loads(json.dumps(fingerprint))
+    if meta["fingerprint"] != wanted:
+        diff = _differences(meta["fingerprint"], wanted)
+        raise ValueError(
+            f"checkpoint {path!r} belongs to another run (differs in "
+            f"{'; '.join(diff[:3])}{' ...' if len(diff) > 3 else ''}): use another path or "
+            "delete it"
+        )
+
+
+def load(path: str, like: Any, fingerprint: Mapping) -> tuple[Any, np.ndarray, int] | None:
+    """Restore a checkpoint saved by :func:`save` for the run described by ``fingerprint``.
+
+    ``like`` is a fresh carry of the same run (its structure, shapes, dtypes and shardings
+    are the template). Returns ``(carry, history, done)``, or None when ``path`` does not
+    exist. A checkpoint of another run, or of another structure, is a ValueError.
+    """
+    if not os.path.exists(path):
+        return None
+    meta, history, raw = read(path)
+    check_fingerprint(path, meta, fingerprint)
+    leaves, treedef = jax.tree.flatten(like)
+    if meta["treedef"] != str(treedef) or len(raw) != len(leaves):
+        raise ValueError(f"checkpoint {path!r} holds another state structure than this run")
+    restored = []
+    for i, (template, value, spec) in enumerate(zip(leaves, raw, meta["leaves"])):
+        if _is_key(template):
+            impl = str(jax.random.key_impl(template))
+            if spec.get("key_impl") != impl or tuple(spec["shape"]) != template.shape:
+                raise ValueError(f"checkpoint {path!r}: key leaf {i} does not match this run")
+            leaf = jax.random.wrap_key_data(jnp.asarray(value), impl=impl)
+        else:
+            if value.shape != template.shape or value.dtype != template.dtype:
+                raise ValueError(
+                    f"checkpoint {path!r}: leaf {i} is {value.dtype}{list(value.shape)}, this "
+                    f"run needs {template.dtype}{list(template.shape)}"
+                )
+            leaf = value
+        sharding = getattr(template, "sharding", None)
+        if sharding is not None and len(sharding.device_set) > 1:
+            leaf = jax.device_put(leaf, sharding)  # as the run left it: split or replicated
+        else:
+            leaf = jnp.asarray(leaf)  # uncommitted, like a fresh init's output
+        restored.append(leaf)
+    return jax.tree.unflatten(treedef, restored), history, int(meta["done"])
+
+
+class RunCheckpoint:
+    """Where and how often :func:`ieho_jax.tune` saves its carry (used by tuning.py).
+
+    ``every``: save at the first chunk boundary at least ``every`` generations after the
+    last save (None: after every chunk); the finished run is always saved, so rerunning a
+    finished run with the same checkpoint returns at once.
+    """
+
+    def __init__(self, path, every: int | None, fingerprint: Mapping):
+        self.path = check_path(path)
+        if every is not None:
+            if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+                raise ValueError(f"checkpoint_every must be a positive int, got {every!r}")
+        self.every = None if every is None else int(every)
+        self.fingerprint = dict(fingerprint)
+        self.last = 0
+        self.resumed_from = 0
+        if os.path.exists(self.path):  # a checkpoint of another run: fail before compiling
+            check_fingerprint(self.path, read(self.path)[0], self.fingerprint)
+
+    def restore(self, like):
+        out = load(self.path, like, self.fingerprint)
+        if out is not None:
+            self.last = self.resumed_from = out[2]
+        return out
+
+    def maybe_save(self, carry, history: np.ndarray, done: int, total: int) -> bool:
+        due = self.every is None or done - self.last >= self.every or done >= total
+        if due:
+            save(self.path, carry, history, done, self.fingerprint)
+            self.last = done
+        return due
+
+
+def tune_fingerprint(plan, seed: int, rollout_cfg: Mapping) -> dict:
+    """Every input of a :func:`ieho_jax.tune` run that shapes its generations."""
+    from ieho_jax.tuning import _jsonable
+
+    s = plan.strategy
+    robust = getattr(plan.objective, "robust", None)
+    return {
+        "objective_robust": None if robust is None else _jsonable(dict(robust)),
+        "algorithm": plan.algorithm,
+        "scenario": plan.scenario,
+        "objective": plan.objective.name,
+        "population_size": s.population_size,
+        "num_generations": s.num_generations,
+        "seed": int(seed),
+        "dt": float(plan.params.dt),
+        "num_steps": int(plan.num_steps),
+        "bounds": [np.asarray(plan.lower).tolist(), np.asarray(plan.upper).tolist()],
+        "hyperparams": dict(plan.hyper_record),
+        "chunks": list(plan.chunks),
+        "rollout": dict(rollout_cfg),
+    }
+
+
+def for_tune(path, every, plan, seed: int, rollout_cfg: Mapping) -> RunCheckpoint | None:
+    """The RunCheckpoint of a tune call (None when path is None)."""
+    if path is None:
+        if every is not None:
+            raise ValueError("checkpoint_every given without checkpoint=PATH")
+        return None
+    return RunCheckpoint(path, every, tune_fingerprint(plan, seed, rollout_cfg))

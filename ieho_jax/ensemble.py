@@ -1,0 +1,259 @@
+"""Ensembles of noise and disturbance realisations (MODEL.md §10, robust objective).
+
+A *realisation* is one measurement-noise key plus one disturbance (pulse amplitudes and onset
+times drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance,
+2 s by default). An ensemble of K realisations is a :class:`Realisations` whose leaves carry a
+leading (K,) axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.rollout.rollout` over
+that axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
+same K realisations (common random numbers).
+
+Keys:
+
+* while tuning, each generation's key (fresh every generation) draws a new ensemble;
+* reports use a FIXED held-out ensemble drawn from :func:`heldout_key` (``fold_in`` of a
+  constant seed: it lies on no split chain of any tuning seed), the same for every call.
+
+Aggregates over the realisation axis (``risk``): ``"mean"``, ``"worst"`` (max: every metric
+is a cost) and ``"cvar"`` (mean of the worst ``cvar_alpha`` fraction, fractional weight on the
+boundary sample, Rockafellar-Uryasev; ``cvar_alpha=1`` is the mean).
+
+Chattering (reported, never tuned) is the total variation of both wheel torques over the run,
+sum_n |τR[n+1] − τR[n]| + |τL[n+1] − τL[n]| (N·m).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from functools import partial
+from typing import Mapping, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.disturbance import DisturbanceParams
+from ieho_jax.rollout import METRIC_NAMES, RolloutParams, rollout
+
+RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
+DEFAULT_RANGES = {
+    "u_amp": (2.0, 5.0),  # m/s^2
+    "w_amp": (4.0, 10.0),  # rad/s^2
+    "u_start": (15.0, 25.0),  # s
+    "w_start": (35.0, 45.0),  # s
+}
+RISKS = ("mean", "worst", "cvar")
+DEFAULT_ENSEMBLE = 8
+DEFAULT_HELDOUT = 16
+DEFAULT_CVAR_ALPHA = 0.2
+HELDOUT_SEED = 20_260_707  # held-out realisations: fold_in(key(HELDOUT_SEED), HELDOUT_TAG)
+HELDOUT_TAG = 0x524F42  # "ROB"
+ENSEMBLE_METRICS = METRIC_NAMES + ("chattering",)
+
+
+class Realisations(NamedTuple):
+    """K realisations: typed noise keys (K,) and a DisturbanceParams of (K,) arrays."""
+
+    noise_keys: jax.Array
+    disturbance: DisturbanceParams
+
+
+# ----------------------------------------------------------------------------------------
+# Validation (Python only, before anything compiles)
+
+
+def check_ensemble(k, name: str = "ensemble") -> int:
+    if isinstance(k, bool) or not isinstance(k, numbers.Integral) or int(k) < 1:
+        raise ValueError(f"{name} (number of realisations K) must be an integer >= 1, got {k!r}")
+    return int(k)
+
+
+def check_risk(risk, cvar_alpha) -> tuple[str, float]:
+    if risk not in RISKS:
+        raise ValueError(f"unknown risk {risk!r}; choose one of {', '.join(RISKS)}")
+    if (isinstance(cvar_alpha, bool) or not isinstance(cvar_alpha, numbers.Real)
+            or not math.isfinite(cvar_alpha) or not 0 < cvar_alpha <= 1):
+        raise ValueError(f"cvar_alpha must be a number in (0, 1], got {cvar_alpha!r}")
+    return risk, float(cvar_alpha)
+
+
+def check_ranges(ranges) -> tuple:
+    """None | {name: (lo, hi)} -> hashable ((name, lo, hi), ...) in RANGE_NAMES order."""
+    merged = dict(DEFAULT_RANGES)
+    if ranges is not None:
+        if not isinstance(ranges, Mapping):
+            raise TypeError(f"ranges must be a dict {{name: (lo, hi)}} or None, got {ranges!r}")
+        unknown = sorted(set(ranges) - set(RANGE_NAMES))
+        if unknown:
+            raise ValueError(f"unknown range(s) {', '.join(unknown)}; valid: "
+                             f"{', '.join(RANGE_NAMES)}")
+        merged.update(ranges)
+    out = []
+    for name in RANGE_NAMES:
+        try:
+            lo, hi = (float(v) for v in merged[name])
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"range {name} must be a pair (lo, hi), got {merged[name]!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise ValueError(f"range {name} must be finite with lo <= hi, got {(lo, hi)}")
+        if name.endswith("_start") and lo < 0:
+            raise ValueError(f"range {name} must be >= 0 s, got {(lo, hi)}")
+        out.append((name, lo, hi))
+    return tuple(out)
+
+
+def ranges_dict(ranges: tuple) -> dict:
+    return {name: [lo, hi] for name, lo, hi in ranges}
+
+
+# ----------------------------------------------------------------------------------------
+# Drawing realisations and aggregating (pure, traceable)
+
+
+def heldout_key():
+    """The fixed key of the held-out report ensemble (never a tuning key)."""
+    return jax.random.fold_in(jax.random.key(HELDOUT_SEED), HELDOUT_TAG)
+
+
+def draw_realisations(key, num: int, base: DisturbanceParams, ranges=None) -> Realisations:
+    """K = ``num`` realisations from ``key``; pulse widths are those of ``base``.
+
+    Realisation i uses ``k_i = split(key, num)[i]``; ``split(k_i)`` gives its noise key and the
+    key of its four uniforms (u_amp, w_amp, u_start, w_start).
+    """
+    ranges = check_ranges(ranges) if not isinstance(ranges, tuple) else ranges
+    dtype = jnp.asarray(base.u_amp).dtype
+    if not jnp.issubdtype(dtype, jnp.floating):
+        dtype = jnp.result_type(float)
+    lo = jnp.asarray([r[1] for r in ranges], dtype)
+    hi = jnp.asarray([r[2] for r in ranges], dtype)
+    keys = jax.random.split(key, num)
+    pair = jax.vmap(jax.random.split)(keys)  # (K, 2)
+    noise_keys, draw_keys = pair[:, 0], pair[:, 1]
+    z = jax.vmap(lambda k: jax.random.uniform(k, (len(ranges),), dtype))(draw_keys)  # (K, 4)
+    v = lo[None, :] + (hi - lo)[None, :] * z
+    u_amp, w_amp, u_start, w_start = (v[:, i] for i in range(4))
+    u_width = jnp.asarray(base.u_end, dtype) - jnp.asarray(base.u_start, dtype)
+    w_width = jnp.asarray(base.w_end, dtype) - jnp.asarray(base.w_start, dtype)
+    dist = DisturbanceParams(
+        u_amp=u_amp, u_start=u_start, u_end=u_start + u_width,
+        w_amp=w_amp, w_start=w_start, w_end=w_start + w_width,
+    )
+    return Realisations(noise_keys, dist)
+
+
+def realisation(real: Realisations, i: int) -> tuple:
+    """(noise key, disturbance dict of floats) of realisation i, for :func:`ieho_jax.evaluate`."""
+    dist = {name: float(np.asarray(v)[i]) for name, v in real.disturbance._asdict().items()}
+    return real.noise_keys[i], dist
+
+
+def aggregate(values, risk: str = "mean", cvar_alpha: float = DEFAULT_CVAR_ALPHA):
+    """Aggregate costs over axis 0 (the realisations): mean, worst (max) or CVaR."""
+    values = jnp.asarray(values)
+    if risk == "mean":
+        return jnp.mean(values, axis=0)
+    if risk == "worst":
+        return jnp.max(values, axis=0)
+    if risk == "cvar":
+        return cvar(values, cvar_alpha)
+    raise ValueError(f"unknown risk {risk!r}; choose one of {', '.join(RISKS)}")
+
+
+def cvar(values, alpha: float):
+    """Mean of the worst alpha-fraction along axis 0 (the boundary sample weighted pro rata)."""
+    values = jnp.asarray(values)
+    k = values.shape[0]
+    desc = -jnp.sort(-values, axis=0)
+    start = jnp.arange(k, dtype=values.dtype) / k
+    weights = jnp.clip(alpha - start, 0.0, 1.0 / k) / alpha  # sums to 1
+    weights = weights.reshape((k,) + (1,) * (values.ndim - 1))
+    return jnp.sum(weights * desc, axis=0)
+
+
+def ensemble_rollout(gains, params: RolloutParams, scenario: str, num_steps: int,
+                     real: Realisations, record: bool = False):
+    """Metrics of every (realisation, candidate): leaves (K, P); with ``chattering`` if record.
+
+    Returns (Metrics, chattering (K, P) or None).
+    """
+
+    def one(noise_key, dist):
+        p = params._replace(disturbance=dist)
+        m, ys = rollout(gains, p, scenario, num_steps, noise_key, record=record)
+        if not record:
+            return m, None
+        tau = ys[:, 5:7, :]  # (N, 2, P)
+        tv = jnp.sum(jnp.abs(tau[1:] - tau[:-1]), axis=(0, 1))
+        return m, jnp.where(m.diverged, params.penalty, tv)
+
+    return jax.vmap(one)(real.noise_keys, real.disturbance)
+
+
+def ensemble_fitness(key, gains, params: RolloutParams, scenario: str, num_steps: int, *,
+                     num: int, ranges: tuple, risk: str, cvar_alpha: float):
+    """Robust fitness (P,): the ``risk`` aggregate of f over ``num`` realisations from key."""
+    real = draw_realisations(key, num, params.disturbance, ranges)
+    m, _ = ensemble_rollout(gains, params, scenario, num_steps, real)
+    return aggregate(m.fitness, risk, cvar_alpha)
+
+
+# ----------------------------------------------------------------------------------------
+# Batched evaluation on a (held-out) ensemble
+
+
+@partial(jax.jit, static_argnames=("scenario", "num_steps", "num", "ranges"))
+def _ensemble_metrics_jit(gains, params, key, *, scenario, num_steps, num, ranges):
+    real = draw_realisations(key, num, params.disturbance, ranges)
+    m, tv = ensemble_rollout(gains, params, scenario, num_steps, real, record=True)
+    out = {name: m[name] for name in METRIC_NAMES}
+    out["diverged"] = m.diverged
+    out["chattering"] = tv
+    return out
+
+
+def evaluate_ensemble(gains, scenario: str = "scenario1", dt: float = 1e-3, *,
+                      num_realisations: int = DEFAULT_HELDOUT, key=None, ranges=None,
+                      T: float = 63.0, **options) -> dict:
+    """Per-realisation metrics of gains (3,) or (P, 3) over an ensemble; NumPy (K,) or (K, P).
+
+    key: None (the fixed held-out ensemble, :func:`heldout_key`), an int seed or a key.
+    options: make_params options (robot, disturbance (its widths), tau_max, noise, rho, ...);
+      noise defaults to off, so pass the objective's noise for a realistic comparison.
+    Includes ``chattering`` (total variation of both wheel torques, N·m).
+    """
+    from ieho_jax.rollout import check_gains, make_params, num_steps_for
+
+    num = check_ensemble(num_realisations, "num_realisations")
+    arr = check_gains(gains)
+    ranges = check_ranges(ranges)
+    num_steps = num_steps_for(T, dt)
+    params = make_params(dt, scenario=scenario, **options)
+    if key is None:
+        key = heldout_key()
+    elif isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        key = jax.random.key(int(key))
+    batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
+    out = _ensemble_metrics_jit(batch, params, key, scenario=scenario, num_steps=num_steps,
+                                num=num, ranges=ranges)
+    out = {k: np.asarray(v) for k, v in out.items()}
+    if arr.ndim == 1:
+        out = {k: v[:, 0] for k, v in out.items()}
+    return out
+
+
+def summarize(per_realisation: Mapping, cvar_alpha: float = DEFAULT_CVAR_ALPHA) -> dict:
+    """{metric: {mean, worst, cvar}} over axis 0 of per-realisation metrics (floats or lists)."""
+    out = {}
+    for name, v in per_realisation.items():
+        if name == "diverged":
+            out["diverged_fraction"] = np.mean(np.asarray(v, dtype=float), axis=0).tolist()
+            continue
+        v = np.asarray(v, dtype=float)
+        out[name] = {
+            "mean": np.mean(v, axis=0).tolist(),
+            "worst": np.max(v, axis=0).tolist(),
+            "cvar": np.asarray(cvar(v, cvar_alpha)).tolist(),
+        }
+    return out

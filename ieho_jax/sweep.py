@@ -1,0 +1,402 @@
+"""Large sweeps: algorithms x hyper-parameter grids x scenarios x seeds, streamed to disk.
+
+:func:`sweep` runs every combination and appends one JSON-lines record per finished run to
+one file. Runs that share shapes share compiled programs:
+
+* all seeds of one (algorithm, grid point, scenario) run as ONE seed-vmapped compiled call;
+* numeric hyper-parameters (IEHO gamma, beta, r0; PSO w, c1, c2, ...) are traced, so every
+  grid point of an algorithm reuses that call's compiled program (only static options such
+  as ``num_clans``, a new scenario or a new seed count compile again).
+
+The file is append-only. Each record is one line written by a single ``os.write`` on a
+file opened with ``O_APPEND``, then ``fsync``: an interrupted sweep leaves whole lines and at
+worst one partial trailing line, which the next run cuts off (:func:`read_records`). A rerun
+with the same file skips every run whose ``run_id`` is already there: the id is a hash of the
+run's full configuration (``record["config"]``, which ``ieho_jax.tune(**config)`` reruns), so
+a record is only reused by the run that produced it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import numbers
+import os
+import time
+from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.objectives import get_objective
+from ieho_jax.optimizers import get_optimizer
+from ieho_jax.optimizers.registry import get_factory, static_option_names
+from ieho_jax.scenarios import get_scenario
+from ieho_jax.sharding import num_devices
+
+# ----------------------------------------------------------------------------------------
+# The JSON-lines file
+
+
+def read_records(path: str, repair: bool = True) -> list[dict]:
+    """The records of a sweep file ([] if it does not exist).
+
+    A trailing partial line (an append cut short by a crash) is dropped and, with ``repair``,
+    cut off the file so the next append starts on a fresh line. Any other line that is not a
+    JSON object is a ValueError.
+    """
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise ValueError(f"cannot read sweep file {path!r}: {exc.strerror or exc}") from None
+    keep = data.rfind(b"\n") + 1  # bytes up to and including the last newline
+    if keep < len(data) and repair:
+        try:
+            os.truncate(path, keep)
+        except OSError as exc:
+            raise ValueError(
+                f"cannot repair partial last line of {path!r}: {exc.strerror}"
+            ) from None
+    records = []
+    for i, line in enumerate(data[:keep].split(b"\n"), 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            record = None
+        if not isinstance(record, dict):
+            raise ValueError(f"line {i} of sweep file {path!r} is not a JSON object")
+        records.append(record)
+    return records
+
+
+def open_append(path: str) -> int:
+    """Open (create) ``path`` for atomic appends; a file descriptor. ValueError if unwritable."""
+    if os.path.isdir(path):
+        raise ValueError(f"sweep output {path!r} is a directory; give a file (e.g. sweep.jsonl)")
+    try:
+        return os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise ValueError(f"cannot write sweep output {path!r}: {exc.strerror or exc}") from None
+
+
+def append_record(fd: int, record: Mapping) -> None:
+    """Append ``record`` as one line: one os.write of the whole line, then fsync."""
+    data = (json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n").encode("utf-8")
+    written = os.write(fd, data)
+    while written < len(data):  # regular files write everything at once; be safe anyway
+        written += os.write(fd, data[written:])
+    os.fsync(fd)
+
+
+def run_id(config: Mapping) -> str:
+    """Stable id of a run: the first 16 hex digits of SHA-256 of its canonical config JSON."""
+    text = json.dumps(config, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+# ----------------------------------------------------------------------------------------
+# Validation
+
+
+def _seeds(seeds) -> tuple[int, ...]:
+    from ieho_jax.tuning import _check_seed
+
+    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1 (a count) or a list of ints, got {seeds}")
+        seeds = range(int(seeds))
+    out = tuple(_check_seed(s) for s in seeds)
+    if not out:
+        raise ValueError("seeds must hold at least one seed")
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must not repeat, got {list(out)}")
+    return out
+
+
+def grid_names(algorithm: str) -> tuple[list[str], list[str]]:
+    """(numeric hyper-parameters, static options) an algorithm's grid may vary."""
+    numeric = list(get_optimizer(algorithm).default_params._fields)
+    options = [k for k in static_option_names(algorithm) if k != "num_generations"]
+    return numeric, options
+
+
+def grid_points(algorithms: Sequence[str], grid: Mapping[str, Sequence] | None) -> dict:
+    """{algorithm: [point dict, ...]}: the product of the grid names each algorithm has.
+
+    A name no algorithm has is a ValueError (listing the valid names); an algorithm that has
+    none of the names gets one point, its defaults.
+    """
+    grid = dict(grid or {})
+    valid = {a: sum(grid_names(a), []) for a in algorithms}
+    known = set().union(*valid.values()) if valid else set()
+    for name, values in grid.items():
+        if name not in known:
+            listing = "; ".join(f"{a}: {', '.join(v) or 'none'}" for a, v in valid.items())
+            raise ValueError(f"unknown grid name {name!r} for {', '.join(algorithms)} "
+                             f"(valid names: {listing})")
+        if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+            raise ValueError(f"grid {name!r} must be a list of values, got {values!r}")
+        values = list(values)
+        if not values:
+            raise ValueError(f"grid {name!r} has no values")
+        if len({json.dumps(v) for v in values}) != len(values):
+            raise ValueError(f"grid {name!r} repeats a value: {values}")
+        grid[name] = values
+    out = {}
+    for a in algorithms:
+        names = [n for n in grid if n in valid[a]]
+        out[a] = [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
+    return out
+
+
+class _Task(NamedTuple):
+    algorithm: str
+    point: dict  # the grid values of this task
+    scenario: str
+    plan: Any  # tuning._Plan
+    configs: dict  # seed -> full run config
+    ids: dict  # seed -> run_id
+
+
+class SweepSetup(NamedTuple):
+    """A validated sweep (nothing compiled): its tasks, file and common settings."""
+
+    out: str
+    tasks: tuple
+    seeds: tuple
+    rollout_cfg: dict
+    eval_dt: float
+    config: dict  # the sweep's common settings (JSON)
+
+    @property
+    def num_runs(self) -> int:
+        return len(self.tasks) * len(self.seeds)
+
+
+def prepare_sweep(
+    out: str,
+    algorithms: Sequence[str] = ("ieho",),
+    grid: Mapping[str, Sequence] | None = None,
+    scenarios: Sequence[str] = ("scenario1",),
+    seeds: int | Iterable[int] = 1,
+    *,
+    objective: str = "paper",
+    population_size: int = 400,
+    num_generations: int = 60,
+    dt: float | None = None,
+    eval_dt: float | None = None,
+    bounds: Sequence | None = None,
+    hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
+    devices=None,
+    part: tuple[int, int] | None = None,
+    **rollout_options,
+) -> SweepSetup:
+    """Check every input of :func:`sweep` and that ``out`` is writable; nothing compiles.
+
+    ``part=(i, n)`` keeps every n-th (algorithm, grid point, scenario) batch starting at the
+    i-th: n processes (hosts) given parts 0..n-1 run disjoint shares of one sweep, each to
+    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``).
+    """
+    from ieho_jax import tuning as t
+
+    dt = t.DEFAULT_DT if dt is None else dt
+    eval_dt = t.EVAL_DT if eval_dt is None else eval_dt
+    bounds = t.DEFAULT_BOUNDS if bounds is None else bounds
+    if not isinstance(out, (str, os.PathLike)):
+        raise TypeError(f"out must be a file path, got {out!r}")
+    out = os.fspath(out)
+    if isinstance(algorithms, str):
+        algorithms = (algorithms,)
+    algorithms = tuple(a.lower() if isinstance(a, str) else a for a in algorithms)
+    if not algorithms:
+        raise ValueError("algorithms must name at least one algorithm")
+    for a in algorithms:
+        get_factory(a)
+    if len(set(algorithms)) != len(algorithms):
+        raise ValueError(f"algorithms must not repeat, got {list(algorithms)}")
+    if isinstance(scenarios, str):
+        scenarios = (scenarios,)
+    scenarios = tuple(scenarios)
+    if not scenarios:
+        raise ValueError("scenarios must name at least one scenario")
+    for sc in scenarios:
+        get_scenario(sc)
+    if len(set(scenarios)) != len(scenarios):
+        raise ValueError(f"scenarios must not repeat, got {list(scenarios)}")
+    seeds = _seeds(seeds)
+    if part is not None:
+        try:
+            index, count = (int(v) for v in part)
+        except (TypeError, ValueError):
+            raise ValueError(f"part must be a pair (index, count), got {part!r}") from None
+        if not 0 <= index < count:
+            raise ValueError(f"part must satisfy 0 <= index < count, got {part!r}")
+    fixed = dict(hyperparams or {})
+    stray = sorted(set(fixed) - set(algorithms))
+    if stray:
+        raise ValueError(f"hyper-parameters given for algorithm(s) not swept: {stray}")
+    points = grid_points(algorithms, grid)
+    obj = get_objective(objective)
+    cfg = t.rollout_config(obj, **rollout_options)
+    dt = t._check_dt("dt", dt, cfg["T"])
+    eval_dt = t._check_dt("eval_dt", eval_dt, cfg["T"])
+    tasks = []
+    for a in algorithms:
+        for point in points[a]:
+            overlap = set(point) & set(fixed.get(a, {}))
+            if overlap:
+                raise ValueError(f"{a}: {sorted(overlap)} both fixed and swept")
+            hp = {**fixed.get(a, {}), **point}
+            for sc in scenarios:
+                plan = t._plan(a, sc, obj, population_size, num_generations, dt, bounds, hp,
+                               cfg, devices)
+                configs, ids = {}, {}
+                for s in seeds:
+                    config = t._jsonable({
+                        "algorithm": plan.algorithm, "scenario": sc, "objective": obj.name,
+                        "population_size": plan.strategy.population_size,
+                        "num_generations": plan.strategy.num_generations, "seed": s,
+                        "dt": dt, "bounds": [plan.lower.tolist(), plan.upper.tolist()],
+                        "eval_dt": eval_dt, "hyperparams": plan.hyper_record, **cfg,
+                    })
+                    configs[s], ids[s] = config, run_id(config)
+                tasks.append(_Task(a, t._jsonable(point), sc, plan, configs, ids))
+    if part is not None:
+        tasks = tasks[index::count]
+    # The output file last: every other input error comes first, and nothing is created.
+    os.close(open_append(out))
+    common = t._jsonable({"algorithms": list(algorithms), "grid": dict(grid or {}),
+                          "scenarios": list(scenarios), "seeds": list(seeds),
+                          "objective": obj.name, "population_size": population_size,
+                          "num_generations": num_generations, "dt": dt, "eval_dt": eval_dt,
+                          "part": None if part is None else [index, count]})
+    return SweepSetup(out, tuple(tasks), seeds, cfg, eval_dt, common)
+
+
+# ----------------------------------------------------------------------------------------
+# Running
+
+
+def run_sweep(
+    setup: SweepSetup,
+    *,
+    progress: bool | Callable | None = None,
+    on_batch: Callable[[str, list], None] | None = None,
+) -> list[dict]:
+    """Run a prepared sweep, appending one record per run to ``setup.out``.
+
+    Records already in the file (same ``run_id``) are skipped. ``on_batch(label, records)``
+    is called after each (algorithm, grid point, scenario) batch has been written;
+    ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
+    best)`` between chunks. Returns the sweep's records in task then seed order.
+    """
+    from ieho_jax import tuning as t
+
+    existing = {r.get("run_id"): r for r in read_records(setup.out, repair=True)}
+    fd = open_append(setup.out)
+    try:
+        for task in setup.tasks:
+            missing = [s for s in setup.seeds if task.ids[s] not in existing]
+            if not missing:
+                continue
+            label = _label(task, len(missing))
+            if callable(progress):
+                def callback(d, n, b, lab=label):
+                    progress(lab, d, n, b)
+
+                def close():
+                    pass
+            else:
+                callback, close = t._progress_callback(progress, label)
+            keys = jnp.stack([jax.random.key(s) for s in missing])
+            try:
+                state, history, compile_s, run_s = t._run_generations(task.plan, keys, callback)
+            finally:
+                close()
+            winners = np.asarray(state.best_solution, dtype=float)
+            best_fitness = np.asarray(state.best_fitness, dtype=float)
+            rows, c = t._evaluate_gains(winners, task.scenario, setup.rollout_cfg,
+                                        setup.eval_dt, True)
+            compile_s += c
+            batch = []
+            for i, s in enumerate(missing):
+                config = task.configs[s]
+                record = {
+                    "run_id": task.ids[s],
+                    "algorithm": task.algorithm,
+                    "scenario": task.scenario,
+                    "seed": s,
+                    "grid": task.point,
+                    "objective": config["objective"],
+                    "best_gains": winners[i].tolist(),
+                    "best_fitness": float(best_fitness[i]),
+                    "history": history[i].tolist(),
+                    "metrics": rows[i],
+                    "num_evaluations": task.plan.strategy.population_size
+                    * task.plan.strategy.num_generations,
+                    "run_time_s": run_s / len(missing),
+                    "batch_run_time_s": run_s,
+                    "batch_compile_time_s": compile_s,
+                    "batch_seeds": list(missing),
+                    "num_devices": num_devices(task.plan.mesh),
+                    "finished_at": time.time(),
+                    "config": config,
+                }
+                append_record(fd, record)
+                existing[record["run_id"]] = record
+                batch.append(record)
+            if on_batch is not None:
+                on_batch(label, batch)
+    finally:
+        os.close(fd)
+    return [existing[task.ids[s]] for task in setup.tasks for s in setup.seeds]
+
+
+def _label(task: _Task, n: int) -> str:
+    point = " ".join(f"{k}={v}" for k, v in task.point.items())
+    return f"{task.algorithm}{' ' + point if point else ''} {task.scenario} x{n} seeds"
+
+
+def sweep(
+    out: str,
+    algorithms: Sequence[str] = ("ieho",),
+    grid: Mapping[str, Sequence] | None = None,
+    scenarios: Sequence[str] = ("scenario1",),
+    seeds: int | Iterable[int] = 1,
+    *,
+    progress: bool | Callable | None = None,
+    on_batch: Callable[[str, list], None] | None = None,
+    **kwargs,
+) -> list[dict]:
+    """Tune every algorithm x grid point x scenario x seed; stream the records to ``out``.
+
+    Args:
+      out: a ``.jsonl`` file; created if missing, appended to (and resumed from) if not.
+      algorithms: registry names ("ieho", "eho", "pso", "gwo").
+      grid: {name: [values]}: hyper-parameters (e.g. ``{"gamma": [0.3, 0.5], "w": [0.5,
+        0.7]}``) or static options (``num_clans``); each algorithm sweeps the product of the
+        names it has and ignores the others; a name no algorithm has is a ValueError.
+      scenarios: tuning scenarios; each run's metrics are re-evaluated on its own scenario
+        at ``eval_dt``.
+      seeds: a count N (seeds 0..N-1) or a list of ints.
+      progress, on_batch: see :func:`run_sweep`.
+      **kwargs: objective, population_size, num_generations, dt, eval_dt, bounds,
+        hyperparams ({algorithm: {name: value}} held fixed), devices, part (see
+        :func:`prepare_sweep`) and the rollout options of :func:`ieho_jax.tune`.
+
+    Returns:
+      One record per run (also the lines of ``out``): ``run_id, algorithm, scenario, seed,
+      grid, objective, best_gains, best_fitness, history, metrics, num_evaluations,
+      run_time_s`` (batch time / seeds), batch timings, ``num_devices``, ``finished_at`` and
+      ``config`` (``ieho_jax.tune(**config)`` reruns that run alone). Every input, and that
+      ``out`` is writable, is checked before anything compiles.
+    """
+    setup = prepare_sweep(out, algorithms, grid, scenarios, seeds, **kwargs)
+    return run_sweep(setup, progress=progress, on_batch=on_batch)
