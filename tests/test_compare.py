@@ -142,7 +142,7 @@ def test_rerun_with_another_config_is_an_error(interrupted_then_resumed, capsys)
     [
         (["--algorithms", "ieho,nope"], "unknown algorithm"),
         (["--scenarios", "moon"], "scenario"),
-        (["--objective", "robust"], "invalid choice"),
+        (["--objective", "minimax"], "invalid choice"),
         (["--num-clans", "3"], "divisible by num_clans"),
         (["--seeds", "0"], "--seeds must be >= 1"),
     ],

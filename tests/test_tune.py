@@ -117,7 +117,7 @@ def test_progress_callback_and_realistic_objective():
     [
         (dict(algorithm="nope"), "unknown algorithm"),
         (dict(scenario="moon"), "scenario"),
-        (dict(objective="robust"), "unknown objective"),
+        (dict(objective="minimax"), "unknown objective"),
         (dict(population_size=12), "divisible by num_clans"),
         (dict(w=0.5), "no hyper-parameter w"),
         (dict(bounds=((0, 0, 0), (1, 1))), "shape"),
@@ -136,7 +136,7 @@ def test_bad_input_fails_before_compiling(kwargs, match):
     "argv, match",
     [
         (["--algorithm", "nope"], "invalid choice"),
-        (["--objective", "robust"], "invalid choice"),
+        (["--objective", "minimax"], "invalid choice"),
         (["--scenario", "moon"], "invalid choice"),
         (["--w", "0.5"], "--w is not a hyper-parameter of ieho"),
         (["--population-size", "12"], "divisible by num_clans"),
