@@ -143,7 +143,7 @@ def _materialise(*arrays):
     return tuple(stacked[i] for i in range(len(arrays)))
 
 
-def _reference_table(scenario: str, num_steps: int, p: RolloutParams, noise_key):
+def _reference_table(scenario: str, num_steps: int, p: RolloutParams, noise_key, noisy=True):
     """Per-step inputs shared by every candidate: reference, disturbance, peak mask, noise.
 
     The measurement noise is one sequence per rollout, the same for every candidate of the
@@ -153,7 +153,16 @@ def _reference_table(scenario: str, num_steps: int, p: RolloutParams, noise_key)
     x_d, y_d, x_d_dot, y_d_dot = get_scenario(scenario).reference(t)
     d_u, d_w = pulses(t, p.disturbance, p.dt)
     peak_mask = (t >= PEAK_FROM_S - 0.5 * p.dt).astype(t.dtype)
-    z = jax.random.normal(noise_key, (2, num_steps), t.dtype)
+    if not noisy:
+        return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask
+    # Drawing 2N normals costs as much as a fifth of a P = 400 rollout on a CPU: skip it when
+    # the noise is off (a traced test, so switching noise on does not recompile).
+    z = jax.lax.cond(
+        jnp.any(p.noise_sigma > 0),
+        lambda k: jax.random.normal(k, (2, num_steps), t.dtype),
+        lambda k: jnp.zeros((2, num_steps), t.dtype),
+        noise_key,
+    )
     n_u, n_w = z[0] * p.noise_sigma[0], z[1] * p.noise_sigma[1]
     return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w
 
@@ -177,7 +186,9 @@ def _initial_carry(gains, scenario, p: RolloutParams, ref0):
     return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
 
 
-def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool, smooth: bool = False):
+def _make_step(
+    gains, p: RolloutParams, dr: DerivedRobot, record: bool, smooth: bool = False, noisy=True
+):
     """One explicit-Euler step in the exact order of MODEL.md §6.
 
     smooth=True replaces the non-smooth STSM terms by a differentiable surrogate (for
@@ -195,7 +206,12 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool, smooth: 
 
     def step(carry, xs):
         plant, ctrl, acc = _Plant(*carry[0]), _Ctrl(*carry[1]), _Acc(*carry[2])
-        x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
+        if noisy:
+            x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
+            u_meas, w_meas = plant.u + n_u, plant.w + n_w
+        else:
+            x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask = xs
+            u_meas, w_meas = plant.u, plant.w
         # 2. errors and their integrals
         x_err = x_d - plant.x
         y_err = y_d - plant.y
@@ -214,27 +230,25 @@ def _make_step(gains, p: RolloutParams, dr: DerivedRobot, record: bool, smooth: 
         w_ref_dot = (w_ref - ctrl.prev_w_ref) * inv_dt
         # 4. STSM law (eqs. 12, 22) on the measured (optionally noisy) velocities, eq. 11
         # inverted, optional saturation
-        e_v = u_ref - (plant.u + n_u)
-        e_w = w_ref - (plant.w + n_w)
+        e_v = u_ref - u_meas
+        e_w = w_ref - w_meas
         s1 = e_v + k1 * ctrl.int_e_v
         s2 = e_w + k1 * ctrl.int_e_w
         if smooth:
-            sign_s1, sign_s2 = jnp.tanh(s1 / p.smooth_eps), jnp.tanh(s2 / p.smooth_eps)
+            sign = lambda s: jnp.tanh(s / p.smooth_eps)  # noqa: E731
             eps2 = p.smooth_eps * p.smooth_eps
-            twist1 = jnp.sqrt(jnp.sqrt(s1 * s1 + eps2)) * sign_s1
-            twist2 = jnp.sqrt(jnp.sqrt(s2 * s2 + eps2)) * sign_s2
+            twist = lambda s: jnp.sqrt(jnp.sqrt(s * s + eps2)) * sign(s)  # noqa: E731
         else:
-            sign_s1, sign_s2 = jnp.sign(s1), jnp.sign(s2)
-            twist1, twist2 = super_twist(s1), super_twist(s2)
-        u1 = (u_ref_dot + k1 * e_v + lam * twist1 + k2 * ctrl.int_sign_s1) * inv_g1
-        u2 = (w_ref_dot + k1 * e_w + lam * twist2 + k2 * ctrl.int_sign_s2) * inv_g2
-        u1, u2, sign_s1, sign_s2, u_ref, w_ref, e_v, e_w = _materialise(
-            u1, u2, sign_s1, sign_s2, u_ref, w_ref, e_v, e_w
+            sign, twist = jnp.sign, super_twist
+        u1 = (u_ref_dot + k1 * e_v + lam * twist(s1) + k2 * ctrl.int_sign_s1) * inv_g1
+        u2 = (w_ref_dot + k1 * e_w + lam * twist(s2) + k2 * ctrl.int_sign_s2) * inv_g2
+        u1, u2, s1, s2, u_ref, w_ref, e_v, e_w = _materialise(
+            u1, u2, s1, s2, u_ref, w_ref, e_v, e_w
         )
         tau_r = jnp.clip(0.5 * (u1 + u2), -p.tau_max, p.tau_max)
         tau_l = jnp.clip(0.5 * (u1 - u2), -p.tau_max, p.tau_max)
         u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l = _materialise(
-            u_ref, w_ref, e_v, e_w, sign_s1, sign_s2, tau_r, tau_l
+            u_ref, w_ref, e_v, e_w, sign(s1), sign(s2), tau_r, tau_l
         )
         # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
         u, w = plant.u, plant.w
@@ -316,35 +330,38 @@ def rollout(
     noise_key=None,
     record: bool = False,
     smooth: bool = False,
+    noisy: bool = True,
 ):
     """Pure rollout of a population. gains: (P, 3) (k1, λ, k2). Returns (Metrics, ys | None).
 
     noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
     smooth: use the differentiable surrogate of the STSM law (width p.smooth_eps), for
       jax.grad through the whole scan; the exact law otherwise.
+    noisy: False compiles the rollout without the measurement-noise path (faster; the
+      result equals a noisy rollout with p.noise_sigma = 0 exactly).
     ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL, distance error at the start of each step.
     """
     dr = derive(p.robot)
     if noise_key is None:
         noise_key = jax.random.key(0)
-    xs = _reference_table(scenario, num_steps, p, noise_key)
+    xs = _reference_table(scenario, num_steps, p, noise_key, noisy)
     ref0 = tuple(a[0] for a in xs[:4])
     carry = _initial_carry(gains, scenario, p, ref0)
-    step = _make_step(gains, p, dr, record, smooth)
+    step = _make_step(gains, p, dr, record, smooth, noisy)
     carry, ys = jax.lax.scan(step, carry, xs)
     return _finalise(carry, gains, scenario, num_steps, p), ys
 
 
-@partial(jax.jit, static_argnames=("scenario", "num_steps"))
-def _evaluate_jit(gains, p, noise_key, *, scenario, num_steps):
+@partial(jax.jit, static_argnames=("scenario", "num_steps", "noisy"))
+def _evaluate_jit(gains, p, noise_key, *, scenario, num_steps, noisy=True):
     _TRACES["evaluate"] += 1
-    return rollout(gains, p, scenario, num_steps, noise_key)[0]
+    return rollout(gains, p, scenario, num_steps, noise_key, noisy=noisy)[0]
 
 
-@partial(jax.jit, static_argnames=("scenario", "num_steps", "every"))
-def _simulate_jit(gains, p, noise_key, *, scenario, num_steps, every):
+@partial(jax.jit, static_argnames=("scenario", "num_steps", "every", "noisy"))
+def _simulate_jit(gains, p, noise_key, *, scenario, num_steps, every, noisy=True):
     _TRACES["simulate"] += 1
-    metrics, ys = rollout(gains, p, scenario, num_steps, noise_key, record=True)
+    metrics, ys = rollout(gains, p, scenario, num_steps, noise_key, record=True, noisy=noisy)
     ys = ys[::every]
     t = jnp.arange(num_steps, dtype=p.dt.dtype)[::every] * p.dt
     x_d, y_d, _, _ = get_scenario(scenario).reference(t)
@@ -504,6 +521,11 @@ def make_params(
     )
 
 
+def _is_noisy(p: RolloutParams) -> bool:
+    """Static choice of the compiled path: noise on (sigma > 0) or off (no noise code)."""
+    return bool(np.any(np.asarray(p.noise_sigma) > 0))
+
+
 def resolve_key(key, noise):
     """The noise key: required (explicit) when noise is on; a fixed dummy key otherwise."""
     if key is None:
@@ -590,7 +612,9 @@ def evaluate(
     else:
         batch = pad_population(batch, mesh.size)
         batch = jax.device_put(batch.astype(_float_dtype()), population_sharding(mesh, 2))
-    m = _evaluate_jit(batch, p, noise_key, scenario=scenario, num_steps=num_steps)
+    m = _evaluate_jit(
+        batch, p, noise_key, scenario=scenario, num_steps=num_steps, noisy=_is_noisy(p)
+    )
     if arr.ndim == 1:
         return jax.tree.map(lambda a: a[0], m)
     if batch.shape[0] != size:
@@ -641,7 +665,8 @@ def simulate(
     noise_key = resolve_key(key, noise)
     batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
     metrics, ys, t, x_d, y_d = _simulate_jit(
-        batch, p, noise_key, scenario=scenario, num_steps=num_steps, every=int(every)
+        batch, p, noise_key, scenario=scenario, num_steps=num_steps, every=int(every),
+        noisy=_is_noisy(p),
     )
     if arr.ndim == 1:
         metrics = jax.tree.map(lambda a: a[0], metrics)

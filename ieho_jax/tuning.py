@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.objectives import Objective, get_objective
+from ieho_jax.objectives import Objective, get_objective, single_rollout_fitness
 from ieho_jax.optimizers import Strategy, make_run
 from ieho_jax.optimizers.base import check_bounds, check_int, replace_params
 from ieho_jax.optimizers.registry import get_factory, static_option_names
@@ -327,17 +327,33 @@ def _mesh_id(mesh) -> tuple:
     return () if mesh is None else tuple(d.id for d in mesh.devices.flat)
 
 
+def _noisy(plan: _Plan) -> bool:
+    """Whether the plan's fitness needs the noise path (a robust objective or sigma > 0)."""
+    if plan.objective.fitness is not single_rollout_fitness:
+        return True
+    return bool(np.any(np.asarray(plan.params.noise_sigma) > 0))
+
+
+def _noiseless_fitness(key, gains, params, scenario, num_steps):
+    del key
+    return rollout(gains, params, scenario, num_steps, noisy=False)[0].fitness
+
+
 def _population_fitness(plan: _Plan) -> Callable:
     """fitness(key, population (P, 3), params) -> (P,), the population split over devices."""
     size = plan.strategy.population_size
     pad = (-size) % num_devices(plan.mesh)
     objective, scenario, num_steps, mesh = plan.objective, plan.scenario, plan.num_steps, plan.mesh
+    objective_fitness = objective.fitness
+    if not _noisy(plan):
+        # Without noise the rollout compiles without its noise path (about 20 % faster).
+        objective_fitness = _noiseless_fitness
 
     def fitness(key, population, params):
         if pad:
             population = jnp.concatenate([population, jnp.repeat(population[-1:], pad, axis=0)])
         population = constrain_population(population, mesh)
-        return objective.fitness(key, population, params, scenario, num_steps)[:size]
+        return objective_fitness(key, population, params, scenario, num_steps)[:size]
 
     return fitness
 
@@ -353,8 +369,8 @@ def _run_generations(plan: _Plan, keys, progress: Callable | None, checkpoint=No
     batched = keys.ndim == 1
     s = plan.strategy
     name = ("run", plan.algorithm, tuple(sorted(s.options.items())), s.population_size,
-            s.num_generations, plan.objective.fitness, plan.scenario, plan.num_steps,
-            _mesh_id(plan.mesh), batched)
+            s.num_generations, plan.objective.fitness, _noisy(plan), plan.scenario,
+            plan.num_steps, _mesh_id(plan.mesh), batched)
     lower = jnp.asarray(plan.lower, plan.params.dt.dtype)
     upper = jnp.asarray(plan.upper, plan.params.dt.dtype)
 

@@ -257,3 +257,13 @@ def test_smooth_surrogate_is_close_and_differentiable():
         assert float(grad[i]) == pytest.approx(fd, rel=0.05, abs=1e-5)
     with pytest.raises(ValueError, match="smooth_eps"):
         rollout.make_params(5e-3, smooth_eps=0.0)
+
+
+def test_noise_path_with_zero_sigma_equals_noiseless_path():
+    p = rollout.make_params(5e-3)
+    g = jnp.asarray(GAINS, jnp.float32)
+    kw = dict(scenario="scenario1", num_steps=400)
+    with_path = rollout._evaluate_jit(g, p, jax.random.key(5), noisy=True, **kw)
+    without = rollout._evaluate_jit(g, p, jax.random.key(5), noisy=False, **kw)
+    for name in ieho_jax.METRIC_NAMES:
+        np.testing.assert_array_equal(with_path[name], without[name])
