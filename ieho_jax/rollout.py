@@ -543,6 +543,14 @@ def resolve_key(key, noise):
     raise TypeError(f"key must be a jax.random.key, a raw uint32[2] key or an int seed, got {key!r}")
 
 
+def _prepare(gains, scenario, dt, T, key, **options):
+    """Everything evaluate() and simulate() check before compiling: (gains, N, params, key)."""
+    arr = check_gains(gains)
+    num_steps = num_steps_for(T, dt)
+    p = make_params(dt, scenario=scenario, **options)
+    return arr, num_steps, p, resolve_key(key, options.get("noise"))
+
+
 def evaluate(
     gains,
     scenario: str = "scenario1",
@@ -588,22 +596,11 @@ def evaluate(
       (P, N, scenario); new gains or parameter values reuse the compiled rollout. Only the
       metrics leave the device.
     """
-    arr = check_gains(gains)
-    num_steps = num_steps_for(T, dt)
-    p = make_params(
-        dt,
-        robot=robot,
-        kinematic=kinematic,
-        disturbance=disturbance,
-        tau_max=tau_max,
-        literal_k2_sign=literal_k2_sign,
-        start=start,
-        scenario=scenario,
-        penalty=penalty,
-        noise=noise,
-        rho=rho,
+    arr, num_steps, p, noise_key = _prepare(
+        gains, scenario, dt, T, key, robot=robot, kinematic=kinematic, disturbance=disturbance,
+        tau_max=tau_max, literal_k2_sign=literal_k2_sign, start=start, penalty=penalty,
+        noise=noise, rho=rho,
     )
-    noise_key = resolve_key(key, noise)
     mesh = population_mesh(devices)
     batch = np.atleast_2d(arr)
     size = batch.shape[0]
@@ -647,22 +644,11 @@ def simulate(
     """
     if not isinstance(every, (int, np.integer)) or isinstance(every, bool) or every < 1:
         raise ValueError(f"every must be a positive integer, got {every!r}")
-    arr = check_gains(gains)
-    num_steps = num_steps_for(T, dt)
-    p = make_params(
-        dt,
-        robot=robot,
-        kinematic=kinematic,
-        disturbance=disturbance,
-        tau_max=tau_max,
-        literal_k2_sign=literal_k2_sign,
-        start=start,
-        scenario=scenario,
-        penalty=penalty,
-        noise=noise,
-        rho=rho,
+    arr, num_steps, p, noise_key = _prepare(
+        gains, scenario, dt, T, key, robot=robot, kinematic=kinematic, disturbance=disturbance,
+        tau_max=tau_max, literal_k2_sign=literal_k2_sign, start=start, penalty=penalty,
+        noise=noise, rho=rho,
     )
-    noise_key = resolve_key(key, noise)
     batch = jnp.asarray(np.atleast_2d(arr), _float_dtype())
     metrics, ys, t, x_d, y_d = _simulate_jit(
         batch, p, noise_key, scenario=scenario, num_steps=num_steps, every=int(every),
