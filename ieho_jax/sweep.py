@@ -32,7 +32,7 @@ import numpy as np
 
 from ieho_jax.objectives import get_objective
 from ieho_jax.optimizers import get_optimizer
-from ieho_jax.optimizers.registry import get_factory, static_option_names
+from ieho_jax.optimizers.registry import static_option_names
 from ieho_jax.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
 
@@ -212,15 +212,7 @@ def prepare_sweep(
     if not isinstance(out, (str, os.PathLike)):
         raise TypeError(f"out must be a file path, got {out!r}")
     out = os.fspath(out)
-    if isinstance(algorithms, str):
-        algorithms = (algorithms,)
-    algorithms = tuple(a.lower() if isinstance(a, str) else a for a in algorithms)
-    if not algorithms:
-        raise ValueError("algorithms must name at least one algorithm")
-    for a in algorithms:
-        get_factory(a)
-    if len(set(algorithms)) != len(algorithms):
-        raise ValueError(f"algorithms must not repeat, got {list(algorithms)}")
+    algorithms = t.check_algorithms(algorithms)
     if isinstance(scenarios, str):
         scenarios = (scenarios,)
     scenarios = tuple(scenarios)

@@ -633,6 +633,20 @@ def _robust_report(best, scenario: str, cfg: Mapping, eval_dt: float, robust: Ma
 # compare
 
 
+def check_algorithms(algorithms) -> tuple:
+    """One name or a sequence of registered algorithm names, lower-cased, none repeated."""
+    if isinstance(algorithms, str):
+        algorithms = (algorithms,)
+    algorithms = tuple(a.lower() if isinstance(a, str) else a for a in algorithms)
+    if not algorithms:
+        raise ValueError("algorithms must name at least one algorithm")
+    for a in algorithms:
+        get_factory(a)
+    if len(set(algorithms)) != len(algorithms):
+        raise ValueError(f"algorithms must not repeat, got {list(algorithms)}")
+    return algorithms
+
+
 class CompareSetup(NamedTuple):
     """A validated :func:`compare` run: one plan per algorithm, the seeds and the config."""
 
@@ -661,15 +675,7 @@ def prepare_compare(
     **rollout_options,
 ) -> CompareSetup:
     """Check every input of :func:`compare` (nothing compiles) and return its setup."""
-    if isinstance(algorithms, str):
-        algorithms = (algorithms,)
-    algorithms = tuple(a.lower() if isinstance(a, str) else a for a in algorithms)
-    if not algorithms:
-        raise ValueError("algorithms must name at least one algorithm")
-    for a in algorithms:
-        get_factory(a)
-    if len(set(algorithms)) != len(algorithms):
-        raise ValueError(f"algorithms must not repeat, got {list(algorithms)}")
+    algorithms = check_algorithms(algorithms)
     if isinstance(scenarios, str):
         scenarios = (scenarios,)
     scenarios = tuple(scenarios)
