@@ -65,7 +65,8 @@ def population_mesh(devices=None) -> Mesh | None:
     elif isinstance(devices, Sequence) and len(devices) > 0:
         chosen = list(devices)
     else:
-        raise ValueError(f"devices must be None, a positive int or a list of devices, got {devices!r}")
+        raise ValueError(
+            f"devices must be None, a positive int or a list of devices, got {devices!r}")
     if len(chosen) == 1:
         return None
     return Mesh(np.array(chosen), (AXIS,))

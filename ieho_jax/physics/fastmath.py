@@ -4,10 +4,15 @@ XLA:CPU evaluates `sin` and `cos` in float32 at several nanoseconds per element,
 rest of a robot step together. :func:`sincos` computes both from one range reduction with
 short minimax polynomials (Cephes coefficients), accurate to about 1 ulp for |x| < 8000 rad.
 In float64 (``jax_enable_x64``) it defers to ``jnp.sin``/``jnp.cos``: x64 is for accuracy.
+
+:func:`materialise` computes several shared intermediates once, in one fused kernel, before
+their many consumers use them: XLA:CPU would otherwise re-compute shared transcendentals
+(cos ψ, tanh, sqrt) inside every consumer fusion of a scan body.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -36,3 +41,9 @@ def sincos(x):
     s = jnp.where(quadrant >= 2, -s, s)
     c = jnp.where((quadrant == 1) | (quadrant == 2), -c, c)
     return s, c
+
+
+def materialise(*arrays):
+    """Compute ``arrays`` (same shape) once, in one fused kernel, before their consumers."""
+    stacked = jax.lax.optimization_barrier(jnp.stack(arrays))
+    return tuple(stacked[i] for i in range(len(arrays)))

@@ -6,6 +6,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from ieho_jax.util.checks import check_finite_fields, merge_params
+
 
 class DisturbanceParams(NamedTuple):
     """Two rectangular pulses, d_u on the linear and d_ω on the angular acceleration."""
@@ -33,3 +35,16 @@ def pulses(t, dist: DisturbanceParams, dt):
     d_u = jnp.where(_window(t, dist.u_start, dist.u_end, dt), dist.u_amp, 0.0)
     d_w = jnp.where(_window(t, dist.w_start, dist.w_end, dt), dist.w_amp, 0.0)
     return d_u, d_w
+
+
+def resolve_disturbance(disturbance) -> DisturbanceParams:
+    """True (MODEL.md §8) | False (none) | DisturbanceParams | dict -> validated params."""
+    if disturbance is True:
+        return DisturbanceParams()
+    if disturbance is False:
+        return NO_DISTURBANCE
+    params = merge_params("disturbance", DisturbanceParams, disturbance, DisturbanceParams())
+    check_finite_fields("disturbance", params)
+    if params.u_end < params.u_start or params.w_end < params.w_start:
+        raise ValueError(f"disturbance windows must have start <= end, got {params}")
+    return DisturbanceParams(*(float(v) for v in params))

@@ -1,4 +1,4 @@
-"""The paper's published numbers (Oultiligh et al., Tables 3-5; MODEL.md §13), for side-by-side tables.
+"""The paper's published numbers (Oultiligh et al., Tables 3-5; MODEL.md §13), for tables.
 
 Plain Python data, nothing computed. Algorithm keys are the registry names ("ieho", "eho",
 "gwo", "pso"); gains are ``(k1, lam, k2)`` in the order used everywhere in the project.

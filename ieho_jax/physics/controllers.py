@@ -1,0 +1,206 @@
+"""Dynamic controllers as values (MODEL.md §5, §14), and a registry by name.
+
+A :class:`Controller` replaces step 4 of MODEL.md §6. It declares its gains (names in tuning
+order, default bounds, units, a default value used when a gain is not tuned), its own state
+(``init``) and constants (``default_params``, traced), and a pure law::
+
+    law(gains, inp, state, ctx) -> (U1, U2, next_state)
+
+``gains`` is a tuple of arrays in the declared order (each shaped like the population, or a
+scalar when the gain is not tuned); ``inp`` a :class:`ControllerInput` (what MODEL.md §14
+says a controller sees: e_v, e_ω, u̇_ref, ω̇_ref); ``state`` the controller's state from
+``init``; ``ctx`` a :class:`ControllerContext` (dt, the nominal g1, g2, the torque limit, the
+controller's constants, the smooth-surrogate switch). U1 = τR + τL and U2 = τR − τL in N·m;
+the rollout turns them into wheel torques and applies the torque limit. ``next_state`` is the
+state after the Euler update of MODEL.md §6.6 (integrals updated with this step's values).
+
+Every function must be elementwise over candidates (no reductions across the population,
+nothing that only works under ``vmap``), so the same law runs in a scan or inside a kernel.
+
+Built-in: ``stsm``, the super-twisting sliding-mode controller of MODEL.md §5 (the paper's).
+``register_controller`` adds a user's controller, which is then available by name everywhere
+(``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``--controller``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ieho_jax.physics.fastmath import materialise
+from ieho_jax.util.registry import Registry
+
+
+class Gain(NamedTuple):
+    """One tunable gain of a controller: name, default bounds, unit and value when not tuned."""
+
+    name: str
+    lower: float
+    upper: float
+    unit: str = ""
+    default: float | None = None  # used when the gain is not tuned (None: the box midpoint)
+    description: str = ""
+
+    @property
+    def value(self) -> float:
+        return 0.5 * (self.lower + self.upper) if self.default is None else float(self.default)
+
+
+class ControllerInput(NamedTuple):
+    """What a controller sees at step n (MODEL.md §14), each shaped like the population."""
+
+    e_v: jax.Array  # m/s, u_ref − u (measured u)
+    e_w: jax.Array  # rad/s, ω_ref − ω (measured ω)
+    u_ref_dot: jax.Array  # m/s², backward difference of u_ref (0 at the first step)
+    w_ref_dot: jax.Array  # rad/s², backward difference of ω_ref (0 at the first step)
+
+
+class ControllerContext(NamedTuple):
+    """Per-rollout constants a law may use (traced numbers, except ``smooth``)."""
+
+    dt: jax.Array  # s
+    g1: jax.Array  # nominal input gain of the u channel, 1 / (b M11)
+    g2: jax.Array  # nominal input gain of the ω channel, (d/2) / (b M22)
+    inv_g1: jax.Array  # 1 / g1
+    inv_g2: jax.Array  # 1 / g2
+    tau_max: jax.Array  # N m, wheel-torque limit (+inf: none)
+    params: Any  # the controller's own constants (its ``default_params`` type)
+    smooth_eps: jax.Array  # width of the smooth surrogate (gradient tuning)
+    smooth: bool  # static: use the differentiable surrogate of a non-smooth law
+
+
+class Controller(NamedTuple):
+    """A dynamic controller as a value (see the module docstring)."""
+
+    name: str
+    gains: tuple  # (Gain, ...) in tuning order
+    init: Callable  # (shape, dtype) -> state (a pytree of arrays of that shape, all 0 for §14)
+    law: Callable  # (gains, inp, state, ctx) -> (U1, U2, next_state)
+    default_params: Any = ()  # NamedTuple of traced constants (e.g. STSM's k2 sign)
+    description: str = ""
+    smooth: bool = True  # the law has a differentiable form when ctx.smooth is True
+
+    @property
+    def gain_names(self) -> tuple:
+        return tuple(g.name for g in self.gains)
+
+
+def zeros_init(state_type) -> Callable:
+    """An ``init`` for a NamedTuple state whose fields all start at 0 (MODEL.md §14)."""
+
+    def init(shape, dtype):
+        return state_type(*(jnp.zeros(shape, dtype) for _ in state_type._fields))
+
+    return init
+
+
+# ----------------------------------------------------------------------------------------
+# STSM (MODEL.md §5, eqs. 12-22)
+
+
+class STSMState(NamedTuple):
+    """Integral states of the STSM law; each has the shape of the population."""
+
+    int_e_v: jnp.ndarray  # ∫ e_v dt, m
+    int_e_w: jnp.ndarray  # ∫ e_ω dt, rad
+    int_sign_s1: jnp.ndarray  # ∫ sign(S1) dt, s
+    int_sign_s2: jnp.ndarray  # ∫ sign(S2) dt, s
+
+
+class STSMParams(NamedTuple):
+    k2_sign: float = 1.0  # +1: eq. 22 as derived (MODEL.md §5); -1: the printed −k2
+
+
+def super_twist(surface):
+    """The super-twisting term √|S| sign(S) of eq. 15."""
+    return jnp.sqrt(jnp.abs(surface)) * jnp.sign(surface)
+
+
+def _sign_and_twist(ctx: ControllerContext):
+    """sign(S) and √|S| sign(S), or their smooth surrogates tanh(S/ε) and (S² + ε²)^¼ tanh(S/ε)."""
+    if not ctx.smooth:
+        return jnp.sign, super_twist
+    eps = ctx.smooth_eps
+    eps2 = eps * eps
+
+    def sign(s):
+        return jnp.tanh(s / eps)
+
+    def twist(s):
+        return jnp.sqrt(jnp.sqrt(s * s + eps2)) * sign(s)
+
+    return sign, twist
+
+
+def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerContext):
+    """Eqs. 12 and 22 (+k2 as derived; ``k2_sign = -1`` for the printed sign), MODEL.md §5."""
+    k1, lam, k2 = gains
+    k2 = k2 * ctx.params.k2_sign
+    sign, twist = _sign_and_twist(ctx)
+    s1 = inp.e_v + k1 * state.int_e_v  # eq. 12
+    s2 = inp.e_w + k1 * state.int_e_w
+    u1 = (inp.u_ref_dot + k1 * inp.e_v + lam * twist(s1) + k2 * state.int_sign_s1) * ctx.inv_g1
+    u2 = (inp.w_ref_dot + k1 * inp.e_w + lam * twist(s2) + k2 * state.int_sign_s2) * ctx.inv_g2
+    u1, u2, s1, s2 = materialise(u1, u2, s1, s2)  # each computed once (see fastmath)
+    dt = ctx.dt
+    next_state = STSMState(  # MODEL.md §6.6: ∫e += e dt, ∫sign(S) += sign(S) dt
+        state.int_e_v + inp.e_v * dt,
+        state.int_e_w + inp.e_w * dt,
+        state.int_sign_s1 + sign(s1) * dt,
+        state.int_sign_s2 + sign(s2) * dt,
+    )
+    return u1, u2, next_state
+
+
+STSM = Controller(
+    name="stsm",
+    gains=(
+        Gain("k1", 0.01, 30.0, "1/s", 23.740, "sliding-surface and proportional gain"),
+        Gain("lam", 0.01, 30.0, "(m/s)^1/2 / s", 16.843, "super-twisting gain λ"),
+        Gain("k2", 0.0, 1.0, "m/s^2", 4.889e-4, "integral-of-sign gain"),
+    ),
+    init=zeros_init(STSMState),
+    law=stsm_law,
+    default_params=STSMParams(),
+    description="super-twisting sliding-mode controller (MODEL.md §5, the paper's)",
+)
+
+
+def wheel_torques(u1, u2):
+    """Eq. 11 inverted: (τR, τL) from U1 = τR + τL and U2 = τR − τL."""
+    return 0.5 * (u1 + u2), 0.5 * (u1 - u2)
+
+
+# ----------------------------------------------------------------------------------------
+# Registry
+
+
+def check_controller(controller: Controller) -> Controller:
+    """Validate a Controller value (names, bounds) before anything compiles."""
+    if not isinstance(controller, Controller):
+        raise TypeError(f"controller must be a name or an ieho_jax Controller, got {controller!r}")
+    if not isinstance(controller.name, str) or not controller.name:
+        raise ValueError("a controller needs a non-empty name")
+    if not controller.gains:
+        raise ValueError(f"controller {controller.name!r} declares no gains")
+    names = [g.name for g in controller.gains]
+    if len(set(names)) != len(names):
+        raise ValueError(f"controller {controller.name!r} repeats a gain name: {names}")
+    for g in controller.gains:
+        if not isinstance(g, Gain):
+            raise TypeError(f"controller {controller.name!r}: gains must be Gain values, got {g!r}")
+        lo, hi = float(g.lower), float(g.upper)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ValueError(f"controller {controller.name!r}: gain {g.name} needs finite "
+                             f"bounds lower < upper, got ({g.lower}, {g.upper})")
+    if not callable(controller.law) or not callable(controller.init):
+        raise TypeError(f"controller {controller.name!r}: law and init must be callables")
+    return controller
+
+
+CONTROLLERS: Registry[Controller] = Registry("controller", Controller, check_controller, [STSM])
+register_controller = CONTROLLERS.register
+get_controller = CONTROLLERS.resolve

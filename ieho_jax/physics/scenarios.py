@@ -1,0 +1,85 @@
+"""Reference trajectories and start states (MODEL.md §7) as values, and a registry by name.
+
+A :class:`Scenario` is a reference ``t -> (x_d, y_d, ẋ_d, ẏ_d)`` (pure, elementwise in t) and
+the robot's start pose (at rest). ``register_scenario`` adds a user's scenario, which is then
+available by name everywhere (``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import jax.numpy as jnp
+
+from ieho_jax.util.registry import Registry
+
+
+class Scenario(NamedTuple):
+    """A reference x_d(t), y_d(t) with its velocity, and the robot's start pose (at rest)."""
+
+    name: str
+    reference: Callable  # t -> (x_d, y_d, x_d_dot, y_d_dot), m and m/s
+    start: tuple[float, float, float]  # (x, y, psi), m, m, rad
+    description: str = ""
+
+
+def _fixed_point(t):
+    z = jnp.zeros_like(t)
+    return z + 2.0, z + 2.0, z, z
+
+
+def _circle(t):
+    w = 0.1
+    return jnp.cos(w * t), jnp.sin(w * t), -w * jnp.sin(w * t), w * jnp.cos(w * t)
+
+
+def _figure_eight(t):
+    return (
+        1.5 * jnp.sin(0.1 * t),
+        0.75 * jnp.sin(0.2 * t),
+        0.15 * jnp.cos(0.1 * t),
+        0.15 * jnp.cos(0.2 * t),
+    )
+
+
+_BUILT_IN = [
+    Scenario(
+        "fixed_point", _fixed_point, (0.0, 0.0, 0.0), "reach the point (2, 2) m (paper §6.1)"
+    ),
+    Scenario(
+        "scenario1",
+        _circle,
+        (0.28, -0.23, 0.0),
+        "unit circle x_d = cos(0.1 t), y_d = sin(0.1 t)",
+    ),
+    Scenario(
+        "scenario2",
+        _figure_eight,
+        (-0.25, -0.27, 0.0),
+        "figure-eight x_d = 1.5 sin(0.1 t), y_d = 0.75 sin(0.2 t)",
+    ),
+]
+
+
+def check_scenario(scenario: Scenario) -> Scenario:
+    """Validate a Scenario value (name, start pose, reference) before anything compiles."""
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a name or an ieho_jax Scenario, got {scenario!r}")
+    if not isinstance(scenario.name, str) or not scenario.name:
+        raise ValueError("a scenario needs a non-empty name")
+    if not callable(scenario.reference):
+        raise TypeError(f"scenario {scenario.name!r}: reference must be a function of t")
+    try:
+        start = tuple(float(v) for v in scenario.start)
+    except (TypeError, ValueError):
+        raise ValueError(f"scenario {scenario.name!r}: start must be (x, y, psi)") from None
+    if len(start) != 3 or not all(math.isfinite(v) for v in start):
+        raise ValueError(f"scenario {scenario.name!r}: start must be a finite (x, y, psi), "
+                         f"got {scenario.start!r}")
+    return scenario
+
+
+SCENARIOS: Registry[Scenario] = Registry("scenario", Scenario, check_scenario, _BUILT_IN)
+register_scenario = SCENARIOS.register
+get_scenario = SCENARIOS.resolve

@@ -1,0 +1,136 @@
+"""Input checks shared by every layer (plain Python, run before anything compiles)."""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any, Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def float_dtype():
+    """The default float dtype (float32 unless ``jax_enable_x64``)."""
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def check_int(name: str, value, minimum: int) -> int:
+    """A Python int ``>= minimum`` (bools rejected)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def check_choice(name: str, value, choices: Sequence[Any]):
+    """``value`` must be one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False,
+               unit: str = "") -> float:
+    """A finite real number (bools rejected); optionally > 0 or >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, jax.Array)):
+        raise TypeError(f"{name} must be a number{f' ({unit})' if unit else ''}, got {value!r}")
+    if np.ndim(value) != 0:
+        raise TypeError(f"{name} must be a number, got an array of shape {np.shape(value)}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    if minimum is not None and v < minimum:
+        raise ValueError(f"{name} must be >= {minimum:g}, got {value!r}")
+    return v
+
+
+def check_seed(seed) -> int:
+    """An int seed in [0, 2**32)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(f"seed must be an int, got {seed!r}")
+    if not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
+    return int(seed)
+
+
+def resolve_key(key, *, required: bool = False, what: str = "noise"):
+    """A typed PRNG key from a key, a raw uint32[2] key or an int seed.
+
+    ``key=None`` is an error when ``required`` (e.g. noise is on) and a fixed dummy key
+    otherwise.
+    """
+    if key is None:
+        if required:
+            raise ValueError(f"{what} needs an explicit PRNG key: pass key=jax.random.key(seed)")
+        return jax.random.key(0)
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        return jax.random.key(int(key))
+    if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        if key.shape != ():
+            raise ValueError(f"key must be a single PRNG key, got shape {key.shape}")
+        return key
+    if isinstance(key, jax.Array) and key.shape == (2,) and key.dtype == jnp.uint32:
+        return jax.random.wrap_key_data(key)
+    raise TypeError(
+        f"key must be a jax.random.key, a raw uint32[2] key or an int seed, got {key!r}")
+
+
+def jsonable(value):
+    """Tuples/arrays/NumPy scalars -> lists and Python numbers (recursively)."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value)
+    return value
+
+
+def differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
+    """Human-readable list of the keys whose values differ (nested mappings recursed)."""
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "<missing>"), new.get(k, "<missing>")
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out += differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k} ({a!r} there, {b!r} now)"[:160])
+    return out
+
+
+def merge_params(kind: str, cls, value, defaults):
+    """None | an instance of the NamedTuple ``cls`` | a dict of overrides -> an instance."""
+    if value is None:
+        return defaults
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(cls._fields))
+        if unknown:
+            raise ValueError(
+                f"unknown {kind} parameter(s) {', '.join(unknown)}; valid: {', '.join(cls._fields)}"
+            )
+        return defaults._replace(**value)
+    raise TypeError(f"{kind} must be a {cls.__name__}, a dict of overrides or None, got {value!r}")
+
+
+def check_finite_fields(kind: str, params) -> None:
+    """Every field of a NamedTuple of numbers is a finite scalar."""
+    for name, v in params._asdict().items():
+        if isinstance(v, bool) or not (isinstance(v, (numbers.Real, np.floating, np.integer))
+                                       or (hasattr(v, "shape") and np.ndim(v) == 0)):
+            raise TypeError(f"{kind} parameter {name} must be a number, got {v!r}")
+        if not math.isfinite(float(v)):
+            raise ValueError(f"{kind} parameter {name} must be finite, got {v!r}")

@@ -1,0 +1,43 @@
+"""A registry of named values (controllers, scenarios, objectives): a dict with checks.
+
+``resolve(value_or_name)`` returns a registered value by name, or checks and returns a value
+passed directly, so every entry point accepts either; ``register(value)`` makes a value
+available by its ``name`` everywhere (the CLI's choices included).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class Registry(dict, Generic[T]):
+    """name -> value, for values of ``value_type`` that have a ``name``."""
+
+    def __init__(self, kind: str, value_type: type, check: Callable[[T], T], initial=()):
+        super().__init__()
+        self.kind = kind
+        self.value_type = value_type
+        self.check = check
+        for value in initial:
+            self[value.name] = value
+
+    def register(self, value: T, *, replace: bool = False) -> T:
+        """Make ``value`` available by its name wherever a {kind} name is accepted."""
+        self.check(value)
+        existing = super().get(value.name)
+        if existing is not None and not replace and existing is not value:
+            raise ValueError(f"a {self.kind} named {value.name!r} is already registered "
+                             "(pass replace=True to replace it)")
+        self[value.name] = value
+        return value
+
+    def resolve(self, value) -> T:
+        """A registered value by name, or a value of the registry's type itself (checked)."""
+        if isinstance(value, self.value_type):
+            return self.check(value)
+        if not isinstance(value, str) or value not in self:
+            raise ValueError(f"unknown {self.kind} {value!r}; choose one of "
+                             f"{', '.join(sorted(self))} or pass a {self.value_type.__name__}")
+        return self[value]
