@@ -3,7 +3,7 @@
 A *realisation* is one measurement-noise key plus one disturbance (pulse amplitudes and onset
 times drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance,
 2 s by default). An ensemble of K realisations is a :class:`Realisations` whose leaves carry a
-leading (K,) axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.rollout.rollout` over
+leading (K,) axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.sim.rollout.rollout` over
 that axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
 same K realisations (common random numbers).
 
@@ -32,8 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.disturbance import DisturbanceParams
-from ieho_jax.rollout import METRIC_NAMES, RolloutParams, rollout
+from ieho_jax.physics.disturbance import DisturbanceParams
+from ieho_jax.sim.rollout import METRIC_NAMES, Model, RolloutParams, rollout
 
 RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
 DEFAULT_RANGES = {
@@ -172,7 +172,7 @@ def cvar(values, alpha: float):
     return jnp.sum(weights * desc, axis=0)
 
 
-def ensemble_rollout(gains, params: RolloutParams, scenario: str, num_steps: int,
+def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int,
                      real: Realisations, record: bool = False):
     """Metrics of every (realisation, candidate): leaves (K, P); with ``chattering`` if record.
 
@@ -181,7 +181,7 @@ def ensemble_rollout(gains, params: RolloutParams, scenario: str, num_steps: int
 
     def one(noise_key, dist):
         p = params._replace(disturbance=dist)
-        m, ys = rollout(gains, p, scenario, num_steps, noise_key, record=record)
+        m, ys = rollout(values, p, model, num_steps, noise_key, record=record)
         if not record:
             return m, None
         tau = ys[:, 5:7, :]  # (N, 2, P)
@@ -191,11 +191,11 @@ def ensemble_rollout(gains, params: RolloutParams, scenario: str, num_steps: int
     return jax.vmap(one)(real.noise_keys, real.disturbance)
 
 
-def ensemble_fitness(key, gains, params: RolloutParams, scenario: str, num_steps: int, *,
+def ensemble_fitness(key, values, params: RolloutParams, model: Model, num_steps: int, *,
                      num: int, ranges: tuple, risk: str, cvar_alpha: float):
     """Robust fitness (P,): the ``risk`` aggregate of f over ``num`` realisations from key."""
     real = draw_realisations(key, num, params.disturbance, ranges)
-    m, _ = ensemble_rollout(gains, params, scenario, num_steps, real)
+    m, _ = ensemble_rollout(values, params, model, num_steps, real)
     return aggregate(m.fitness, risk, cvar_alpha)
 
 
@@ -203,43 +203,14 @@ def ensemble_fitness(key, gains, params: RolloutParams, scenario: str, num_steps
 # Batched evaluation on a (held-out) ensemble
 
 
-@partial(jax.jit, static_argnames=("scenario", "num_steps", "num", "ranges"))
-def _ensemble_metrics_jit(gains, params, key, *, scenario, num_steps, num, ranges):
+@partial(jax.jit, static_argnames=("model", "num_steps", "num", "ranges"))
+def ensemble_metrics(values, params, key, *, model, num_steps, num, ranges):
+    """Per-(realisation, candidate) metrics and chattering over ``num`` realisations from key."""
     real = draw_realisations(key, num, params.disturbance, ranges)
-    m, tv = ensemble_rollout(gains, params, scenario, num_steps, real, record=True)
+    m, tv = ensemble_rollout(values, params, model, num_steps, real, record=True)
     out = {name: m[name] for name in METRIC_NAMES}
     out["diverged"] = m.diverged
     out["chattering"] = tv
-    return out
-
-
-def evaluate_ensemble(gains, scenario: str = "scenario1", dt: float = 1e-3, *,
-                      num_realisations: int = DEFAULT_HELDOUT, key=None, ranges=None,
-                      T: float = 63.0, **options) -> dict:
-    """Per-realisation metrics of gains (3,) or (P, 3) over an ensemble; NumPy (K,) or (K, P).
-
-    key: None (the fixed held-out ensemble, :func:`heldout_key`), an int seed or a key.
-    options: make_params options (robot, disturbance (its widths), tau_max, noise, rho, ...);
-      noise defaults to off, so pass the objective's noise for a realistic comparison.
-    Includes ``chattering`` (total variation of both wheel torques, N·m).
-    """
-    from ieho_jax.rollout import check_gains, make_params, num_steps_for
-
-    num = check_ensemble(num_realisations, "num_realisations")
-    arr = check_gains(gains)
-    ranges = check_ranges(ranges)
-    num_steps = num_steps_for(T, dt)
-    params = make_params(dt, scenario=scenario, **options)
-    if key is None:
-        key = heldout_key()
-    elif isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-        key = jax.random.key(int(key))
-    batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
-    out = _ensemble_metrics_jit(batch, params, key, scenario=scenario, num_steps=num_steps,
-                                num=num, ranges=ranges)
-    out = {k: np.asarray(v) for k, v in out.items()}
-    if arr.ndim == 1:
-        out = {k: v[:, 0] for k, v in out.items()}
     return out
 
 

@@ -1,0 +1,159 @@
+"""Public entry points of the simulation: :func:`evaluate`, :func:`simulate`, ensembles.
+
+Each builds (or takes) a :class:`~ieho_jax.sim.task.Task` with :func:`make_task`, checks the
+decision values against it, and runs the compiled rollout; everything is validated before
+anything compiles.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.sharding import pad_population, population_mesh, population_sharding
+from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.rollout import Metrics, Trajectory, rollout
+from ieho_jax.sim.task import Task, check_values, make_task
+from ieho_jax.util.checks import float_dtype, resolve_key
+
+_TRACES = {"evaluate": 0, "simulate": 0}
+
+
+def trace_count(name: str = "evaluate") -> int:
+    """How often the jitted rollout was traced (compiled); for recompilation tests."""
+    return _TRACES[name]
+
+
+@partial(jax.jit, static_argnames=("model", "num_steps", "noisy"))
+def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True):
+    """The compiled metrics-only rollout (one program per model, P, N and noise path)."""
+    _TRACES["evaluate"] += 1
+    return rollout(values, p, model, num_steps, noise_key, noisy=noisy)[0]
+
+
+@partial(jax.jit, static_argnames=("model", "num_steps", "every", "noisy"))
+def _simulate_jit(values, p, noise_key, *, model, num_steps, every, noisy=True):
+    _TRACES["simulate"] += 1
+    metrics, ys = rollout(values, p, model, num_steps, noise_key, record=True, noisy=noisy)
+    ys = ys[::every]
+    t = jnp.arange(num_steps, dtype=p.dt.dtype)[::every] * p.dt
+    x_d, y_d, _, _ = model.scenario.reference(t)
+    return metrics, ys, t, x_d, y_d
+
+
+def task_for(task=None, scenario=None, dt=None, **options) -> Task:
+    """The task of a call: ``task`` (or defaults) with the given options applied."""
+    if scenario is not None:
+        options["scenario"] = scenario
+    if dt is not None:
+        options["dt"] = dt
+    if task is None and not options:
+        return make_task()
+    return make_task(task, **options)
+
+
+def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None,
+             **options) -> Metrics:
+    """Closed-loop metrics of a batch of parameter vectors (MODEL.md §6, §9).
+
+    Args:
+      gains: (D,) or (P, D) decision values in the task's ``tuned`` order — for the default
+        STSM task (k1, λ, k2).
+      scenario: "fixed_point", "scenario1" (circle, default), "scenario2" (figure-eight), a
+        registered name or a Scenario.
+      dt: Euler step, s (5e-3 for tuning, 1e-3 for reported tables).
+      task: a Task (or task config dict) to evaluate; the other arguments override it.
+      key: PRNG key (or int seed) of the measurement noise; required when noise is on. Same
+        key, same noise (one sequence shared by the whole population, MODEL.md §10).
+      devices: where the population runs: None (all local devices, the population split over
+        them), an int n (the first n) or a list of devices.
+      **options: any :func:`~ieho_jax.sim.task.make_task` option: ``controller`` (name or
+        Controller), ``tuned``, ``T`` (63 s), ``robot``, ``kinematic``, ``disturbance``,
+        ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise`` (σ_u m/s, σ_ω
+        rad/s), ``rho`` (effort weight), ``objective``, ``gains`` ...
+
+    Returns:
+      Metrics, fields shaped () for gains (D,) or (P,) for (P, D); fitness includes rho ·
+      effort. Compiled once per (model, P, N); new values of any number reuse the compiled
+      rollout. Only the metrics leave the device.
+    """
+    t = task_for(task, scenario, dt, **options)
+    arr = check_values(gains, t)
+    noise_key = resolve_key(key, required=t.noisy)
+    p = t.params()
+    mesh = population_mesh(devices)
+    batch = np.atleast_2d(arr)
+    size = batch.shape[0]
+    if mesh is None:
+        batch = jnp.asarray(batch, float_dtype())
+    else:
+        batch = pad_population(batch, mesh.size)
+        batch = jax.device_put(batch.astype(float_dtype()), population_sharding(mesh, 2))
+    m = evaluate_jit(batch, p, noise_key, model=t.model, num_steps=t.num_steps(), noisy=t.noisy)
+    if arr.ndim == 1:
+        return jax.tree.map(lambda a: a[0], m)
+    if batch.shape[0] != size:
+        m = jax.tree.map(lambda a: a[:size], m)
+    return m
+
+
+def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=None,
+             **options) -> Trajectory:
+    """Time series of a closed-loop run, for plots; same arguments as :func:`evaluate`.
+
+    Samples are taken at the start of steps n = 0, every, 2·every, … (state at t_n and the
+    torque applied over [t_n, t_n + dt)). Fields are (S,) for gains (D,) and (S, P) for (P, D).
+    """
+    if not isinstance(every, (int, np.integer)) or isinstance(every, bool) or every < 1:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    t = task_for(task, scenario, dt, **options)
+    arr = check_values(gains, t)
+    noise_key = resolve_key(key, required=t.noisy)
+    batch = jnp.asarray(np.atleast_2d(arr), float_dtype())
+    metrics, ys, time, x_d, y_d = _simulate_jit(
+        batch, t.params(), noise_key, model=t.model, num_steps=t.num_steps(),
+        every=int(every), noisy=t.noisy,
+    )
+    if arr.ndim == 1:
+        metrics = jax.tree.map(lambda a: a[0], metrics)
+        ys = ys[:, :, 0]
+    else:
+        x_d = jnp.broadcast_to(x_d[:, None], ys[:, 0].shape)
+        y_d = jnp.broadcast_to(y_d[:, None], ys[:, 0].shape)
+    return Trajectory(t=time, x=ys[:, 0], y=ys[:, 1], psi=ys[:, 2], u=ys[:, 3], omega=ys[:, 4],
+                      x_d=x_d, y_d=y_d, tau_r=ys[:, 5], tau_l=ys[:, 6],
+                      distance_error=ys[:, 7], metrics=metrics)
+
+
+def evaluate_ensemble(gains, scenario=None, dt=None, *,
+                      num_realisations: int = _ens.DEFAULT_HELDOUT, key=None, ranges=None,
+                      task=None, **options) -> dict:
+    """Per-realisation metrics of gains (D,) or (P, D) over an ensemble; NumPy (K,) or (K, P).
+
+    key: None (the fixed held-out ensemble, :func:`~ieho_jax.sim.ensemble.heldout_key`), an
+      int seed or a key. dt defaults to the task's eval_dt (1e-3 s).
+    options: make_task options (robot, disturbance (its widths), tau_max, noise, rho, ...);
+      noise defaults to the objective's (off for "paper"), so pass the realistic noise for a
+      realistic comparison. Includes ``chattering`` (total variation of both wheel torques,
+      N·m).
+    """
+    num = _ens.check_ensemble(num_realisations, "num_realisations")
+    ranges = _ens.check_ranges(ranges)
+    t = task_for(task, scenario, None, **options)
+    t = t.replace(dt=t.eval_dt if dt is None else dt)
+    arr = check_values(gains, t)
+    key = _ens.heldout_key() if key is None else resolve_key(key)
+    params = t.params()
+    batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
+    out = _ens.ensemble_metrics(batch, params, key, model=t.model, num_steps=t.num_steps(),
+                                num=num, ranges=ranges)
+    out = {k: np.asarray(v) for k, v in out.items()}
+    if arr.ndim == 1:
+        out = {k: v[:, 0] for k, v in out.items()}
+    return out
+
+
+__all__ = ["evaluate", "evaluate_ensemble", "simulate", "trace_count"]

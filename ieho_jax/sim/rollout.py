@@ -1,0 +1,330 @@
+"""The batched closed-loop rollout (MODEL.md §6), composed from the model's values.
+
+One explicit-Euler step composes, in MODEL.md §6's order,
+
+    reference (scenario) → kinematic law (§4) → controller law (§5, §14) → torque limit
+    → plant derivatives (§3) with the disturbance (§8) → Euler update (§6.6)
+
+from a static :class:`Model` (plant, controller, scenario, tuned parameter names) and traced
+:class:`RolloutParams` (every number: new values never recompile). :func:`rollout` scans the
+step over N time steps for a whole population at once; every function in the step is
+elementwise over candidates (no ``vmap``-only construct), so the same step can run inside a
+kernel.
+
+Performance notes (see benchmarks/RESULTS.md). XLA:CPU turns every loop-carried array and
+every fusion of a scan body into a separate kernel launch per time step, and it re-computes
+shared transcendentals (cos ψ, sin ψ, tanh) inside every consumer fusion. The step therefore
+(1) carries the state as three stacked arrays (plant, controller, accumulators) instead of
+eighteen separate ones, (2) materialises the expensive shared intermediates once per step with
+``lax.optimization_barrier`` (:func:`~ieho_jax.physics.fastmath.materialise`) and (3) computes
+sin ψ and cos ψ from one range reduction. The maths is unchanged.
+
+Nothing here validates input: :mod:`ieho_jax.sim.task` does, before anything compiles.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.physics.controllers import (
+    Controller,
+    ControllerContext,
+    ControllerInput,
+    wheel_torques,
+)
+from ieho_jax.physics.disturbance import DisturbanceParams, pulses
+from ieho_jax.physics.fastmath import materialise, sincos
+from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
+from ieho_jax.physics.robot import Plant, RobotParams
+from ieho_jax.physics.scenarios import Scenario
+
+METRIC_NAMES = (
+    "ise_x",
+    "ise_y",
+    "iae_x",
+    "iae_y",
+    "fitness",
+    "peak_error",
+    "effort",
+    "max_torque",
+    "final_error",
+)
+PEAK_FROM_S = 15.0  # s; peak distance error is tracked from here on (MODEL.md §9)
+RECORDED = ("x", "y", "psi", "u", "omega", "tau_r", "tau_l", "distance_error")
+
+
+@chex.dataclass(frozen=True)
+class Metrics:
+    """MODEL.md §9 metrics, each shaped () for one candidate or (P,) for a population.
+
+    Behaves as a mapping too: ``m["fitness"]``, ``dict(m)``. Diverged rollouts carry the
+    finite ``penalty`` in every float metric and ``diverged=True``.
+    """
+
+    ise_x: jax.Array  # m^2 s, ∫ x̃² dt
+    ise_y: jax.Array  # m^2 s
+    iae_x: jax.Array  # m s, ∫ |x̃| dt
+    iae_y: jax.Array  # m s
+    fitness: jax.Array  # ISE_x + ISE_y (eq. 28) + rho * effort
+    peak_error: jax.Array  # m, max distance error for t >= 15 s
+    effort: jax.Array  # N^2 m^2 s, ∫ (τR² + τL²) dt
+    max_torque: jax.Array  # N m, max |τ|
+    final_error: jax.Array  # m, distance error at T
+    diverged: jax.Array  # bool, the state became non-finite
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain Python floats/bools (or lists for populations), for JSON."""
+        return {name: np.asarray(self[name]).tolist() for name in METRIC_NAMES + ("diverged",)}
+
+
+@chex.dataclass(frozen=True)
+class Trajectory:
+    """Time series of one or more rollouts; each field (T_s,) or (T_s, P), T_s samples."""
+
+    t: jax.Array  # s
+    x: jax.Array  # m
+    y: jax.Array  # m
+    psi: jax.Array  # rad
+    u: jax.Array  # m/s
+    omega: jax.Array  # rad/s
+    x_d: jax.Array  # m
+    y_d: jax.Array  # m
+    tau_r: jax.Array  # N m
+    tau_l: jax.Array  # N m
+    distance_error: jax.Array  # m
+    metrics: Metrics
+
+
+class Model(NamedTuple):
+    """The static structure of a rollout (hashable: it selects a compiled program)."""
+
+    plant: Plant
+    controller: Controller
+    scenario: Scenario
+    tuned: tuple  # names of the columns of the decision values (controller gains, k_x, ...)
+
+
+class RolloutParams(NamedTuple):
+    """Every number of a rollout, as traced arrays: new values never recompile."""
+
+    robot: RobotParams
+    kinematic: KinematicParams
+    disturbance: DisturbanceParams
+    controller: Any  # the controller's constants (its default_params type)
+    gains: jax.Array  # (num gains,) the controller's gain values used where a gain is not tuned
+    dt: jax.Array  # s
+    tau_max: jax.Array  # N m; +inf for no limit
+    start: jax.Array  # (3,) x, y, psi at rest
+    penalty: jax.Array  # fitness of a diverged rollout
+    noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
+    rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort (MODEL.md §10)
+    smooth_eps: jax.Array  # width of the smooth surrogate (used only by smooth rollouts)
+
+
+class _Plant(NamedTuple):
+    x: jax.Array
+    y: jax.Array
+    psi: jax.Array
+    u: jax.Array
+    w: jax.Array
+
+
+class _Acc(NamedTuple):
+    ise_x: jax.Array
+    ise_y: jax.Array
+    iae_x: jax.Array
+    iae_y: jax.Array
+    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
+    effort: jax.Array
+    max_tau: jax.Array
+
+
+def split_values(values, model: Model, params: RolloutParams):
+    """Decision values (P, D) -> (controller gains tuple, KinematicParams) for the step.
+
+    Tuned names take their column of ``values`` (shaped (P,)); the others keep their scalar
+    values from ``params`` (MODEL.md §15).
+    """
+    columns = {name: values[:, i] for i, name in enumerate(model.tuned)}
+    gains = tuple(columns.get(g.name, params.gains[j])
+                  for j, g in enumerate(model.controller.gains))
+    kinematic = params.kinematic._replace(
+        **{k: columns[k] for k in KinematicParams._fields if k in columns})
+    return gains, kinematic
+
+
+def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, noisy=True):
+    """Per-step inputs shared by every candidate: reference, disturbance, peak mask, noise.
+
+    The measurement noise is one sequence per rollout, the same for every candidate of the
+    population (common random numbers, MODEL.md §10); sigma = 0 gives exact zeros.
+    """
+    t = jnp.arange(num_steps, dtype=p.dt.dtype) * p.dt
+    x_d, y_d, x_d_dot, y_d_dot = model.scenario.reference(t)
+    d_u, d_w = pulses(t, p.disturbance, p.dt)
+    peak_mask = (t >= PEAK_FROM_S - 0.5 * p.dt).astype(t.dtype)
+    if not noisy:
+        return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask
+    # Drawing 2N normals costs as much as a fifth of a P = 400 rollout on a CPU: skip it when
+    # the noise is off (a traced test, so switching noise on does not recompile).
+    z = jax.lax.cond(
+        jnp.any(p.noise_sigma > 0),
+        lambda k: jax.random.normal(k, (2, num_steps), t.dtype),
+        lambda k: jnp.zeros((2, num_steps), t.dtype),
+        noise_key,
+    )
+    n_u, n_w = z[0] * p.noise_sigma[0], z[1] * p.noise_sigma[1]
+    return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w
+
+
+def initial_carry(values, model: Model, p: RolloutParams, ref0):
+    """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0."""
+    num = values.shape[0]
+    dtype = p.dt.dtype
+    full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
+    plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
+    # The backward differences of u_ref, ω_ref are 0 at the first step (MODEL.md §5): start
+    # the "previous" references at the first step's own references.
+    x_d, y_d, x_d_dot, y_d_dot = ref0
+    _, kp = split_values(values, model, p)
+    c, s = jnp.cos(plant.psi), jnp.sin(plant.psi)
+    v_x, v_y = velocity_references(x_d - plant.x, y_d - plant.y, x_d_dot, y_d_dot, kp)
+    u_ref0, w_ref0 = body_references(v_x, v_y, c, s, kp.a)
+    ctrl_state = jax.tree.leaves(model.controller.init((num,), dtype))
+    ctrl = [u_ref0, w_ref0, *ctrl_state]
+    acc = _Acc(*(full(0.0) for _ in _Acc._fields))
+    return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
+
+
+def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
+              smooth: bool = False, noisy: bool = True):
+    """One explicit-Euler step in the exact order of MODEL.md §6, for the population ``values``.
+
+    smooth=True asks the controller for its differentiable surrogate (for gradients; the STSM
+    law replaces sign(S) by tanh(S / eps) and sqrt(|S|) by (S^2 + eps^2)^(1/4)).
+    Returns ``step(carry, xs) -> (carry, ys)`` for ``lax.scan`` (ys: (8, P) or None).
+    """
+    plant_model, controller = model.plant, model.controller
+    gains, kp = split_values(values, model, p)
+    dr = plant_model.derive(p.robot)
+    dt = p.dt
+    # Scalar reciprocals once per rollout: XLA keeps x / c as a (slow) vector division.
+    inv_dt = 1.0 / dt
+    ctx = ControllerContext(dt=dt, g1=dr.g1, g2=dr.g2, inv_g1=1.0 / dr.g1, inv_g2=1.0 / dr.g2,
+                            tau_max=p.tau_max, params=p.controller, smooth_eps=p.smooth_eps,
+                            smooth=smooth)
+    state_tree = jax.tree.structure(controller.init((values.shape[0],), dt.dtype))
+    tau_max = p.tau_max
+
+    def step(carry, xs):
+        plant = _Plant(*carry[0])
+        prev_u_ref, prev_w_ref = carry[1][0], carry[1][1]
+        ctrl_state = jax.tree.unflatten(state_tree, list(carry[1][2:]))
+        acc = _Acc(*carry[2])
+        if noisy:
+            x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
+            u_meas, w_meas = plant.u + n_u, plant.w + n_w
+        else:
+            x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask = xs
+            u_meas, w_meas = plant.u, plant.w
+        # 2. errors (their integrals accumulate below)
+        x_err = x_d - plant.x
+        y_err = y_d - plant.y
+        dist_sq = x_err * x_err + y_err * y_err
+        # 3. kinematic law (eq. 9); cos ψ, sin ψ and tanh computed once for all consumers
+        sin_psi, cos_psi = sincos(plant.psi)
+        v_x, v_y = velocity_references(x_err, y_err, x_d_dot, y_d_dot, kp)
+        c, s, v_x, v_y = materialise(cos_psi, sin_psi, v_x, v_y)
+        u_ref, w_ref = body_references(v_x, v_y, c, s, kp.a)
+        u_ref_dot = (u_ref - prev_u_ref) * inv_dt
+        w_ref_dot = (w_ref - prev_w_ref) * inv_dt
+        # 4. controller law on the measured (optionally noisy) velocities, eq. 11 inverted,
+        # optional saturation
+        inp = ControllerInput(u_ref - u_meas, w_ref - w_meas, u_ref_dot, w_ref_dot)
+        u1, u2, next_state = controller.law(gains, inp, ctrl_state, ctx)
+        tau_r, tau_l = wheel_torques(u1, u2)
+        tau_r = jnp.clip(tau_r, -tau_max, tau_max)
+        tau_l = jnp.clip(tau_l, -tau_max, tau_max)
+        next_leaves = jax.tree.leaves(next_state)
+        tau_r, tau_l, u_ref, w_ref, *next_leaves = materialise(
+            tau_r, tau_l, u_ref, w_ref, *next_leaves)
+        # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
+        x_dot, y_dot, psi_dot, u_dot, w_dot = plant_model.derivatives(
+            plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr)
+        # 6. Euler update of the plant (the controller's integrals are in next_state)
+        new_plant = (
+            plant.x + x_dot * dt,
+            plant.y + y_dot * dt,
+            plant.psi + psi_dot * dt,
+            plant.u + u_dot * dt,
+            plant.w + w_dot * dt,
+        )
+        new_acc = _Acc(
+            acc.ise_x + x_err * x_err * dt,
+            acc.ise_y + y_err * y_err * dt,
+            acc.iae_x + jnp.abs(x_err) * dt,
+            acc.iae_y + jnp.abs(y_err) * dt,
+            jnp.maximum(acc.peak_sq, peak_mask * dist_sq),
+            acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
+            jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
+        )
+        out = (jnp.stack(new_plant), jnp.stack([u_ref, w_ref, *next_leaves]), jnp.stack(new_acc))
+        ys = None
+        if record:
+            ys = jnp.stack([plant.x, plant.y, plant.psi, plant.u, plant.w, tau_r, tau_l,
+                            jnp.sqrt(dist_sq)])
+        return out, ys
+
+    return step
+
+
+def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
+    """Metrics from the final carry; diverged rollouts get the finite penalty (MODEL.md §9)."""
+    plant, acc = _Plant(*carry[0]), _Acc(*carry[2])
+    t_end = num_steps * p.dt
+    x_d, y_d, _, _ = model.scenario.reference(t_end)
+    final_error = jnp.sqrt((x_d - plant.x) ** 2 + (y_d - plant.y) ** 2)
+    values = {
+        "ise_x": acc.ise_x,
+        "ise_y": acc.ise_y,
+        "iae_x": acc.iae_x,
+        "iae_y": acc.iae_y,
+        "fitness": acc.ise_x + acc.ise_y + p.rho * acc.effort,
+        "peak_error": jnp.sqrt(acc.peak_sq),
+        "effort": acc.effort,
+        "max_torque": acc.max_tau,
+        "final_error": final_error,
+    }
+    finite = jnp.all(jnp.isfinite(carry[0]), axis=0) & jnp.all(jnp.isfinite(carry[1]), axis=0)
+    for v in values.values():
+        finite &= jnp.isfinite(v)
+    diverged = ~finite | (values["fitness"] >= p.penalty)
+    clean = {k: jnp.where(diverged, p.penalty, v) for k, v in values.items()}
+    return Metrics(**clean, diverged=diverged)
+
+
+def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None,
+            record: bool = False, smooth: bool = False, noisy: bool = True):
+    """Pure rollout of a population. values: (P, D), D = len(model.tuned).
+
+    Returns (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the
+    distance error at the start of each step.
+    noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
+    smooth: use the controller's differentiable surrogate (width p.smooth_eps), for jax.grad
+      through the whole scan; the exact law otherwise.
+    noisy: False compiles the rollout without the measurement-noise path (faster; the
+      result equals a noisy rollout with p.noise_sigma = 0 exactly).
+    """
+    if noise_key is None:
+        noise_key = jax.random.key(0)
+    xs = reference_table(model, num_steps, p, noise_key, noisy)
+    ref0 = tuple(a[0] for a in xs[:4])
+    carry = initial_carry(values, model, p, ref0)
+    step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy)
+    carry, ys = jax.lax.scan(step, carry, xs)
+    return finalise(carry, model, num_steps, p), ys
