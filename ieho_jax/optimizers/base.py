@@ -18,12 +18,19 @@ Generation convention (the same for every algorithm, so equal ``population_size`
 
 from __future__ import annotations
 
-import numbers
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ieho_jax.util.checks import check_choice, check_int, float_dtype
+
+__all__ = [
+    "Strategy", "check_bounds", "check_box", "check_choice", "check_int", "clip", "float_dtype",
+    "replace_params", "sanitize_fitness", "scalar", "uniform_draws", "uniform_population",
+    "update_best",
+]
 
 
 class Strategy(NamedTuple):
@@ -48,11 +55,6 @@ class Strategy(NamedTuple):
     ask: Callable[..., Any]
     tell: Callable[..., Any]
     options: Mapping[str, Any]  # the static options the strategy was built with
-
-
-def float_dtype():
-    """The default float dtype (float32 unless ``jax_enable_x64``)."""
-    return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
 def sanitize_fitness(fitness: jax.Array) -> jax.Array:
@@ -103,23 +105,6 @@ def clip(x, lower, upper):
 # --------------------------------------------------------------------------------------------
 
 
-def check_int(name: str, value, minimum: int) -> int:
-    """A Python int ``>= minimum`` (bools rejected)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    value = int(value)
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
-    return value
-
-
-def check_choice(name: str, value, choices: Sequence[Any]):
-    """``value`` must be one of ``choices``."""
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
-    return value
-
-
 def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
@@ -162,8 +147,17 @@ def check_bounds(lower, upper, num_dims: int | None = None):
     return jnp.asarray(lower, dtype=dtype), jnp.asarray(upper, dtype=dtype)
 
 
+def check_box(bounds):
+    """A pair ``(lower, upper)`` of arrays of shape (D,), validated by :func:`check_bounds`."""
+    try:
+        lower, upper = bounds
+    except (TypeError, ValueError):
+        raise ValueError("bounds must be a pair (lower, upper) of arrays of shape (D,)") from None
+    return check_bounds(lower, upper)
+
+
 def replace_params(params, overrides: Mapping[str, Any]):
-    """``params`` with fields overridden; unknown names raise a ValueError listing the valid ones."""
+    """``params`` with some fields overridden (ValueError listing the valid names otherwise)."""
     valid = list(params._fields)
     unknown = [k for k in overrides if k not in valid]
     if unknown:

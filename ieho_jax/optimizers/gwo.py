@@ -63,8 +63,8 @@ def sample_noise(key, population_size: int, num_dims: int, dtype=None) -> GWONoi
 
 def gwo_a(generation, num_generations: int):
     """``a = 2 - 2 l / G`` with ``l = generation - 1`` (Mirjalili's 0-based iteration)."""
-    l = jnp.asarray(generation).astype(float_dtype()) - 1.0
-    return 2.0 - 2.0 * l / num_generations
+    it = jnp.asarray(generation).astype(float_dtype()) - 1.0  # l of the reference code
+    return 2.0 - 2.0 * it / num_generations
 
 
 def make_gwo(

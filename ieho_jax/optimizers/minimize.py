@@ -1,187 +1,28 @@
-"""Whole optimisation runs as one jitted ``lax.scan`` over generations.
-
-``make_run`` is the building block (chunked runs for progress bars, bitwise equal to one scan);
-``minimize`` is the one-call API built on it.
-
-One scanned generation: ``key -> (key, k_ask, k_fitness)``; ``ask(k_ask)``; evaluate the whole
-population in one batched call; ``tell``; record the best-so-far fitness. See
-``ieho_jax.optimizers.base`` for the generation/evaluation convention (``G`` generations cost
-exactly ``P * G`` evaluations for every algorithm).
-"""
+"""``minimize``: any batched fitness, any registered optimiser, one jitted scan over generations."""
 
 from __future__ import annotations
 
 import functools
-from typing import Any, Callable, NamedTuple, Sequence
+from typing import Callable, Sequence
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
-from .base import Strategy, check_bounds, check_int, replace_params, sanitize_fitness
-from .registry import get_factory, static_option_names
-
-
-class RunCarry(NamedTuple):
-    key: jax.Array  # () typed PRNG key for the remaining generations ((S,) when batched)
-    state: Any  # the strategy's state (leading (S,) on every leaf when batched)
-
-
-class Run(NamedTuple):
-    """Jitted pieces of a run; ``run_chunk`` called repeatedly equals one long scan bitwise."""
-
-    init: Callable[..., RunCarry]  # (key, lower (D,), upper (D,), params) -> carry
-    run_chunk: Callable[..., tuple]  # (carry, params, num_steps[, data]) -> (carry, (num_steps,))
-    strategy: Strategy
-
-
-class OptimizeResult(NamedTuple):
-    best_solution: jax.Array  # (D,) best position found ((S, D) for S seeds)
-    best_fitness: jax.Array  # () its fitness, +inf if nothing finite was evaluated ((S,))
-    history: jax.Array  # (G,) best-so-far fitness after each generation ((S, G))
-    num_evaluations: jax.Array  # () int32, exactly population_size * num_generations ((S,))
-    state: Any  # the final strategy state (leading (S,) when batched)
-
-
-def make_run(
-    fitness_fn: Callable,
-    strategy: Strategy,
-    *,
-    batched: bool = False,
-    fitness_takes_key: bool = False,
-    fitness_takes_data: bool = False,
-) -> Run:
-    """Build jitted ``init`` and ``run_chunk`` for ``fitness_fn`` and ``strategy``.
-
-    Args:
-      fitness_fn: ``(P, D) -> (P,)`` to minimise, jax-traceable; with ``fitness_takes_key``
-        it is called ``fitness_fn(key, population)`` with a fresh key each generation (the same
-        key for every candidate: common random numbers).
-      strategy: from ``get_optimizer`` or a factory.
-      batched: if True, ``init`` takes keys of shape ``(S,)`` (typed) and everything carries a
-        leading seed axis ``S``; params (and data) are shared by all seeds.
-      fitness_takes_data: if True, ``run_chunk`` takes a fourth argument ``data`` (any pytree
-        of arrays, traced: new values never recompile) and the fitness is called
-        ``fitness_fn(population, data)`` (``fitness_fn(key, population, data)`` with a key).
-
-    Returns:
-      ``Run(init, run_chunk, strategy)``:
-      ``init(key, lower, upper, params) -> RunCarry`` splits ``key`` into the key of
-      ``strategy.init`` and the key of the generations;
-      ``run_chunk(carry, params, num_steps[, data])`` runs ``num_steps`` (static) generations and
-      returns the new carry and the best-so-far fitness after each of them, ``(num_steps,)`` (``(S, num_steps)``). Changing params values
-      never recompiles; each new ``num_steps`` compiles once.
-    """
-    if not callable(fitness_fn):
-        raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
-    p = strategy.population_size
-
-    def init(key, lower, upper, params) -> RunCarry:
-        k_init, k_run = jax.random.split(key)
-        return RunCarry(key=k_run, state=strategy.init(k_init, lower, upper, params))
-
-    def evaluate(key, population, data):
-        args = (key, population) if fitness_takes_key else (population,)
-        fitness = fitness_fn(*args, data) if fitness_takes_data else fitness_fn(*args)
-        if jnp.shape(fitness) != (p,):
-            raise ValueError(
-                f"fitness_fn must map a ({p}, {strategy.num_dims}) population to shape ({p},), "
-                f"got shape {jnp.shape(fitness)}"
-            )
-        return sanitize_fitness(fitness)
-
-    def generation(params, data, carry: RunCarry, _):
-        key, k_ask, k_fitness = jax.random.split(carry.key, 3)
-        population, state = strategy.ask(k_ask, carry.state, params)
-        fitness = evaluate(k_fitness, population, data)
-        state = strategy.tell(population, fitness, state, params)
-        return RunCarry(key=key, state=state), state.best_fitness
-
-    def run_chunk(carry: RunCarry, params, data, num_steps: int):
-        step = functools.partial(generation, params, data)
-        return jax.lax.scan(step, carry, None, length=num_steps)
-
-    if batched:
-        init_fn = jax.vmap(init, in_axes=(0, None, None, None))
-        chunk_fn = jax.vmap(run_chunk, in_axes=(0, None, None, None))
-    else:
-        init_fn, chunk_fn = init, run_chunk
-    init_jit = jax.jit(init_fn)
-    chunk_jit = jax.jit(chunk_fn, static_argnums=3)
-
-    def init_checked(key, lower, upper, params) -> RunCarry:
-        lower, upper = check_bounds(lower, upper, strategy.num_dims)
-        return init_jit(_as_typed_key(key, batched), lower, upper, params)
-
-    def run_chunk_checked(carry: RunCarry, params, num_steps: int, data=None):
-        num_steps = check_int("num_steps", num_steps, 1)
-        if fitness_takes_data and data is None:
-            raise ValueError("this run was built with fitness_takes_data=True: pass data")
-        if not fitness_takes_data and data is not None:
-            raise ValueError("data given but the run was built with fitness_takes_data=False")
-        return chunk_jit(carry, params, data, num_steps)
-
-    init_checked.jitted = init_jit  # for inspection (e.g. ``_cache_size()``) in tests
-    run_chunk_checked.jitted = chunk_jit
-    return Run(init=init_checked, run_chunk=run_chunk_checked, strategy=strategy)
-
-
-def _as_typed_key(key, batched: bool):
-    """Accept typed keys (``()`` / ``(S,)``) or raw uint32 keys (``(2,)`` / ``(S, 2)``)."""
-    if isinstance(key, jax.core.Tracer):
-        return key
-    key = jnp.asarray(key) if not hasattr(key, "dtype") else key
-    if not jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        if key.dtype != jnp.uint32 or key.ndim < 1 or key.shape[-1] != 2:
-            raise TypeError(
-                f"key must be a jax.random.key or raw uint32 key(s) of shape (2,) / (S, 2), "
-                f"got dtype {key.dtype} shape {key.shape}"
-            )
-        key = jax.random.wrap_key_data(key)
-    want = 1 if batched else 0
-    if key.ndim != want:
-        raise ValueError(
-            f"expected {'a batch of keys (S,)' if batched else 'a single key'}, "
-            f"got key array of shape {key.shape}"
-        )
-    return key
-
-
-def _resolve_keys(seed, key):
-    """``(keys, batched)`` from ``key`` (takes precedence) or ``seed`` (int or ints)."""
-    if key is not None:
-        k = key if hasattr(key, "dtype") else jnp.asarray(key)
-        if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
-            batched = k.ndim == 1
-        else:
-            batched = jnp.ndim(k) == 2
-        return _as_typed_key(k, batched), batched
-    if isinstance(seed, bool):
-        raise TypeError("seed must be an int or a sequence of ints, got a bool")
-    seeds = np.asarray(seed)
-    if seeds.size == 0:
-        raise ValueError("seed must be an int or a non-empty sequence of ints, got an empty one")
-    if not np.issubdtype(seeds.dtype, np.integer):
-        raise TypeError(f"seed must be an int or a sequence of ints, got {seed!r}")
-    if seeds.ndim == 0:
-        return jax.random.key(int(seeds)), False
-    if seeds.ndim != 1 or seeds.size == 0:
-        raise ValueError(f"seed must be an int or a 1-D sequence of ints, got shape {seeds.shape}")
-    return jnp.stack([jax.random.key(int(s)) for s in seeds]), True
+from . import gradient
+from .base import check_box
+from .registry import build_strategy, get_factory, static_option_names
+from .run import OptimizeResult, make_run, resolve_keys
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_run(fitness_fn, algorithm, population_size, num_dims, num_generations, static, batched):
-    strategy = get_factory(algorithm)(
-        population_size, num_dims, num_generations=num_generations, **dict(static)
-    )
+def _cached_run(fitness_fn, factory, population_size, num_dims, num_generations, static, batched):
+    strategy = factory(population_size, num_dims, num_generations=num_generations, **dict(static))
     return make_run(fitness_fn, strategy, batched=batched)
 
 
 def minimize(
     fitness_fn: Callable,
     bounds: Sequence,
-    algorithm: str = "ieho",
+    algorithm="ieho",
     population_size: int = 400,
     num_generations: int = 60,
     seed: int | Sequence[int] = 0,
@@ -193,7 +34,9 @@ def minimize(
     Args:
       fitness_fn: ``(P, D) -> (P,)``, jax-traceable; NaN/inf fitness is treated as +inf.
       bounds: ``(lower, upper)``, each of shape ``(D,)``, finite, ``lower < upper``.
-      algorithm: "ieho" (default), "eho", "pso" or "gwo"; or a gradient optimiser: an optax
+      algorithm: "ieho" (default), "eho", "pso", "gwo", a registered name or a strategy
+        factory ``(population_size, num_dims, *, num_generations, ...) -> Strategy``; or a
+        gradient optimiser: an optax
         name ("adam", "sgd", "adamw", ...) or an ``optax.GradientTransformation``, which needs
         a DIFFERENTIABLE ``fitness_fn`` (see ``ieho_jax.gradient.minimize_gradient``:
         population_size = number of starts, num_generations = gradient steps,
@@ -216,40 +59,18 @@ def minimize(
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
-    from ieho_jax import gradient  # optax optimisers by name or instance (issue 8)
-
     if gradient.is_gradient_algorithm(algorithm):
         return gradient.minimize_gradient(fitness_fn, bounds, algorithm, population_size,
                                           num_generations, seed, key, **hyperparams)
-    factory = get_factory(algorithm)
-    algorithm = algorithm.lower()
-    population_size = check_int("population_size", population_size, 2)
-    num_generations = check_int("num_generations", num_generations, 1)
-    try:
-        lower, upper = bounds
-    except (TypeError, ValueError):
-        raise ValueError("bounds must be a pair (lower, upper) of arrays of shape (D,)") from None
-    lower, upper = check_bounds(lower, upper)
+    lower, upper = check_box(bounds)
     num_dims = lower.shape[0]
-
+    name, strategy, params, _ = build_strategy(algorithm, population_size, num_dims,
+                                               num_generations, hyperparams)
     option_names = [k for k in static_option_names(algorithm) if k != "num_generations"]
     static = {k: v for k, v in hyperparams.items() if k in option_names}
-    numeric = {k: v for k, v in hyperparams.items() if k not in option_names}
-    strategy = factory(population_size, num_dims, num_generations=num_generations, **static)
-    valid = list(strategy.default_params._fields)
-    unknown = [k for k in numeric if k not in valid]
-    if unknown:
-        raise ValueError(
-            f"unknown hyper-parameter(s) {unknown} for {algorithm!r}; valid hyper-parameters "
-            f"are {valid} and valid options are {option_names}"
-        )
-    for k, v in numeric.items():
-        if np.ndim(v) != 0:
-            raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
-    params = replace_params(strategy.default_params, numeric)
-    keys, batched = _resolve_keys(seed, key)
-
-    args = (fitness_fn, algorithm, population_size, num_dims, num_generations)
+    keys, batched = resolve_keys(seed, key)
+    args = (fitness_fn, get_factory(algorithm), strategy.population_size, num_dims,
+            strategy.num_generations)
     static_key = tuple(sorted(static.items()))
     try:
         run = _cached_run(*args, static_key, batched)
@@ -262,6 +83,6 @@ def minimize(
         best_solution=state.best_solution,
         best_fitness=state.best_fitness,
         history=history,
-        num_evaluations=state.generation * population_size,
+        num_evaluations=state.generation * strategy.population_size,
         state=state,
     )

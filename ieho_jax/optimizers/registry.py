@@ -1,11 +1,21 @@
-"""Optimisers by name: ``OPTIMIZERS`` and ``get_optimizer``."""
+"""Optimisers by name: ``OPTIMIZERS``, ``register_optimizer``, ``get_optimizer``.
+
+A *factory* is ``factory(population_size, num_dims, *, num_generations, **static) -> Strategy``
+(keyword-only arguments are its static options). Everywhere an algorithm name is accepted a
+factory itself may be passed instead; ``register_optimizer`` makes a user's factory available
+by name (``tune``, ``compare``, ``sweep``, ``minimize`` and the CLI's choices).
+"""
 
 from __future__ import annotations
 
 import inspect
-from typing import Callable
+from typing import Any, Callable, Mapping
 
-from .base import Strategy
+import numpy as np
+
+from ieho_jax.util.checks import jsonable
+
+from .base import Strategy, check_int, replace_params
 from .eho import make_eho
 from .gwo import make_gwo
 from .ieho import make_ieho
@@ -21,27 +31,59 @@ OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
 }
 
 
-def get_factory(name: str) -> Callable[..., Strategy]:
-    """The factory registered under ``name`` (ValueError listing the names otherwise)."""
-    if not isinstance(name, str):
-        raise TypeError(f"algorithm must be a string, got {type(name).__name__}")
+def register_optimizer(name: str, factory: Callable[..., Strategy], *,
+                       replace: bool = False) -> Callable[..., Strategy]:
+    """Make ``factory`` available under ``name`` wherever an algorithm name is accepted."""
+    if not isinstance(name, str) or not name or name != name.lower() or "+" in name:
+        raise ValueError(f"an optimiser name must be a non-empty lower-case string without "
+                         f"'+', got {name!r}")
+    if not callable(factory):
+        raise TypeError(f"factory must be callable, got {factory!r}")
+    if name in OPTIMIZERS and not replace and OPTIMIZERS[name] is not factory:
+        raise ValueError(f"an optimiser named {name!r} is already registered "
+                         "(pass replace=True to replace it)")
+    OPTIMIZERS[name] = factory
+    return factory
+
+
+def get_factory(algorithm) -> Callable[..., Strategy]:
+    """The factory registered under ``algorithm``, or ``algorithm`` itself if it is one."""
+    if callable(algorithm) and not isinstance(algorithm, str):
+        return algorithm
+    if not isinstance(algorithm, str):
+        raise TypeError(f"algorithm must be a name or a strategy factory, got "
+                        f"{type(algorithm).__name__}")
     try:
-        return OPTIMIZERS[name.lower()]
+        return OPTIMIZERS[algorithm.lower()]
     except KeyError:
         raise ValueError(
-            f"unknown algorithm {name!r}; available: {sorted(OPTIMIZERS)}, or a gradient "
+            f"unknown algorithm {algorithm!r}; available: {sorted(OPTIMIZERS)}, or a gradient "
             f"optimiser: an optax name (adam, sgd, adamw, ...) or 'ieho+adam' (tune only)"
         ) from None
 
 
-def static_option_names(name: str) -> list[str]:
+def algorithm_name(algorithm) -> str:
+    """The name an algorithm is recorded under (a factory's registered name, else its own)."""
+    if isinstance(algorithm, str):
+        get_factory(algorithm)
+        return algorithm.lower()
+    for name, factory in OPTIMIZERS.items():
+        if factory is algorithm:
+            return name
+    return getattr(algorithm, "__name__", type(algorithm).__name__)
+
+
+def static_option_names(algorithm) -> list[str]:
     """Keyword options of an algorithm's factory (``num_generations`` included)."""
-    sig = inspect.signature(get_factory(name))
+    try:
+        sig = inspect.signature(get_factory(algorithm))
+    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+        return ["num_generations"]
     return [k for k, v in sig.parameters.items() if v.kind is inspect.Parameter.KEYWORD_ONLY]
 
 
-def get_optimizer(name: str, population_size: int = 400, num_dims: int = 3, **static) -> Strategy:
-    """Build the optimiser ``name`` ("ieho", "eho", "pso", "gwo") for static sizes.
+def get_optimizer(name, population_size: int = 400, num_dims: int = 3, **static) -> Strategy:
+    """Build the optimiser ``name`` (or factory) for static sizes.
 
     ``static`` are the factory's keyword options (e.g. ``num_clans``, ``num_generations``,
     ``elitism``, ``clan_layout``, ``center_mode``, ``preset``); unknown ones raise a ValueError.
@@ -50,5 +92,43 @@ def get_optimizer(name: str, population_size: int = 400, num_dims: int = 3, **st
     valid = static_option_names(name)
     unknown = [k for k in static if k not in valid]
     if unknown:
-        raise ValueError(f"unknown option(s) {unknown} for {name!r}; valid options are {valid}")
+        raise ValueError(f"unknown option(s) {unknown} for {algorithm_name(name)!r}; valid "
+                         f"options are {valid}")
     return factory(population_size, num_dims, **static)
+
+
+def build_strategy(algorithm, population_size, num_dims: int, num_generations,
+                   hyperparams: Mapping[str, Any] | None = None) -> tuple:
+    """(name, Strategy, params, JSON record of every hyper-parameter and option).
+
+    ``hyperparams`` mixes numeric hyper-parameters (traced ``params``: new values never
+    recompile) and static options of the factory; an unknown name is a ValueError listing
+    both kinds.
+    """
+    factory = get_factory(algorithm)
+    name = algorithm_name(algorithm)
+    population_size = check_int("population_size", population_size, 2)
+    num_generations = check_int("num_generations", num_generations, 1)
+    hyperparams = dict(hyperparams or {})
+    options = [k for k in static_option_names(algorithm) if k != "num_generations"]
+    static = {k: v for k, v in hyperparams.items() if k in options}
+    numeric = {k: v for k, v in hyperparams.items() if k not in options}
+    strategy: Strategy = factory(population_size, num_dims, num_generations=num_generations,
+                                 **static)
+    if not isinstance(strategy, Strategy):
+        raise TypeError(f"the factory of {name!r} must return a Strategy, got "
+                        f"{type(strategy).__name__}")
+    valid = list(strategy.default_params._fields)
+    unknown = [k for k in numeric if k not in valid]
+    if unknown:
+        raise ValueError(
+            f"{name} has no hyper-parameter {', '.join(unknown)}; its hyper-parameters are "
+            f"{valid or 'none'} and its options {options or 'none'}"
+        )
+    for k, v in numeric.items():
+        if np.ndim(v) != 0:
+            raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
+    params = replace_params(strategy.default_params, numeric)
+    record = {k: float(v) for k, v in params._asdict().items()}
+    record.update(jsonable(dict(strategy.options)))
+    return name, strategy, params, record

@@ -1,7 +1,9 @@
 """Gradient tuning with optax through the differentiable rollout, and an IEHO + gradient hybrid.
 
-* :func:`make_gradient_run` — projected multi-start gradient descent, one jitted ``lax.scan``
-  over steps. ``S`` starting points (``population_size``) move independently: the optax
+* :func:`make_gradient_run` — projected multi-start gradient descent behind the same run
+  protocol as the metaheuristics (:class:`~ieho_jax.optimizers.run.Run`: ``init`` /
+  ``run_chunk``), one jitted ``lax.scan`` over steps. ``S`` starting points
+  (``population_size``) move independently: the optax
   transformation is ``vmap``-ed over starts, so even non-elementwise optimisers never couple
   them. The search runs in a log-scaled latent space per gain,
 
@@ -12,10 +14,10 @@
   exactly the box in ``x`` (``space="linear"`` searches ``x`` itself, clipped to the box).
 * :func:`minimize_gradient` — the ``minimize`` API for a differentiable ``fitness_fn``
   ``(P, D) -> (P,)`` (``optimizers.minimize`` dispatches here for optax names).
-* :func:`tune_gradient` — ``tune(algorithm="adam" | "<optax name>" | "ieho+adam")``: the
-  gradient is taken through the SMOOTH surrogate of the STSM law (``rollout(..., smooth=True)``,
-  width ``smooth_eps``); the final candidates are re-scored with the EXACT model and the
-  reported ``best_fitness`` is the exact fitness of ``best_gains`` at the tuning dt.
+* ``tune(algorithm="adam" | "<optax name>" | "ieho+adam")`` (:mod:`ieho_jax.tuning`) drives
+  these runs with the gradient of the SMOOTH surrogate of the controller law (width
+  ``smooth_eps``), then re-scores the final candidates with the EXACT model;
+  :mod:`ieho_jax.optimizers.hybrid` composes an IEHO run and a gradient run.
 
 Costs are counted in forward-equivalents: one forward+backward pass of the rollout costs
 ``GRAD_COST`` forward rollouts (measured by ``benchmarks/gradient_tuning.py`` as
@@ -37,20 +39,25 @@ from __future__ import annotations
 
 import inspect
 import math
-import time
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
-from ieho_jax.optimizers.base import check_bounds, check_int, float_dtype, sanitize_fitness
+from ieho_jax.optimizers.base import (
+    check_bounds,
+    check_box,
+    check_int,
+    float_dtype,
+    sanitize_fitness,
+)
+from ieho_jax.optimizers.registry import OPTIMIZERS
+from ieho_jax.optimizers.run import OptimizeResult, Run, RunCarry, as_typed_key, resolve_keys
 
 GRAD_COST = 15.0  # forward-equivalents of one value_and_grad of the rollout (CPU, see below)
 DELTA_FRACTION = 1e-3  # log-space offset as a fraction of the box width
 DEFAULT_LEARNING_RATE = 0.05  # in latent units (log-gain for space="log")
-DEFAULT_SMOOTH_EPS = 1e-2
 HYBRID_PREFIX = "ieho+"
 CLI_CHOICES = ("adam", "adamw", "sgd", "ieho+adam")  # accepted by ``ieho-jax tune --algorithm``
 SPACES = ("log", "linear")
@@ -87,8 +94,6 @@ def is_gradient_algorithm(algorithm) -> bool:
     name = algorithm.lower()
     if name.startswith(HYBRID_PREFIX):
         return True
-    from ieho_jax.optimizers.registry import OPTIMIZERS
-
     return name not in OPTIMIZERS and name in _optax_names()
 
 
@@ -176,11 +181,6 @@ class GradientState(NamedTuple):
     upper: jax.Array  # (D,)
 
 
-class GradientRun(NamedTuple):
-    init: Callable  # (key, lower, upper[, starts (S, D)]) -> (key, GradientState)
-    run: Callable  # (key, state, data, num_steps) -> ((key, state), history (num_steps,))
-
-
 def value_and_grad_rows(fitness_fn: Callable, x, *args):
     """``(values (P,), grads (P, D))`` of a row-wise fitness ``(P, D) -> (P,)`` (one VJP).
 
@@ -192,9 +192,9 @@ def value_and_grad_rows(fitness_fn: Callable, x, *args):
 
 
 def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, num_starts: int,
-                      *, space: str = "log", fitness_takes_key: bool = False,
-                      fitness_takes_data: bool = False) -> GradientRun:
-    """Jitted projected multi-start gradient descent of ``fitness_fn``.
+                      *, space: str = "log", batched: bool = False,
+                      fitness_takes_key: bool = False, fitness_takes_data: bool = False) -> Run:
+    """Jitted projected multi-start gradient descent of ``fitness_fn`` (the run protocol).
 
     Args:
       fitness_fn: differentiable ``(S, D) -> (S,)``, row-wise independent; called
@@ -202,10 +202,14 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
       tx: the optax transformation, applied per start (``vmap``).
       num_starts: S (static).
       space: "log" (default) or "linear" latent coordinates.
+      batched: leading seed axis on keys and carries, as in ``make_run``.
 
-    Returns ``GradientRun(init, run)``; ``run`` is one ``lax.scan`` of ``num_steps`` (static)
-    steps, each one value_and_grad of the whole batch, and returns the best-so-far fitness
-    after each step.
+    Returns ``Run(init, run_chunk, strategy=None)``: ``init(key, lower, upper, params=(),
+    starts=None)`` (starts (S, D) given, or uniform in the box from the key) and
+    ``run_chunk(carry, params, num_steps[, data])``, one ``lax.scan`` of ``num_steps``
+    (static) steps, each one value_and_grad of the whole batch, returning the best-so-far
+    (differentiated) fitness after each step. ``params`` is unused (the learning rate is
+    closed over in ``tx``).
     """
     _check_space(space)
     s = check_int("num_starts", num_starts, 1)
@@ -214,7 +218,8 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
         args = (key, x) if fitness_takes_key else (x,)
         return fitness_fn(*args, data) if fitness_takes_data else fitness_fn(*args)
 
-    def init(key, lower, upper, starts=None):
+    def init(key, lower, upper, params, starts):
+        del params
         k_init, k_run = jax.random.split(key)
         if starts is None:
             u = jax.random.uniform(k_init, (s, lower.shape[0]), lower.dtype)
@@ -231,7 +236,7 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
             lower=lower,
             upper=upper,
         )
-        return k_run, state
+        return RunCarry(key=k_run, state=state)
 
     def step(data, carry, _):
         key, st = carry
@@ -257,12 +262,36 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
             best_fitness=jnp.where(improved, sb_f[i], st.best_fitness),
             generation=st.generation + 1,
         )
-        return (key, st), st.best_fitness
+        return RunCarry(key=key, state=st), st.best_fitness
 
-    def run(key, state, data, num_steps: int):
-        return jax.lax.scan(lambda c, _: step(data, c, _), (key, state), None, length=num_steps)
+    def run_chunk(carry, params, data, num_steps: int):
+        del params
+        return jax.lax.scan(lambda c, _: step(data, c, _), carry, None, length=num_steps)
 
-    return GradientRun(init=init, run=run)
+    if batched:
+        init_fn = jax.vmap(init, in_axes=(0, None, None, None, None))
+        chunk_fn = jax.vmap(run_chunk, in_axes=(0, None, None, None))
+    else:
+        init_fn, chunk_fn = init, run_chunk
+    init_jit = jax.jit(init_fn)
+    chunk_jit = jax.jit(chunk_fn, static_argnums=3)
+
+    def init_checked(key, lower, upper, params=(), starts=None) -> RunCarry:
+        lower, upper = check_bounds(lower, upper)
+        if starts is not None and jnp.shape(starts) != (s, lower.shape[0]):
+            raise ValueError(f"starts must be shaped ({s}, {lower.shape[0]}), got "
+                             f"{jnp.shape(starts)}")
+        return init_jit(as_typed_key(key, batched), lower, upper, params, starts)
+
+    def run_chunk_checked(carry, params, num_steps: int, data=None):
+        num_steps = check_int("num_steps", num_steps, 1)
+        if fitness_takes_data and data is None:
+            raise ValueError("this run was built with fitness_takes_data=True: pass data")
+        if not fitness_takes_data and data is not None:
+            raise ValueError("data given but the run was built with fitness_takes_data=False")
+        return chunk_jit(carry, params, data, num_steps)
+
+    return Run(init=init_checked, run_chunk=run_chunk_checked, strategy=None)
 
 
 # ----------------------------------------------------------------------------------------
@@ -291,8 +320,6 @@ def minimize_gradient(
     default for cheap analytic functions; pass ``GRAD_COST`` for the rollout).
     Returns ``OptimizeResult``; ``state`` is a :class:`GradientState`.
     """
-    from ieho_jax.optimizers.minimize import OptimizeResult, _resolve_keys
-
     hybrid, _ = split_algorithm(algorithm)
     if hybrid:
         raise ValueError("minimize does not run the ieho+<optax> hybrid; use tune() for it")
@@ -301,56 +328,34 @@ def minimize_gradient(
                          f"{algorithm!r}; valid: learning_rate, space, grad_cost")
     population_size = check_int("population_size", population_size, 1)
     num_generations = check_int("num_generations", num_generations, 1)
-    try:
-        lower, upper = bounds
-    except (TypeError, ValueError):
-        raise ValueError("bounds must be a pair (lower, upper) of arrays of shape (D,)") from None
-    lower, upper = check_bounds(lower, upper)
+    lower, upper = check_box(bounds)
     tx = resolve_optimizer(algorithm, learning_rate)
-    gr = make_gradient_run(fitness_fn, tx, population_size, space=_check_space(space))
-    keys, batched = _resolve_keys(seed, key)
-
-    def whole(k):
-        k, st = gr.init(k, lower, upper)
-        (_, st), history = gr.run(k, st, None, num_generations)
-        return st, history
-
-    fn = jax.jit(jax.vmap(whole) if batched else whole)
-    st, history = fn(keys)
+    keys, batched = resolve_keys(seed, key)
+    gr = make_gradient_run(fitness_fn, tx, population_size, space=_check_space(space),
+                           batched=batched)
+    carry, history = gr.run_chunk(gr.init(keys, lower, upper), (), num_generations)
+    st = carry.state
     n = jnp.round(grad_cost * population_size * st.generation.astype(float_dtype()))
     return OptimizeResult(best_solution=st.best_solution, best_fitness=st.best_fitness,
                           history=history, num_evaluations=n.astype(jnp.int32), state=st)
 
 
 # ----------------------------------------------------------------------------------------
-# tune backend
+# Options of gradient tuning (checked before anything compiles)
 
 
-def _smooth_fitness(objective) -> Callable:
-    """``(key, gains, params, scenario, num_steps) -> (P,)`` of the smooth surrogate."""
-    from ieho_jax.objectives import single_rollout_fitness
-    from ieho_jax.rollout import rollout
+def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
+    """(gradient options, the rest: IEHO hyper-parameters of the hybrid), checked.
 
-    try:
-        takes_smooth = "smooth" in inspect.signature(objective.fitness).parameters
-    except (TypeError, ValueError):  # pragma: no cover
-        takes_smooth = False
-    if takes_smooth:
-        return lambda *a: objective.fitness(*a, smooth=True)
-    if objective.fitness is single_rollout_fitness:
-        return lambda key, g, p, sc, n: rollout(g, p, sc, n, key, smooth=True)[0].fitness
-    raise ValueError(f"objective {objective.name!r} has no smooth surrogate for gradient "
-                     "tuning (its fitness takes no smooth=... argument)")
-
-
-def _gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
-    """(gradient options, the rest: IEHO hyper-parameters of the hybrid)."""
+    ``smooth_eps`` (the surrogate width) is returned with the options too: the tuning layer
+    moves it into the task.
+    """
     hp = dict(hp)
     hp.pop("gradient", None)  # the informational record of an earlier result's config
     opts = {
         "learning_rate": float(hp.pop("learning_rate", DEFAULT_LEARNING_RATE)),
         "space": _check_space(hp.pop("space", "log")),
-        "smooth_eps": float(hp.pop("smooth_eps", DEFAULT_SMOOTH_EPS)),
+        "smooth_eps": hp.pop("smooth_eps", None),
         "grad_cost": float(hp.pop("grad_cost", GRAD_COST)),
     }
     if hybrid:
@@ -360,6 +365,9 @@ def _gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
             raise ValueError(f"hybrid_fraction must be in (0, 1), got {opts['hybrid_fraction']}")
         check_int("refine_top_k", opts["refine_top_k"], 1)
     for k in ("learning_rate", "smooth_eps", "grad_cost"):
+        if opts[k] is None:
+            continue
+        opts[k] = float(opts[k])
         if not (math.isfinite(opts[k]) and opts[k] > 0):
             raise ValueError(f"{k} must be a positive finite number, got {opts[k]}")
     if not hybrid and hp:
@@ -367,154 +375,3 @@ def _gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
         raise ValueError(f"gradient optimisers have no hyper-parameter {', '.join(sorted(hp))};"
                          f" theirs are {valid}")
     return opts, hp
-
-
-def refine_budget(population_size: int, num_generations: int, hybrid_fraction: float,
-                  refine_top_k: int, grad_cost: float) -> tuple[int, int]:
-    """(IEHO generations G1, gradient steps) splitting ``P * G`` forward-equivalents."""
-    g1 = min(num_generations - 1, max(1, round(hybrid_fraction * num_generations)))
-    left = population_size * (num_generations - g1) - refine_top_k  # minus the exact re-score
-    steps = max(1, int(left // (refine_top_k * grad_cost)))
-    return g1, steps
-
-
-def tune_gradient(algorithm, scenario, obj, population_size, num_generations, seed, dt, bounds,
-                  eval_dt, hp, cfg, progress, t0):
-    """The ``tune`` path of gradient algorithms (called by ``tuning.tune``; see the module doc).
-
-    adam etc.: ``population_size`` starts, ``num_generations`` gradient steps; cost
-    ``grad_cost * P * G + P`` forward-equivalents. ieho+adam: IEHO with ``P`` elephants for
-    ``G1 = hybrid_fraction * G`` generations, then ``refine_top_k`` starts (the IEHO best and
-    the best of its last population) refined with the steps the remaining ``P * (G - G1)``
-    forward-equivalents buy; the IEHO best is kept unless a refined candidate is better on
-    the exact fitness. History: best-so-far per IEHO generation, then per gradient step.
-    """
-    from ieho_jax import tuning as tu
-    from ieho_jax.rollout import num_steps_for, rollout
-    from ieho_jax.scenarios import get_scenario
-
-    hybrid, opt_name = split_algorithm(algorithm)
-    label = (HYBRID_PREFIX if hybrid else "") + (opt_name if isinstance(opt_name, str)
-                                                 else "optax")
-    population_size = check_int("population_size", population_size, 2 if hybrid else 1)
-    num_generations = check_int("num_generations", num_generations, 2 if hybrid else 1)
-    opts, ieho_hp = _gradient_options(hp, hybrid)
-    get_scenario(scenario)
-    lower, upper = tu._check_bounds(bounds)
-    num_steps = num_steps_for(cfg["T"], dt)
-    params = tu._params(cfg, dt, scenario)
-    params = params._replace(smooth_eps=np.asarray(opts["smooth_eps"], params.dt.dtype))
-    dtype = params.dt.dtype
-    lo, up = jnp.asarray(lower, dtype), jnp.asarray(upper, dtype)
-    tx = resolve_optimizer(opt_name, opts["learning_rate"])
-    smooth = _smooth_fitness(obj)
-    key = jax.random.key(seed)
-    compile_s = run_s = 0.0
-    history: list = []
-    ieho_record: dict = {}
-
-    if hybrid:
-        g1, steps = refine_budget(population_size, num_generations, opts["hybrid_fraction"],
-                                  opts["refine_top_k"], opts["grad_cost"])
-        plan = tu._plan("ieho", scenario, obj, population_size, g1, dt, bounds, ieho_hp, cfg,
-                        None)
-        ieho_record = plan.hyper_record
-        callback, close = tu._progress_callback(progress, f"{label} {scenario} (ieho)")
-        try:
-            st, h, c, r = tu._run_generations(plan, key, callback)
-        finally:
-            close()
-        compile_s, run_s = c, r
-        history.extend(np.asarray(h, float).tolist())
-        k = min(opts["refine_top_k"], population_size)
-        order = np.argsort(np.asarray(st.fitness))
-        starts = np.concatenate([np.asarray(st.best_solution)[None],
-                                 np.asarray(st.population)[order[: k - 1]]])
-        starts = jnp.asarray(starts, dtype)
-        ieho_best = np.asarray(st.best_solution, float)
-        num_starts, key = k, jax.random.fold_in(key, 1)
-        evaluations = population_size * g1
-    else:
-        steps, num_starts, ieho_best = num_generations, population_size, None
-        k_starts, key = jax.random.split(key)
-        u = jax.random.uniform(k_starts, (num_starts, 3), dtype)
-        starts = lo[None] + (up - lo)[None] * u  # uniform in the box, like the metaheuristics
-        evaluations = 0
-
-    gr = make_gradient_run(lambda k_, x, p: smooth(k_, x, p, scenario, num_steps), tx,
-                           num_starts, space=opts["space"], fitness_takes_key=True,
-                           fitness_takes_data=True)
-
-    def whole(key, starts, p):
-        k_run, st = gr.init(key, lo, up, starts)
-        (_, st), h = gr.run(k_run, st, p, steps)
-        return st.start_best_solution, st.start_best_fitness, h
-
-    # adam and ieho+adam with equal (starts, steps) share one compiled program.
-    name = ("gradient", opt_name if isinstance(opt_name, str) else id(opt_name), num_starts,
-            steps, scenario, num_steps, obj.name, opts["space"], opts["learning_rate"])
-    fn, c = tu._compiled(name, whole, key, starts, params)
-    compile_s += c
-    t = time.perf_counter()
-    cand, cand_f, h = jax.block_until_ready(fn(key, starts, params))
-    run_s += time.perf_counter() - t
-    evaluations += opts["grad_cost"] * num_starts * steps
-
-    # Exact re-score at the tuning dt (one fixed noise key): the per-start bests (+ IEHO best).
-    cand = np.asarray(cand, float)
-    if ieho_best is not None:
-        cand = np.concatenate([ieho_best[None], cand])
-    size = cand.shape[0]
-    padded = jnp.asarray(np.concatenate([cand, np.repeat(cand[-1:], (-size) % tu.EVAL_BATCH, 0)]),
-                         dtype)  # one program for every small batch
-    exact_fn, c = tu._compiled(
-        ("gradient-exact", scenario, num_steps, obj.name),
-        lambda g, p, k_: obj.fitness(k_, g, p, scenario, num_steps), padded, params,
-        tu._eval_key())
-    compile_s += c
-    exact = np.asarray(sanitize_fitness(exact_fn(padded, params, tu._eval_key())), float)[:size]
-    evaluations += size
-    i = int(np.argmin(exact))  # ties keep index 0 = the IEHO best in the hybrid
-    best = cand[i]
-    surrogate = np.minimum.accumulate(np.asarray(h, float))
-    if history:
-        surrogate = np.minimum(surrogate, history[-1])
-    history.extend(surrogate.tolist())
-    if progress is not None and callable(progress) and progress is not True:
-        progress(num_generations, num_generations, float(exact[i]))
-
-    (metrics,), c = tu._evaluate_gains(best[None], scenario, cfg, eval_dt, True)
-    compile_s += c
-    hyper_record = {**ieho_record, **opts}
-    config = {
-        "algorithm": label,
-        "scenario": scenario,
-        "objective": obj.name,
-        "population_size": population_size,
-        "num_generations": num_generations,
-        "seed": seed,
-        "dt": dt,
-        "bounds": [lower.tolist(), upper.tolist()],
-        "eval_dt": eval_dt,
-        "hyperparams": hyper_record,
-        # informational (tune ignores it when rerun from this config)
-        "gradient": {"steps": steps, "surrogate_best_fitness": float(np.min(cand_f)),
-                     "ieho_phase_fitness": None if ieho_best is None else float(exact[0])},
-        **cfg,
-    }
-    return tu.TuneResult(
-        algorithm=label,
-        scenario=scenario,
-        objective=obj.name,
-        seed=seed,
-        best_gains=tuple(float(v) for v in best),
-        best_fitness=float(exact[i]),
-        history=tuple(float(v) for v in history),
-        metrics=metrics,
-        wall_time_s=time.perf_counter() - t0,
-        compile_time_s=compile_s,
-        run_time_s=run_s,
-        num_devices=1,
-        num_evaluations=int(round(evaluations)),
-        config=config,
-    )
