@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import numbers
 import os
 import time
 from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
@@ -30,11 +29,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.objectives import get_objective
-from ieho_jax.optimizers import get_optimizer
-from ieho_jax.optimizers.registry import static_option_names
-from ieho_jax.scenarios import get_scenario
+from ieho_jax.optimizers.registry import (
+    algorithm_name,
+    build_strategy,
+    get_optimizer,
+    static_option_names,
+)
 from ieho_jax.sharding import num_devices
+from ieho_jax.sim.task import OPTION_NAMES, from_config, task_options
+from ieho_jax.tuning import engine
+from ieho_jax.tuning.compare import check_algorithms, check_scenarios, check_seeds
+from ieho_jax.tuning.tune import build_task, tune_config
+from ieho_jax.util.checks import jsonable
+from ieho_jax.util.progress import progress_callback
 
 # ----------------------------------------------------------------------------------------
 # The JSON-lines file
@@ -101,26 +108,36 @@ def run_id(config: Mapping) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
+def upgrade_run_config(config: Mapping) -> dict:
+    """The current config of a run whose config an earlier version wrote (flat, no "task")."""
+    if "task" in config:
+        return dict(config)
+    task = from_config(config)
+    name, strategy, _, record = build_strategy(
+        config["algorithm"], config["population_size"], task.num_dims,
+        config["num_generations"], config.get("hyperparams"))
+    return jsonable({"algorithm": name, "population_size": strategy.population_size,
+                     "num_generations": strategy.num_generations, "seed": config["seed"],
+                     "hyperparams": record, "task": task.to_config()})
+
+
+def record_ids(record: Mapping) -> list[str]:
+    """The ids a stored record answers to: its own and, for an earlier format, the current one."""
+    ids = [record.get("run_id")]
+    config = record.get("config")
+    if isinstance(config, Mapping) and "task" not in config:
+        try:
+            ids.append(run_id(upgrade_run_config(config)))
+        except (KeyError, TypeError, ValueError):
+            pass  # a record this version cannot read back is simply not reused
+    return ids
+
+
 # ----------------------------------------------------------------------------------------
 # Validation
 
 
-def _seeds(seeds) -> tuple[int, ...]:
-    from ieho_jax.tuning import _check_seed
-
-    if isinstance(seeds, numbers.Integral) and not isinstance(seeds, bool):
-        if seeds < 1:
-            raise ValueError(f"seeds must be >= 1 (a count) or a list of ints, got {seeds}")
-        seeds = range(int(seeds))
-    out = tuple(_check_seed(s) for s in seeds)
-    if not out:
-        raise ValueError("seeds must hold at least one seed")
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must not repeat, got {list(out)}")
-    return out
-
-
-def grid_names(algorithm: str) -> tuple[list[str], list[str]]:
+def grid_names(algorithm) -> tuple[list[str], list[str]]:
     """(numeric hyper-parameters, static options) an algorithm's grid may vary."""
     numeric = list(get_optimizer(algorithm).default_params._fields)
     options = [k for k in static_option_names(algorithm) if k != "num_generations"]
@@ -134,12 +151,12 @@ def grid_points(algorithms: Sequence[str], grid: Mapping[str, Sequence] | None) 
     none of the names gets one point, its defaults.
     """
     grid = dict(grid or {})
-    valid = {a: sum(grid_names(a), []) for a in algorithms}
+    valid = {algorithm_name(a): sum(grid_names(a), []) for a in algorithms}
     known = set().union(*valid.values()) if valid else set()
     for name, values in grid.items():
         if name not in known:
             listing = "; ".join(f"{a}: {', '.join(v) or 'none'}" for a, v in valid.items())
-            raise ValueError(f"unknown grid name {name!r} for {', '.join(algorithms)} "
+            raise ValueError(f"unknown grid name {name!r} for {', '.join(valid)} "
                              f"(valid names: {listing})")
         if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
             raise ValueError(f"grid {name!r} must be a list of values, got {values!r}")
@@ -150,17 +167,19 @@ def grid_points(algorithms: Sequence[str], grid: Mapping[str, Sequence] | None) 
             raise ValueError(f"grid {name!r} repeats a value: {values}")
         grid[name] = values
     out = {}
-    for a in algorithms:
+    for a in valid:
         names = [n for n in grid if n in valid[a]]
         out[a] = [dict(zip(names, combo)) for combo in itertools.product(*(grid[n] for n in names))]
     return out
 
 
-class _Task(NamedTuple):
+class SweepBatch(NamedTuple):
+    """All seeds of one (algorithm, grid point, scenario): one compiled, seed-vmapped call."""
+
     algorithm: str
-    point: dict  # the grid values of this task
+    point: dict  # the grid values of this batch
     scenario: str
-    plan: Any  # tuning._Plan
+    plan: Any  # engine.Plan
     configs: dict  # seed -> full run config
     ids: dict  # seed -> run_id
 
@@ -169,10 +188,9 @@ class SweepSetup(NamedTuple):
     """A validated sweep (nothing compiled): its tasks, file and common settings."""
 
     out: str
-    tasks: tuple
+    tasks: tuple  # SweepBatch, ...
     seeds: tuple
-    rollout_cfg: dict
-    eval_dt: float
+    task: Any  # the common Task (each batch's plan holds its own scenario)
     config: dict  # the sweep's common settings (JSON)
 
     @property
@@ -182,21 +200,22 @@ class SweepSetup(NamedTuple):
 
 def prepare_sweep(
     out: str,
-    algorithms: Sequence[str] = ("ieho",),
+    algorithms: Sequence = ("ieho",),
     grid: Mapping[str, Sequence] | None = None,
-    scenarios: Sequence[str] = ("scenario1",),
+    scenarios: Sequence = ("scenario1",),
     seeds: int | Iterable[int] = 1,
     *,
-    objective: str = "paper",
+    objective=None,
     population_size: int = 400,
     num_generations: int = 60,
     dt: float | None = None,
     eval_dt: float | None = None,
-    bounds: Sequence | None = None,
+    bounds=None,
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     devices=None,
     part: tuple[int, int] | None = None,
-    **rollout_options,
+    task=None,
+    **task_opts,
 ) -> SweepSetup:
     """Check every input of :func:`sweep` and that ``out`` is writable; nothing compiles.
 
@@ -204,25 +223,14 @@ def prepare_sweep(
     i-th: n processes (hosts) given parts 0..n-1 run disjoint shares of one sweep, each to
     its own file (e.g. ``part=(jax.process_index(), jax.process_count())``).
     """
-    from ieho_jax import tuning as t
-
-    dt = t.DEFAULT_DT if dt is None else dt
-    eval_dt = t.EVAL_DT if eval_dt is None else eval_dt
-    bounds = t.DEFAULT_BOUNDS if bounds is None else bounds
     if not isinstance(out, (str, os.PathLike)):
         raise TypeError(f"out must be a file path, got {out!r}")
     out = os.fspath(out)
-    algorithms = t.check_algorithms(algorithms)
-    if isinstance(scenarios, str):
-        scenarios = (scenarios,)
-    scenarios = tuple(scenarios)
-    if not scenarios:
-        raise ValueError("scenarios must name at least one scenario")
-    for sc in scenarios:
-        get_scenario(sc)
+    algorithms = check_algorithms(algorithms)
+    scenarios = check_scenarios(scenarios)
     if len(set(scenarios)) != len(scenarios):
         raise ValueError(f"scenarios must not repeat, got {list(scenarios)}")
-    seeds = _seeds(seeds)
+    seeds = check_seeds(seeds)
     if part is not None:
         try:
             index, count = (int(v) for v in part)
@@ -230,46 +238,45 @@ def prepare_sweep(
             raise ValueError(f"part must be a pair (index, count), got {part!r}") from None
         if not 0 <= index < count:
             raise ValueError(f"part must satisfy 0 <= index < count, got {part!r}")
+    opts, unknown = task_options(task_opts)
+    if unknown:
+        raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for sweep; task "
+                        f"options are {', '.join(OPTION_NAMES)}")
+    if "scenario" in opts:
+        raise TypeError("sweep tunes on every scenario of scenarios=[...]; scenario= is not used")
+    the_task = build_task(task, objective=objective, dt=dt, bounds=bounds, eval_dt=eval_dt,
+                          scenario=scenarios[0], **opts)
+    names = [algorithm_name(a) for a in algorithms]
     fixed = dict(hyperparams or {})
-    stray = sorted(set(fixed) - set(algorithms))
+    stray = sorted(set(fixed) - set(names))
     if stray:
         raise ValueError(f"hyper-parameters given for algorithm(s) not swept: {stray}")
     points = grid_points(algorithms, grid)
-    obj = get_objective(objective)
-    cfg = t.rollout_config(obj, **rollout_options)
-    dt = t._check_dt("dt", dt, cfg["T"])
-    eval_dt = t._check_dt("eval_dt", eval_dt, cfg["T"])
-    tasks = []
-    for a in algorithms:
-        for point in points[a]:
-            overlap = set(point) & set(fixed.get(a, {}))
+    batches = []
+    for a, name in zip(algorithms, names):
+        for point in points[name]:
+            overlap = set(point) & set(fixed.get(name, {}))
             if overlap:
-                raise ValueError(f"{a}: {sorted(overlap)} both fixed and swept")
-            hp = {**fixed.get(a, {}), **point}
+                raise ValueError(f"{name}: {sorted(overlap)} both fixed and swept")
+            hp = {**fixed.get(name, {}), **point}
             for sc in scenarios:
-                plan = t._plan(a, sc, obj, population_size, num_generations, dt, bounds, hp,
-                               cfg, devices)
+                plan = engine.plan_strategy(a, the_task.replace(scenario=sc), population_size,
+                                            num_generations, hp, devices)
                 configs, ids = {}, {}
                 for s in seeds:
-                    config = t._jsonable({
-                        "algorithm": plan.algorithm, "scenario": sc, "objective": obj.name,
-                        "population_size": plan.strategy.population_size,
-                        "num_generations": plan.strategy.num_generations, "seed": s,
-                        "dt": dt, "bounds": [plan.lower.tolist(), plan.upper.tolist()],
-                        "eval_dt": eval_dt, "hyperparams": plan.hyper_record, **cfg,
-                    })
-                    configs[s], ids[s] = config, run_id(config)
-                tasks.append(_Task(a, t._jsonable(point), sc, plan, configs, ids))
+                    configs[s] = tune_config(plan, s)
+                    ids[s] = run_id(configs[s])
+                batches.append(SweepBatch(name, jsonable(point), sc, plan, configs, ids))
     if part is not None:
-        tasks = tasks[index::count]
+        batches = batches[index::count]
     # The output file last: every other input error comes first, and nothing is created.
     os.close(open_append(out))
-    common = t._jsonable({"algorithms": list(algorithms), "grid": dict(grid or {}),
-                          "scenarios": list(scenarios), "seeds": list(seeds),
-                          "objective": obj.name, "population_size": population_size,
-                          "num_generations": num_generations, "dt": dt, "eval_dt": eval_dt,
-                          "part": None if part is None else [index, count]})
-    return SweepSetup(out, tuple(tasks), seeds, cfg, eval_dt, common)
+    common = jsonable({"algorithms": names, "grid": dict(grid or {}),
+                       "scenarios": list(scenarios), "seeds": list(seeds),
+                       "population_size": population_size, "num_generations": num_generations,
+                       "part": None if part is None else [index, count],
+                       "task": the_task.to_config()})
+    return SweepSetup(out, tuple(batches), seeds, the_task, common)
 
 
 # ----------------------------------------------------------------------------------------
@@ -289,9 +296,10 @@ def run_sweep(
     ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
     best)`` between chunks. Returns the sweep's records in task then seed order.
     """
-    from ieho_jax import tuning as t
-
-    existing = {r.get("run_id"): r for r in read_records(setup.out, repair=True)}
+    existing = {}
+    for r in read_records(setup.out, repair=True):
+        for rid in record_ids(r):
+            existing.setdefault(rid, r)
     fd = open_append(setup.out)
     try:
         for task in setup.tasks:
@@ -306,16 +314,16 @@ def run_sweep(
                 def close():
                     pass
             else:
-                callback, close = t._progress_callback(progress, label)
+                callback, close = progress_callback(progress, label)
             keys = jnp.stack([jax.random.key(s) for s in missing])
             try:
-                state, history, compile_s, run_s = t._run_generations(task.plan, keys, callback)
+                state, history, compile_s, run_s = engine.run_generations(task.plan, keys,
+                                                                          callback)
             finally:
                 close()
             winners = np.asarray(state.best_solution, dtype=float)
             best_fitness = np.asarray(state.best_fitness, dtype=float)
-            rows, c = t._evaluate_gains(winners, task.scenario, setup.rollout_cfg,
-                                        setup.eval_dt, True)
+            rows, c = engine.evaluate_values(winners, task.plan.task)
             compile_s += c
             batch = []
             for i, s in enumerate(missing):
@@ -326,13 +334,13 @@ def run_sweep(
                     "scenario": task.scenario,
                     "seed": s,
                     "grid": task.point,
-                    "objective": config["objective"],
+                    "objective": task.plan.task.objective.name,
+                    "tuned": list(task.plan.task.tuned),
                     "best_gains": winners[i].tolist(),
                     "best_fitness": float(best_fitness[i]),
                     "history": history[i].tolist(),
                     "metrics": rows[i],
-                    "num_evaluations": task.plan.strategy.population_size
-                    * task.plan.strategy.num_generations,
+                    "num_evaluations": task.plan.population_size * task.plan.num_generations,
                     "run_time_s": run_s / len(missing),
                     "batch_run_time_s": run_s,
                     "batch_compile_time_s": compile_s,
@@ -351,7 +359,7 @@ def run_sweep(
     return [existing[task.ids[s]] for task in setup.tasks for s in setup.seeds]
 
 
-def _label(task: _Task, n: int) -> str:
+def _label(task: SweepBatch, n: int) -> str:
     point = " ".join(f"{k}={v}" for k, v in task.point.items())
     return f"{task.algorithm}{' ' + point if point else ''} {task.scenario} x{n} seeds"
 
@@ -371,7 +379,7 @@ def sweep(
 
     Args:
       out: a ``.jsonl`` file; created if missing, appended to (and resumed from) if not.
-      algorithms: registry names ("ieho", "eho", "pso", "gwo").
+      algorithms: registry names ("ieho", "eho", "pso", "gwo") or strategy factories.
       grid: {name: [values]}: hyper-parameters (e.g. ``{"gamma": [0.3, 0.5], "w": [0.5,
         0.7]}``) or static options (``num_clans``); each algorithm sweeps the product of the
         names it has and ignores the others; a name no algorithm has is a ValueError.
@@ -381,7 +389,8 @@ def sweep(
       progress, on_batch: see :func:`run_sweep`.
       **kwargs: objective, population_size, num_generations, dt, eval_dt, bounds,
         hyperparams ({algorithm: {name: value}} held fixed), devices, part (see
-        :func:`prepare_sweep`) and the rollout options of :func:`ieho_jax.tune`.
+        :func:`prepare_sweep`), task, and the task options of :func:`ieho_jax.tune`
+        (controller, tuned, T, robot, ...).
 
     Returns:
       One record per run (also the lines of ``out``): ``run_id, algorithm, scenario, seed,

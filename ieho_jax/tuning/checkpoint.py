@@ -1,10 +1,10 @@
 """Checkpoints of long tuning runs: the scanned optimiser state saved between chunks.
 
-A checkpoint is one ``.npz`` file (written atomically, :func:`ieho_jax.io.atomic_write_bytes`)
-holding
+A checkpoint is one ``.npz`` file (written atomically,
+:func:`ieho_jax.util.files.atomic_write_bytes`) holding
 
 * ``leaf_0 .. leaf_{n-1}``: the flattened leaves of the run's carry
-  (:class:`ieho_jax.optimizers.minimize.RunCarry`: PRNG key and strategy state); typed PRNG
+  (:class:`ieho_jax.optimizers.run.RunCarry`: PRNG key and strategy state); typed PRNG
   keys are stored as their raw ``key_data`` and rebuilt with their implementation;
 * ``history``: the best-so-far fitness after each generation run so far;
 * ``meta``: JSON with the tree structure (``str(treedef)``), every leaf's shape and dtype, the
@@ -27,22 +27,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.io import atomic_write_bytes
+from ieho_jax.util.checks import differences
+from ieho_jax.util.files import atomic_write_bytes
 
 FORMAT = "ieho_jax.checkpoint/1"
 
 
 def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
-
-
-def _differences(old: Mapping, new: Mapping) -> list[str]:
-    out = []
-    for k in sorted(set(old) | set(new)):
-        a, b = old.get(k, "<missing>"), new.get(k, "<missing>")
-        if a != b:
-            out.append(f"{k} ({a!r} there, {b!r} now)"[:160])
-    return out
 
 
 def check_path(path) -> str:
@@ -99,11 +91,21 @@ def read(path: str) -> tuple[dict, np.ndarray, list[np.ndarray]]:
     return meta, history, leaves
 
 
-def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping) -> None:
-    """ValueError naming what differs when a checkpoint belongs to another run."""
+def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping,
+                      legacy: Mapping | None = None) -> None:
+    """ValueError naming what differs when a checkpoint belongs to another run.
+
+    ``legacy``: the same run's fingerprint in the layout of version 0.1.0 (no "task" key),
+    used for a checkpoint that version wrote (None: such a checkpoint cannot match).
+    """
     wanted = json.loads(json.dumps(fingerprint))
+    if "task" not in meta["fingerprint"] and "task" in wanted:
+        if legacy is None:
+            raise ValueError(f"checkpoint {path!r} was written by an earlier version for another "
+                             "kind of run: use another path or delete it")
+        wanted = json.loads(json.dumps(legacy))
     if meta["fingerprint"] != wanted:
-        diff = _differences(meta["fingerprint"], wanted)
+        diff = differences(meta["fingerprint"], wanted)
         raise ValueError(
             f"checkpoint {path!r} belongs to another run (differs in "
             f"{'; '.join(diff[:3])}{' ...' if len(diff) > 3 else ''}): use another path or "
@@ -111,7 +113,8 @@ def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping) -> None:
         )
 
 
-def load(path: str, like: Any, fingerprint: Mapping) -> tuple[Any, np.ndarray, int] | None:
+def load(path: str, like: Any, fingerprint: Mapping,
+         legacy: Mapping | None = None) -> tuple[Any, np.ndarray, int] | None:
     """Restore a checkpoint saved by :func:`save` for the run described by ``fingerprint``.
 
     ``like`` is a fresh carry of the same run (its structure, shapes, dtypes and shardings
@@ -121,7 +124,7 @@ def load(path: str, like: Any, fingerprint: Mapping) -> tuple[Any, np.ndarray, i
     if not os.path.exists(path):
         return None
     meta, history, raw = read(path)
-    check_fingerprint(path, meta, fingerprint)
+    check_fingerprint(path, meta, fingerprint, legacy)
     leaves, treedef = jax.tree.flatten(like)
     if meta["treedef"] != str(treedef) or len(raw) != len(leaves):
         raise ValueError(f"checkpoint {path!r} holds another state structure than this run")
@@ -149,27 +152,29 @@ def load(path: str, like: Any, fingerprint: Mapping) -> tuple[Any, np.ndarray, i
 
 
 class RunCheckpoint:
-    """Where and how often :func:`ieho_jax.tune` saves its carry (used by tuning.py).
+    """Where and how often :func:`ieho_jax.tune` saves its carry (used by tuning.tune).
 
     ``every``: save at the first chunk boundary at least ``every`` generations after the
     last save (None: after every chunk); the finished run is always saved, so rerunning a
     finished run with the same checkpoint returns at once.
     """
 
-    def __init__(self, path, every: int | None, fingerprint: Mapping):
+    def __init__(self, path, every: int | None, fingerprint: Mapping,
+                 legacy: Mapping | None = None):
         self.path = check_path(path)
         if every is not None:
             if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
                 raise ValueError(f"checkpoint_every must be a positive int, got {every!r}")
         self.every = None if every is None else int(every)
         self.fingerprint = dict(fingerprint)
+        self.legacy = legacy  # the 0.1.0 layout of the fingerprint (reads its checkpoints)
         self.last = 0
         self.resumed_from = 0
         if os.path.exists(self.path):  # a checkpoint of another run: fail before compiling
-            check_fingerprint(self.path, read(self.path)[0], self.fingerprint)
+            check_fingerprint(self.path, read(self.path)[0], self.fingerprint, self.legacy)
 
     def restore(self, like):
-        out = load(self.path, like, self.fingerprint)
+        out = load(self.path, like, self.fingerprint, self.legacy)
         if out is not None:
             self.last = self.resumed_from = out[2]
         return out
@@ -182,33 +187,59 @@ class RunCheckpoint:
         return due
 
 
-def tune_fingerprint(plan, seed: int, rollout_cfg: Mapping) -> dict:
+def tune_fingerprint(plan, seed: int) -> dict:
     """Every input of a :func:`ieho_jax.tune` run that shapes its generations."""
-    from ieho_jax.tuning import _jsonable
-
-    s = plan.strategy
-    robust = getattr(plan.objective, "robust", None)
-    return {
-        "objective_robust": None if robust is None else _jsonable(dict(robust)),
+    return json.loads(json.dumps({
         "algorithm": plan.algorithm,
-        "scenario": plan.scenario,
-        "objective": plan.objective.name,
-        "population_size": s.population_size,
-        "num_generations": s.num_generations,
+        "population_size": plan.population_size,
+        "num_generations": plan.num_generations,
+        "seed": int(seed),
+        "num_steps": int(plan.num_steps),
+        "hyperparams": dict(plan.hyper_record),
+        "chunks": list(plan.chunks),
+        "task": plan.task.to_config(),
+    }))
+
+
+def legacy_tune_fingerprint(plan, seed: int) -> dict | None:
+    """The fingerprint version 0.1.0 wrote for the same run (STSM gains only), or None."""
+    task = plan.task
+    if task.controller.name != "stsm" or task.tuned != ("k1", "lam", "k2"):
+        return None
+    obj = task.objective
+    robust = None
+    if obj.robust is not None:
+        robust = {k: obj.settings[k] for k in ("ensemble", "risk", "cvar_alpha", "ranges")}
+    rollout = {
+        "T": task.T, "robot": task.robot._asdict(), "kinematic": task.kinematic._asdict(),
+        "disturbance": task.disturbance._asdict(), "tau_max": task.tau_max,
+        "literal_k2_sign": bool(task.controller_params.k2_sign < 0),
+        "start": None if task.start is None else list(task.start), "penalty": task.penalty,
+        "noise": None if task.noise is None else list(task.noise), "rho": task.rho,
+    }
+    lower, upper = task.bounds
+    return json.loads(json.dumps({
+        "objective_robust": robust,
+        "algorithm": plan.algorithm,
+        "scenario": task.scenario.name,
+        "objective": obj.name,
+        "population_size": plan.population_size,
+        "num_generations": plan.num_generations,
         "seed": int(seed),
         "dt": float(plan.params.dt),
         "num_steps": int(plan.num_steps),
-        "bounds": [np.asarray(plan.lower).tolist(), np.asarray(plan.upper).tolist()],
+        "bounds": [lower.tolist(), upper.tolist()],
         "hyperparams": dict(plan.hyper_record),
         "chunks": list(plan.chunks),
-        "rollout": dict(rollout_cfg),
-    }
+        "rollout": rollout,
+    }))
 
 
-def for_tune(path, every, plan, seed: int, rollout_cfg: Mapping) -> RunCheckpoint | None:
+def for_tune(path, every, plan, seed: int) -> RunCheckpoint | None:
     """The RunCheckpoint of a tune call (None when path is None)."""
     if path is None:
         if every is not None:
             raise ValueError("checkpoint_every given without checkpoint=PATH")
         return None
-    return RunCheckpoint(path, every, tune_fingerprint(plan, seed, rollout_cfg))
+    return RunCheckpoint(path, every, tune_fingerprint(plan, seed),
+                         legacy_tune_fingerprint(plan, seed))

@@ -1,0 +1,276 @@
+""":func:`compare`: every algorithm over every seed on one task, every winner evaluated.
+
+Each algorithm's seeds run as ONE compiled, seed-vmapped call (:func:`engine.run_generations`);
+its winners are then evaluated (batched) on the fixed point and every evaluation scenario at
+the task's eval_dt. The setup's ``config`` (format ``ieho_jax.compare/2``) holds the task's
+config; a compare directory written before tasks existed (a flat config) is read through
+:func:`upgrade_compare_config`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.optimizers.registry import algorithm_name, get_factory
+from ieho_jax.physics.scenarios import get_scenario
+from ieho_jax.sharding import num_devices
+from ieho_jax.sim.api import simulate
+from ieho_jax.sim.task import (
+    OPTION_NAMES,
+    Task,
+    from_config,
+    legacy_options,
+    make_task,
+    task_options,
+)
+from ieho_jax.tuning import engine
+from ieho_jax.tuning.tune import build_task
+from ieho_jax.util.checks import check_seed, jsonable
+from ieho_jax.util.progress import progress_callback
+
+FORMAT = "ieho_jax.compare/2"
+FIXED_POINT = "fixed_point"
+DEFAULT_ALGORITHMS = ("ieho", "eho", "pso", "gwo")
+DEFAULT_SCENARIOS = ("scenario1", "scenario2")
+
+
+def check_algorithms(algorithms) -> tuple:
+    """One algorithm or a sequence of registered names / factories, none repeated."""
+    if isinstance(algorithms, str) or callable(algorithms):
+        algorithms = (algorithms,)
+    algorithms = tuple(algorithms)
+    if not algorithms:
+        raise ValueError("algorithms must name at least one algorithm")
+    for a in algorithms:
+        get_factory(a)
+    names = [algorithm_name(a) for a in algorithms]
+    if len(set(names)) != len(names):
+        raise ValueError(f"algorithms must not repeat, got {names}")
+    return algorithms
+
+
+def check_seeds(seeds) -> tuple:
+    """A count N (seeds 0..N-1) or a sequence of int seeds, non-empty, none repeated."""
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1 (a count) or a list of ints, got {seeds}")
+        seeds = range(int(seeds))
+    out = tuple(check_seed(s) for s in seeds)
+    if not out:
+        raise ValueError("seeds must hold at least one seed")
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must not repeat, got {list(out)}")
+    return out
+
+
+def check_scenarios(scenarios) -> tuple:
+    if isinstance(scenarios, str) or not isinstance(scenarios, Iterable):
+        scenarios = (scenarios,)
+    out = tuple(get_scenario(s).name for s in scenarios)
+    if not out:
+        raise ValueError("scenarios must name at least one scenario")
+    return out
+
+
+class CompareSetup(NamedTuple):
+    """A validated :func:`compare` run: one plan per algorithm, the seeds and the config."""
+
+    plans: dict  # algorithm name -> engine.Plan
+    seeds: tuple
+    eval_scenarios: tuple  # fixed_point first, then the tracking scenarios
+    task: Task
+    config: dict  # JSON-serialisable; equal configs mean resumable runs
+
+
+def prepare_compare(
+    algorithms: Sequence = DEFAULT_ALGORITHMS,
+    scenarios: Sequence = DEFAULT_SCENARIOS,
+    seeds: Iterable[int] | int = range(5),
+    *,
+    tuning_scenario=None,
+    objective=None,
+    population_size: int = 400,
+    num_generations: int = 60,
+    dt: float | None = None,
+    eval_dt: float | None = None,
+    bounds=None,
+    hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
+    devices=None,
+    task=None,
+    **task_opts,
+) -> CompareSetup:
+    """Check every input of :func:`compare` (nothing compiles) and return its setup."""
+    algorithms = check_algorithms(algorithms)
+    opts, unknown = task_options(task_opts)
+    if unknown:
+        raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for compare; task "
+                        f"options are {', '.join(OPTION_NAMES)}")
+    if opts.get("start") is not None:
+        raise ValueError("compare evaluates several scenarios: each starts from its own pose")
+    if "scenario" in opts:  # the task's own spelling (e.g. from an earlier config)
+        given = opts.pop("scenario")
+        if tuning_scenario is not None and given is not None:
+            raise ValueError("give the tuning scenario once: tuning_scenario= (or scenario=)")
+        tuning_scenario = given if tuning_scenario is None else tuning_scenario
+    the_task = build_task(task, scenario=tuning_scenario, objective=objective, dt=dt,
+                          bounds=bounds, eval_dt=eval_dt, **opts)
+    if the_task.start is not None:
+        raise ValueError("compare evaluates several scenarios: each starts from its own pose")
+    scenarios = check_scenarios(scenarios)
+    eval_scenarios = (FIXED_POINT,) + tuple(s for s in dict.fromkeys(scenarios)
+                                            if s != FIXED_POINT)
+    seeds = check_seeds(seeds)
+    hyperparams = dict(hyperparams or {})
+    names = [algorithm_name(a) for a in algorithms]
+    stray = sorted(set(hyperparams) - set(names))
+    if stray:
+        raise ValueError(f"hyper-parameters given for algorithm(s) not compared: {stray}")
+    plans = {
+        name: engine.plan_strategy(a, the_task, population_size, num_generations,
+                                   hyperparams.get(name), devices)
+        for a, name in zip(algorithms, names)
+    }
+    first = next(iter(plans.values()))
+    config = jsonable({
+        "format": FORMAT,
+        "algorithms": names,
+        "scenarios": list(scenarios),
+        "seeds": list(seeds),
+        "population_size": first.population_size,
+        "num_generations": first.num_generations,
+        "hyperparams": {a: p.hyper_record for a, p in plans.items()},
+        "task": the_task.to_config(),
+    })
+    return CompareSetup(plans, seeds, eval_scenarios, the_task, config)
+
+
+def upgrade_compare_config(old: Mapping) -> dict:
+    """The current config of the comparison an earlier (flat) compare config describes."""
+    if not isinstance(old, Mapping):
+        raise ValueError("a compare config must be a JSON object")
+    if old.get("format") == FORMAT:
+        return dict(old)
+    try:
+        setup = prepare_compare(
+            old["algorithms"], old["scenarios"], old["seeds"],
+            population_size=old["population_size"], num_generations=old["num_generations"],
+            hyperparams=old.get("hyperparams"), **legacy_options(old),
+        )
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"not a compare config of an earlier version ({exc})") from None
+    return setup.config
+
+
+def run_compare(
+    setup: CompareSetup,
+    *,
+    done: Iterable[Mapping] = (),
+    progress: bool | Callable | None = None,
+    on_batch: Callable[[str, list], None] | None = None,
+) -> list[dict]:
+    """Run a prepared comparison, skipping the (algorithm, seed) records in ``done``.
+
+    Each algorithm's missing seeds run as ONE compiled, seed-vmapped call; its winners are
+    then evaluated (batched) on the fixed point and every scenario at the task's eval_dt.
+    ``on_batch(algorithm, records)`` is called after each batch (to save it);
+    ``progress(algorithm, done, total, best)`` between chunks. Returns every record
+    (``done`` ones included), ordered by algorithm then seed.
+    """
+    finished = {(r["algorithm"], int(r["seed"])): dict(r) for r in done}
+    for algorithm, plan in setup.plans.items():
+        missing = [s for s in setup.seeds if (algorithm, s) not in finished]
+        if not missing:
+            continue
+        if callable(progress):
+            callback, close = (lambda d, t, b, a=algorithm: progress(a, d, t, b)), (lambda: None)
+        else:
+            callback, close = progress_callback(progress, f"{algorithm} x{len(missing)} seeds")
+        keys = jnp.stack([jax.random.key(s) for s in missing])
+        try:
+            state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
+        finally:
+            close()
+        winners = np.asarray(state.best_solution, dtype=float)
+        best_fitness = np.asarray(state.best_fitness, dtype=float)
+        per_scenario = {}
+        for sc in setup.eval_scenarios:
+            rows, c = engine.evaluate_values(winners, setup.task.replace(scenario=sc))
+            per_scenario[sc] = rows
+            compile_s += c
+        batch = []
+        for i, seed in enumerate(missing):
+            record = {
+                "algorithm": algorithm,
+                "seed": seed,
+                "tuned": list(setup.task.tuned),
+                "best_gains": winners[i].tolist(),
+                "best_fitness": float(best_fitness[i]),
+                "history": history[i].tolist(),
+                "metrics": {sc: rows[i] for sc, rows in per_scenario.items()},
+                "run_time_s": run_s / len(missing),  # the batch's run time, per seed
+                "batch_run_time_s": run_s,
+                "batch_compile_time_s": compile_s,
+                "batch_seeds": list(missing),
+                "num_devices": num_devices(plan.mesh),
+            }
+            batch.append(record)
+            finished[(algorithm, seed)] = record
+        if on_batch is not None:
+            on_batch(algorithm, batch)
+    return [finished[(a, s)] for a in setup.plans for s in setup.seeds]
+
+
+def compare(
+    algorithms: Sequence = DEFAULT_ALGORITHMS,
+    scenarios: Sequence = DEFAULT_SCENARIOS,
+    seeds: Iterable[int] | int = range(5),
+    *,
+    done: Iterable[Mapping] = (),
+    progress: bool | Callable | None = None,
+    on_batch: Callable[[str, list], None] | None = None,
+    **kwargs,
+) -> list[dict]:
+    """Tune with every algorithm over every seed and evaluate every winner.
+
+    Args:
+      algorithms: registry names or strategy factories (default IEHO, EHO, PSO, GWO).
+      scenarios: tracking scenarios every winner is evaluated on (the fixed point is always
+        added, first).
+      seeds: int seeds (or a count N: 0..N-1); each algorithm runs all of them in ONE
+        compiled call (vmap).
+      done: records of an earlier, interrupted call with the same arguments: skipped.
+      progress, on_batch: see :func:`run_compare`.
+      **kwargs: tuning_scenario ("scenario1"), objective ("paper"), population_size,
+        num_generations, dt, eval_dt, bounds, hyperparams ({algorithm: {name: value}}),
+        devices, task, and the task options of :func:`tune` (controller, tuned, T, robot,
+        ... except start).
+
+    Returns:
+      Tidy records, one dict per (algorithm, seed): ``algorithm, seed, tuned, best_gains,
+      best_fitness, history (G,), metrics {scenario: {metric: value}}, run_time_s`` (the
+      batch's generation time divided by its seeds), batch timings and ``num_devices``.
+    """
+    setup = prepare_compare(algorithms, scenarios, seeds, **kwargs)
+    return run_compare(setup, done=done, progress=progress, on_batch=on_batch)
+
+
+def config_task(config: Mapping) -> Task:
+    """The task of a tune or compare config (either format)."""
+    if "task" in config:
+        return make_task(config["task"])
+    return from_config(config)
+
+
+def simulate_config(config: Mapping, gains, scenario, *, every: int = 10):
+    """:func:`ieho_jax.simulate` of ``gains`` on ``scenario`` with a run config's task.
+
+    Uses the task's eval_dt and, when noise is on, the fixed evaluation noise key. The
+    config's ``start`` applies only to its own tuning scenario.
+    """
+    task = config_task(config).replace(scenario=scenario)
+    task = task.replace(dt=task.eval_dt)
+    return simulate(gains, task=task, every=every, key=engine.eval_key() if task.noisy else None)

@@ -1,0 +1,337 @@
+"""The run engine behind :func:`tune`, :func:`compare` and :func:`sweep`.
+
+A :class:`Plan` is one validated (algorithm, task, sizes) run, ready to compile. Its run is the
+optimiser's scanned generation loop (the run protocol of :mod:`ieho_jax.optimizers.run`, for
+metaheuristics and gradient runs alike) whose fitness is the task's objective over the batched
+rollout of the whole population:
+
+    fitness(key, population (P, D), params) = objective.fitness(key, population, params, model, N)
+
+``params`` (:class:`~ieho_jax.sim.rollout.RolloutParams`) go in as traced ``data``, so new
+robot, disturbance or option values reuse the compiled run; only the sizes (population P,
+generations per chunk, rollout steps N, seeds S), the algorithm's static options, the model
+(plant, controller, scenario, tuned names) and the objective select a compiled program.
+Compiled programs are cached for the life of the process (the cache key holds the objects
+themselves, so a key can never be reused by another object), and compilation is timed apart
+from running (ahead-of-time ``jit(...).lower(...).compile()``).
+
+Generations run in chunks of equal length (about ten per run) so the host can report
+progress between them; chunked runs equal one long scan bitwise (``make_run``'s guarantee).
+
+Devices: the population axis is split over the local devices (``population_mesh``) with
+``constrain_population`` inside the fitness. A population that the device count does not
+divide is padded inside the fitness by repeating its last candidate; the padded rows'
+fitness is dropped before the optimiser sees it, so P and the results do not depend on the
+device count (up to float rounding).
+
+Nothing here prints, reads or writes files (the report layer and the CLI do).
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import math
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.optimizers import gradient as _grad
+from ieho_jax.optimizers.base import sanitize_fitness
+from ieho_jax.optimizers.registry import build_strategy
+from ieho_jax.optimizers.run import make_run
+from ieho_jax.sharding import constrain_population, num_devices, population_mesh
+from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams, rollout
+from ieho_jax.sim.task import Task
+from ieho_jax.util.checks import check_int
+
+EVAL_NOISE_SEED = 2024  # the fixed noise sequence of reported metrics (when noise is on)
+EVAL_BATCH = 8  # winners are re-evaluated in batches padded to a multiple of this
+TARGET_CHUNKS = 10  # generations run in about this many chunks (progress reports)
+
+
+def eval_key():
+    """The fixed PRNG key of every reported (re-)evaluation."""
+    return jax.random.key(EVAL_NOISE_SEED)
+
+
+def chunk_sizes(num_generations: int, target: int = TARGET_CHUNKS) -> tuple[int, ...]:
+    """Split G generations into about ``target`` equal chunks (one compiled chunk length).
+
+    Prefers a divisor of G giving 5-20 chunks; otherwise equal chunks plus one remainder.
+    """
+    g = num_generations
+    if g <= target:
+        return (1,) * g
+    divisors = [d for d in range(1, g + 1) if g % d == 0 and 5 <= g // d <= 20]
+    if divisors:
+        d = min(divisors, key=lambda d: (abs(g // d - target), d))
+        return (d,) * (g // d)
+    c = math.ceil(g / target)
+    return (c,) * (g // c) + ((g % c,) if g % c else ())
+
+
+class Plan(NamedTuple):
+    """One validated run, ready to compile (see the module docstring)."""
+
+    algorithm: str  # the recorded name ("ieho", "adam", ...)
+    kind: str  # "strategy" (a metaheuristic) or "gradient" (optax through the surrogate)
+    strategy: Any  # the Strategy (kind "strategy") or None
+    tx: Any  # the optax GradientTransformation (kind "gradient") or None
+    hyper: Any  # traced hyper-parameters (a strategy's params; () for gradient runs)
+    hyper_record: dict  # JSON record of every hyper-parameter and option
+    task: Task
+    population_size: int  # P (the number of starts for gradient runs)
+    num_generations: int  # G (gradient steps for gradient runs)
+    num_steps: int  # rollout steps N at the tuning dt
+    params: RolloutParams  # at the tuning dt
+    mesh: Any
+    chunks: tuple
+    space: str = "log"  # gradient runs: latent coordinates
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the fitness needs the noise path (noise on, or an ensemble objective)."""
+        return self.task.noisy or self.task.objective.needs_noise_key
+
+
+def plan_strategy(algorithm, task: Task, population_size: int, num_generations: int,
+                  hyperparams=None, devices=None) -> Plan:
+    """The plan of a metaheuristic run (name or factory) on ``task``; nothing compiles."""
+    name, strategy, hyper, record = build_strategy(algorithm, population_size, task.num_dims,
+                                                   num_generations, hyperparams)
+    return Plan(name, "strategy", strategy, None, hyper, record, task,
+                strategy.population_size, strategy.num_generations, task.num_steps(),
+                task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations))
+
+
+def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
+                  record: dict, space: str = "log") -> Plan:
+    """The plan of a projected multi-start gradient run of the smooth surrogate."""
+    if not task.objective.smooth or not task.controller.smooth:
+        what = (f"objective {task.objective.name!r}" if not task.objective.smooth
+                else f"controller {task.controller.name!r}")
+        raise ValueError(f"{what} has no smooth surrogate for gradient tuning")
+    num_starts = check_int("population_size", num_starts, 1)
+    num_steps = check_int("num_generations", num_steps, 1)
+    return Plan(name, "gradient", None, tx, (), record, task, num_starts, num_steps,
+                task.num_steps(), task.params(), None, (num_steps,), space)
+
+
+# ----------------------------------------------------------------------------------------
+# Compilation cache (ahead of time, so compile time is measured apart from run time)
+
+_COMPILED: dict = {}
+_COUNTS = {"compiles": 0}
+
+
+def compile_count() -> int:
+    """How many programs tune/compare/sweep have compiled in this process (for tests)."""
+    return _COUNTS["compiles"]
+
+
+def _signature(args) -> tuple:
+    leaves, tree = jax.tree.flatten(args)
+    return (str(tree),) + tuple((jnp.shape(a), str(jnp.result_type(a))) for a in leaves)
+
+
+def compiled(name: tuple, fn: Callable, *args):
+    """``jit(fn)`` compiled for ``args``, cached under ``name`` + their shapes/dtypes.
+
+    ``name`` must identify everything ``fn`` closes over (it holds the objects themselves).
+    Returns (compiled, seconds spent compiling; 0.0 on a cache hit).
+    """
+    key = (name, _signature(args), bool(jax.config.jax_enable_x64))
+    hit = _COMPILED.get(key)
+    if hit is not None:
+        return hit, 0.0
+    start = time.perf_counter()
+    program = jax.jit(fn).lower(*args).compile()
+    seconds = time.perf_counter() - start
+    _COMPILED[key] = program
+    _COUNTS["compiles"] += 1
+    return program, seconds
+
+
+def _mesh_id(mesh) -> tuple:
+    return () if mesh is None else tuple(d.id for d in mesh.devices.flat)
+
+
+@functools.lru_cache(maxsize=None)
+def _accepted_keywords(fn) -> frozenset:
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):  # pragma: no cover - builtins
+        return frozenset()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return frozenset({"smooth", "noisy"})
+    return frozenset(p.name for p in params) & {"smooth", "noisy"}
+
+
+def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True) -> Callable:
+    """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective."""
+    obj, model = task.objective, task.model
+    accepted = _accepted_keywords(obj.fitness)
+    if smooth and "smooth" not in accepted:
+        raise ValueError(f"objective {obj.name!r} has no smooth surrogate (its fitness takes "
+                         "no smooth=... argument)")
+    kwargs = {}
+    if smooth:
+        kwargs["smooth"] = True
+    if not noisy and "noisy" in accepted:
+        kwargs["noisy"] = False
+
+    def fitness(key, values, params, num_steps):
+        return obj.fitness(key, values, params, model, num_steps, **kwargs)
+
+    return fitness
+
+
+def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
+    """fitness(key, population (P, D), params) -> (P,), the population split over devices."""
+    size = plan.population_size
+    pad = (-size) % num_devices(plan.mesh)
+    mesh, num_steps = plan.mesh, plan.num_steps
+    # Without noise the rollout compiles without its noise path (about 20 % faster).
+    objective = objective_fitness(plan.task, smooth=smooth, noisy=plan.noisy)
+
+    def fitness(key, population, params):
+        if pad:
+            population = jnp.concatenate([population, jnp.repeat(population[-1:], pad, axis=0)])
+        population = constrain_population(population, mesh)
+        return objective(key, population, params, num_steps)[:size]
+
+    return fitness
+
+
+def _run_name(plan: Plan, batched: bool) -> tuple:
+    task = plan.task
+    if plan.strategy is not None:
+        ident = (plan.strategy.name, tuple(sorted(plan.strategy.options.items())))
+    else:
+        ident = (plan.tx, plan.space)
+    return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
+            plan.num_generations, task.model, task.objective.name, task.objective.fitness,
+            plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched)
+
+
+def build_run(plan: Plan, batched: bool):
+    """The plan's Run (run protocol), its fitness bound to the task's objective."""
+    if plan.kind == "strategy":
+        return make_run(population_fitness(plan), plan.strategy, batched=batched,
+                        fitness_takes_key=True, fitness_takes_data=True)
+    return _grad.make_gradient_run(population_fitness(plan, smooth=True), plan.tx,
+                                   plan.population_size, space=plan.space, batched=batched,
+                                   fitness_takes_key=True, fitness_takes_data=True)
+
+
+def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoint=None,
+                    starts=None):
+    """Run the plan's generations in chunks. keys: () or (S,) typed keys.
+
+    checkpoint: a :class:`~ieho_jax.tuning.checkpoint.RunCheckpoint` or None; the run starts
+    from its saved carry (if any) and saves the carry between chunks.
+    starts: (P, D) starting points of a gradient run (None: uniform in the box).
+
+    Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
+    """
+    batched = keys.ndim == 1
+    name = _run_name(plan, batched)
+    dtype = plan.params.dt.dtype
+    lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
+    run = build_run(plan, batched)
+    if starts is None:
+        init, compile_s = compiled(name + ("init",), run.init, keys, lower, upper, plan.hyper)
+        carry = init(keys, lower, upper, plan.hyper)
+    else:
+        starts = jnp.asarray(starts, dtype)
+        init, compile_s = compiled(name + ("init", "starts"), run.init, keys, lower, upper,
+                                   plan.hyper, starts)
+        carry = init(keys, lower, upper, plan.hyper, starts)
+    history, done, run_s = [], 0, 0.0
+    total = plan.num_generations
+    restored = checkpoint.restore(carry) if checkpoint is not None else None
+    if restored is not None:
+        carry, h0, done = restored
+        history.append(h0)
+        if progress is not None and done:
+            progress(done, total, float(np.min(h0[..., -1])))
+    ends = np.cumsum(plan.chunks)
+    if done and done not in ends:
+        raise ValueError(f"checkpoint at generation {done} is not a chunk boundary of this run")
+    for n, end in zip(plan.chunks, ends):
+        if end <= done:
+            continue  # restored from the checkpoint
+        chunk, c = compiled(
+            name + ("chunk", n),
+            lambda carry, hyper, data, n=n: run.run_chunk(carry, hyper, n, data),
+            carry, plan.hyper, plan.params,
+        )
+        compile_s += c
+        start = time.perf_counter()
+        carry, h = chunk(carry, plan.hyper, plan.params)
+        h = np.asarray(h)  # waits for the chunk: the host reports between chunks
+        run_s += time.perf_counter() - start
+        history.append(h)
+        done += n
+        if checkpoint is not None:
+            checkpoint.maybe_save(carry, np.concatenate(history, axis=-1), done, total)
+        if progress is not None:
+            progress(done, total, float(np.min(h[..., -1])))
+    return carry.state, np.concatenate(history, axis=-1), compile_s, run_s
+
+
+# ----------------------------------------------------------------------------------------
+# Re-evaluation of winners (one fixed noise key, batches padded to EVAL_BATCH)
+
+
+def _padded(values: np.ndarray, dtype) -> jax.Array:
+    size = values.shape[0]
+    return jnp.asarray(np.concatenate([values, np.repeat(values[-1:], (-size) % EVAL_BATCH, 0)]),
+                       dtype)
+
+
+def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
+    """Metrics dicts of values (n, D) on the task at ``dt`` (default eval_dt).
+
+    Returns (list of n dicts, compile seconds). One compiled program serves every small
+    batch (padded to a multiple of EVAL_BATCH by repeating the last row).
+    """
+    dt = task.eval_dt if dt is None else dt
+    num_steps = task.num_steps(dt)
+    params = task.params(dt)
+    model = task.model
+    g = _padded(np.asarray(values, float), params.dt.dtype)
+    fn, compile_s = compiled(
+        ("metrics", model, num_steps),
+        lambda g, p, k: rollout(g, p, model, num_steps, k)[0],
+        g, params, eval_key(),
+    )
+    m = fn(g, params, eval_key())
+    columns = {k: np.asarray(m[k]) for k in METRIC_NAMES + ("diverged",)}
+    out = []
+    for i in range(values.shape[0]):
+        row = {k: float(v[i]) for k, v in columns.items() if k != "diverged"}
+        row["diverged"] = bool(columns["diverged"][i])
+        out.append(row)
+    return out, compile_s
+
+
+def exact_fitness(values: np.ndarray, task: Task):
+    """The task objective's exact fitness of values (n, D) at the tuning dt, fixed key.
+
+    Returns (fitness (n,) NumPy with non-finite values as +inf, compile seconds).
+    """
+    params = task.params()
+    num_steps = task.num_steps()
+    g = _padded(np.asarray(values, float), params.dt.dtype)
+    objective = objective_fitness(task)
+    fn, compile_s = compiled(
+        ("exact", task.model, task.objective.name, task.objective.fitness, num_steps),
+        lambda g, p, k: objective(k, g, p, num_steps), g, params, eval_key(),
+    )
+    out = np.asarray(sanitize_fitness(fn(g, params, eval_key())), float)
+    return out[: values.shape[0]], compile_s

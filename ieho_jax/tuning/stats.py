@@ -1,0 +1,110 @@
+"""Summary statistics of compare records (pure NumPy/SciPy; the report layer formats them)."""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ieho_jax.util.paper import TABLE5_METRICS
+
+GAIN_NAMES = ("k1", "lam", "k2")  # the tuned names of records written before "tuned" existed
+
+
+def representative_seed(records: Sequence[Mapping]) -> int:
+    """The median seed: the seed whose best fitness ranks ceil(S / 2)-th (lower median)."""
+    ordered = sorted(records, key=lambda r: (r["best_fitness"], r["seed"]))
+    return int(ordered[(len(ordered) - 1) // 2]["seed"])
+
+
+def _quartiles(values) -> dict:
+    v = np.asarray(values, dtype=float)
+    q25, med, q75 = np.percentile(v, [25, 50, 75])
+    return {"median": float(med), "q25": float(q25), "q75": float(q75)}
+
+
+def _metric(record: Mapping, scenario: str, name: str) -> float:
+    if name == "c_t":
+        return float(record["run_time_s"])
+    m = record["metrics"][scenario]
+    if name == "ise":
+        return float(m["ise_x"] + m["ise_y"])
+    if name == "iae":
+        return float(m["iae_x"] + m["iae_y"])
+    return float(m[name])
+
+
+def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
+              scenarios: Sequence[str], reference: str = "ieho",
+              names: Sequence[str] | None = None) -> dict:
+    """Numbers of the compare tables: representative winners, quartiles, rank-sum tests.
+
+    Returns a dict with ``representative`` {algorithm: seed}, ``gains`` {algorithm: {name:
+    {ours, median, q25, q75}}} (one entry per tuned name: ``names``, else the records'
+    ``tuned``, else (k1, lam, k2)), ``scenarios`` {scenario: {algorithm: {metric: {...}}}} for
+    C_T, ISE and IAE, and ``ranksum``: two-sided Mann-Whitney U tests of ``reference``
+    against every other algorithm on the tuning fitness and on ISE_x+ISE_y, IAE_x+IAE_y
+    per scenario.
+    """
+    from scipy.stats import mannwhitneyu
+
+    if names is None:
+        names = next((r["tuned"] for r in records if r.get("tuned")), GAIN_NAMES)
+    by_alg = {a: [r for r in records if r["algorithm"] == a] for a in algorithms}
+    rep = {a: representative_seed(rs) for a, rs in by_alg.items() if rs}
+    rep_rec = {a: next(r for r in by_alg[a] if r["seed"] == s) for a, s in rep.items()}
+    gains = {}
+    for a, rs in by_alg.items():
+        if not rs:
+            continue
+        g = np.asarray([r["best_gains"] for r in rs], dtype=float)
+        gains[a] = {
+            name: {"ours": float(rep_rec[a]["best_gains"][i]), **_quartiles(g[:, i])}
+            for i, name in enumerate(names)
+        }
+        f = [r["best_fitness"] for r in rs]
+        gains[a]["fitness"] = {"ours": float(rep_rec[a]["best_fitness"]), **_quartiles(f)}
+    per_scenario = {}
+    for sc in scenarios:
+        per_scenario[sc] = {}
+        for a, rs in by_alg.items():
+            if not rs:
+                continue
+            per_scenario[sc][a] = {
+                name: {"ours": _metric(rep_rec[a], sc, name),
+                       **_quartiles([_metric(r, sc, name) for r in rs])}
+                for name in TABLE5_METRICS
+            }
+    tests = []
+    if reference in by_alg and by_alg[reference]:
+        quantities = [("tuning fitness", None, "fitness")]
+        for sc in scenarios:
+            quantities += [(f"ISE_x+ISE_y {sc}", sc, "ise"), (f"IAE_x+IAE_y {sc}", sc, "iae")]
+        for label, sc, name in quantities:
+            def values(rs):
+                if name == "fitness":
+                    return [float(r["best_fitness"]) for r in rs]
+                return [_metric(r, sc, name) for r in rs]
+
+            ref = values(by_alg[reference])
+            for a, rs in by_alg.items():
+                if a == reference or not rs:
+                    continue
+                other = values(rs)
+                if np.allclose(ref, ref[0]) and np.allclose(other, ref[0]):
+                    u, p = len(ref) * len(other) / 2.0, 1.0  # all equal: no evidence either way
+                else:
+                    res = mannwhitneyu(ref, other, alternative="two-sided")
+                    u, p = float(res.statistic), float(res.pvalue)
+                tests.append({
+                    "quantity": label,
+                    "reference": reference,
+                    "other": a,
+                    "reference_median": float(np.median(ref)),
+                    "other_median": float(np.median(other)),
+                    "n_reference": len(ref),
+                    "n_other": len(other),
+                    "U": u,
+                    "p_value": p,
+                })
+    return {"representative": rep, "gains": gains, "scenarios": per_scenario, "ranksum": tests}

@@ -1,0 +1,321 @@
+""":func:`tune`: one optimiser run on one task, its winner re-evaluated and reported.
+
+Three kinds of algorithm share the run engine (:mod:`ieho_jax.tuning.engine`):
+
+* a metaheuristic (a registered name such as "ieho", or a strategy factory): its scanned run
+  on the exact fitness;
+* a gradient optimiser (an optax name such as "adam", or an ``optax.GradientTransformation``):
+  projected multi-start descent of the smooth surrogate, whose per-start bests are then
+  re-scored with the exact model (``best_fitness`` is always exact);
+* the hybrid "ieho+<optax name>" (:mod:`ieho_jax.optimizers.hybrid`): the composition of an
+  IEHO run and a gradient run started from its best points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, Mapping
+
+import jax
+import numpy as np
+
+from ieho_jax.optimizers import gradient as _grad
+from ieho_jax.optimizers import hybrid as _hybrid
+from ieho_jax.sharding import num_devices
+from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.api import evaluate_ensemble
+from ieho_jax.sim.task import Task, make_task, task_options
+from ieho_jax.tuning import checkpoint as _ckpt
+from ieho_jax.tuning import engine
+from ieho_jax.util.checks import check_int, check_seed, jsonable
+from ieho_jax.util.progress import progress_callback
+
+# Keys of configs written by earlier versions that tune accepts and ignores.
+INFORMATIONAL_KEYS = ("gradient",)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneResult:
+    """Outcome of :func:`tune`.
+
+    ``best_gains`` holds one value per tuned parameter, in ``tuned`` order (for the default
+    STSM task (k1, λ, k2)). ``metrics`` are the MODEL.md §9 metrics of ``best_gains``
+    re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning scenario with the
+    objective's options. ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent
+    compiling (0 when every program came from the cache); ``run_time_s`` the generations
+    alone. ``config`` holds every argument needed to rerun: ``tune(**result.config)``.
+    """
+
+    algorithm: str
+    scenario: str
+    objective: str
+    seed: int
+    best_gains: tuple  # one value per tuned name
+    best_fitness: float  # best-so-far fitness at the tuning dt
+    history: tuple  # (G,) best-so-far fitness after each generation, non-increasing
+    metrics: dict  # metric name -> float (diverged -> bool)
+    wall_time_s: float
+    compile_time_s: float
+    run_time_s: float
+    num_devices: int
+    num_evaluations: int
+    config: dict
+    # objective="robust": {"heldout": n, "risk", "cvar_alpha", metric: {mean, worst, cvar}}
+    # over the fixed held-out realisations (ieho_jax.sim.ensemble) at eval_dt; None otherwise.
+    robust_metrics: dict | None = None
+    controller: str = "stsm"
+    tuned: tuple = ("k1", "lam", "k2")
+
+    @property
+    def best_values(self) -> dict:
+        """{tuned name: value} of the best point."""
+        return dict(zip(self.tuned, self.best_gains))
+
+    def to_dict(self) -> dict:
+        """Plain JSON-serialisable dict (lists for tuples)."""
+        out = dataclasses.asdict(self)
+        out["best_gains"] = list(self.best_gains)
+        out["history"] = list(self.history)
+        out["tuned"] = list(self.tuned)
+        return out
+
+
+def tune_config(plan: engine.Plan, seed: int, **extra) -> dict:
+    """The JSON config of a run: ``tune(**config)`` reruns it."""
+    return jsonable({
+        "algorithm": plan.algorithm,
+        "population_size": plan.population_size,
+        "num_generations": plan.num_generations,
+        "seed": seed,
+        "hyperparams": plan.hyper_record,
+        "task": plan.task.to_config(),
+        **extra,
+    })
+
+
+def _split_options(options: Mapping, hyperparams) -> tuple[dict, dict]:
+    task_opts, rest = task_options(dict(options))
+    for key in INFORMATIONAL_KEYS:
+        rest.pop(key, None)
+    hp = dict(hyperparams or {})
+    overlap = set(hp) & set(rest)
+    if overlap:
+        raise ValueError(f"hyper-parameter(s) {sorted(overlap)} given twice")
+    hp.update(rest)
+    return task_opts, hp
+
+
+def build_task(task=None, **given) -> Task:
+    """make_task with the None-valued keywords dropped (tune/compare/sweep's own defaults)."""
+    return make_task(task, **{k: v for k, v in given.items() if v is not None or k == "start"})
+
+
+def tune(
+    algorithm="ieho",
+    scenario=None,
+    objective=None,
+    population_size: int = 400,
+    num_generations: int = 60,
+    seed: int = 0,
+    dt: float | None = None,
+    bounds=None,
+    *,
+    task=None,
+    eval_dt: float | None = None,
+    hyperparams: Mapping[str, Any] | None = None,
+    progress: bool | Callable | None = None,
+    devices=None,
+    checkpoint=None,
+    checkpoint_every: int | None = None,
+    **options,
+) -> TuneResult:
+    """Tune a controller's parameters with one optimiser run (MODEL.md §9-§12, §15).
+
+    Args:
+      algorithm: "ieho" (default), "eho", "pso", "gwo", a registered name or a strategy
+        factory; gradient tuning through the smooth surrogate: "adam" or any optax optimiser
+        name (or an ``optax.GradientTransformation``), population_size = starts,
+        num_generations = steps; "ieho+adam" (the hybrid), options learning_rate, space,
+        hybrid_fraction, refine_top_k, grad_cost.
+      scenario: tuning scenario ("scenario1", the circle, by default), a name or a Scenario.
+      objective: "paper" (ISE_x + ISE_y, eq. 28, the default), "realistic" (MODEL.md §10),
+        "robust" (the realistic fitness over an ensemble of noise/disturbance realisations),
+        a registered name or an Objective.
+      population_size: P (Table 3: 400); num_generations: G (60). Cost: P·G rollouts.
+      seed: int seed of the run (initial population, updates, per-generation noise keys).
+      dt: tuning Euler step, s (5e-3).
+      bounds: None (the defaults of MODEL.md §11 / §15), {name: (lower, upper)} overrides, or
+        (lower (D,), upper (D,)) in ``tuned`` order.
+      task: a Task (or task config dict) to tune; the other arguments override it.
+      eval_dt: step of the final re-evaluation of the best point, s (1e-3).
+      hyperparams: the algorithm's numeric hyper-parameters (IEHO: gamma, beta, r0; EHO:
+        alpha, beta; PSO: w, c1, c2, vmax_fraction; GWO: none; defaults Table 3) and static
+        options (num_clans, elitism, clan_layout, ...); they may also be given as keywords.
+      progress: None/False (silent), True (a tqdm bar on stderr) or a callable
+        ``progress(done_generations, num_generations, best_fitness)`` called between chunks.
+      devices: None (all local devices), an int n or a list: the population is split over them.
+      checkpoint: None or a ``.npz`` path: the optimiser's carry is saved there (atomically)
+        between chunks, and a call finding a checkpoint of the same run resumes from it; the
+        result is bitwise identical to an uninterrupted run (same seed, same devices).
+      checkpoint_every: save at the first chunk boundary >= this many generations after the
+        last save (None: every chunk); the finished run is always saved.
+      **options: :func:`~ieho_jax.sim.task.make_task` options — ``controller`` (name or
+        Controller), ``tuned`` (names, MODEL.md §15), ``T``, ``robot``, ``kinematic``,
+        ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise``,
+        ``rho`` (noise, tau_max and rho left as None take the objective's values), the robust
+        objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``, ``heldout`` — and
+        hyper-parameters of the algorithm (any other name).
+
+    Returns:
+      TuneResult. All input is checked before anything compiles. Noise (if any) is drawn
+      afresh each generation while tuning; the final metrics use one fixed noise sequence
+      (key ``engine.EVAL_NOISE_SEED``), the same for every call.
+    """
+    t0 = time.perf_counter()
+    task_opts, hp = _split_options(options, hyperparams)
+    smooth_eps = hp.pop("smooth_eps", None)  # a task setting, accepted here for old configs
+    if smooth_eps is not None:
+        task_opts.setdefault("smooth_eps", smooth_eps)
+    the_task = build_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
+                          eval_dt=eval_dt, **task_opts)
+    seed = check_seed(seed)
+    if _grad.is_gradient_algorithm(algorithm):
+        if checkpoint is not None:
+            raise ValueError("checkpoint is not supported for gradient algorithms")
+        return _tune_gradient(algorithm, the_task, population_size, num_generations, seed, hp,
+                              progress, t0)
+    plan = engine.plan_strategy(algorithm, the_task, population_size, num_generations, hp,
+                                devices)
+    saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
+    callback, close = progress_callback(progress, f"{plan.algorithm} {the_task.scenario.name}")
+    try:
+        state, history, compile_s, run_s = engine.run_generations(
+            plan, jax.random.key(seed), callback, saver)
+    finally:
+        close()
+    best = np.asarray(state.best_solution, dtype=float)
+    return _result(plan, seed, best, float(state.best_fitness), history, compile_s, run_s, t0,
+                   plan.population_size * plan.num_generations, num_devices(plan.mesh),
+                   tune_config(plan, seed))
+
+
+def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evaluations,
+            devices, config) -> TuneResult:
+    task = plan.task
+    (metrics,), eval_compile_s = engine.evaluate_values(best[None], task)
+    robust = task.objective.robust
+    robust_metrics = robust_report(best, task) if robust is not None else None
+    return TuneResult(
+        algorithm=plan.algorithm,
+        scenario=task.scenario.name,
+        objective=task.objective.name,
+        seed=seed,
+        best_gains=tuple(float(v) for v in best),
+        best_fitness=best_fitness,
+        history=tuple(float(v) for v in history),
+        metrics=metrics,
+        wall_time_s=time.perf_counter() - t0,
+        compile_time_s=compile_s + eval_compile_s,
+        run_time_s=run_s,
+        num_devices=devices,
+        num_evaluations=int(round(evaluations)),
+        config=config,
+        robust_metrics=robust_metrics,
+        controller=task.controller.name,
+        tuned=tuple(task.tuned),
+    )
+
+
+def robust_report(best, task: Task) -> dict:
+    """Mean, worst and CVaR of every metric of ``best`` over the fixed held-out ensemble."""
+    robust = task.objective.robust
+    per = evaluate_ensemble(best, task=task, dt=task.eval_dt,
+                            num_realisations=robust["heldout"], ranges=robust["ranges"])
+    alpha = robust["cvar_alpha"]
+    out = {"heldout": robust["heldout"], "risk": robust["risk"], "cvar_alpha": alpha,
+           "eval_dt": task.eval_dt}
+    out.update(_ens.summarize(per, alpha))
+    out["objective"] = float(np.asarray(_ens.aggregate(per["fitness"], robust["risk"], alpha)))
+    return out
+
+
+def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed, hp,
+                   progress, t0) -> TuneResult:
+    """adam / any optax optimiser / "ieho+<optax>": see the module docstring.
+
+    adam etc.: ``population_size`` starts, ``num_generations`` gradient steps; cost
+    ``grad_cost * P * G + P`` forward-equivalents. ieho+adam: IEHO with ``P`` elephants for
+    ``G1 = hybrid_fraction * G`` generations, then ``refine_top_k`` starts refined with the
+    steps the remaining ``P * (G - G1)`` forward-equivalents buy; the IEHO best is kept unless
+    a refined candidate is better on the exact fitness. History: best-so-far per IEHO
+    generation, then per gradient step.
+    """
+    hybrid, opt_name = _grad.split_algorithm(algorithm)
+    label = (_grad.HYBRID_PREFIX if hybrid else "") + (opt_name if isinstance(opt_name, str)
+                                                       else "optax")
+    population_size = check_int("population_size", population_size, 2 if hybrid else 1)
+    num_generations = check_int("num_generations", num_generations, 2 if hybrid else 1)
+    opts, ieho_hp = _grad.gradient_options(hp, hybrid)
+    if opts.pop("smooth_eps") is not None:  # pragma: no cover - moved into the task by tune
+        raise AssertionError("smooth_eps must be a task setting")
+    tx = _grad.resolve_optimizer(opt_name, opts["learning_rate"])
+    key = jax.random.key(seed)
+    compile_s = run_s = 0.0
+    history: list = []
+    record: dict = {}
+    starts = first_best = None
+    evaluations = 0.0
+    if hybrid:
+        g1, steps = _hybrid.refine_budget(population_size, num_generations,
+                                          opts["hybrid_fraction"], opts["refine_top_k"],
+                                          opts["grad_cost"])
+        first = engine.plan_strategy(_hybrid.FIRST, task, population_size, g1, ieho_hp)
+        record = dict(first.hyper_record)
+        callback, close = progress_callback(progress, f"{label} {task.scenario.name} (ieho)")
+        try:
+            st, h, compile_s, run_s = engine.run_generations(first, key, callback)
+        finally:
+            close()
+        history.extend(np.asarray(h, float).tolist())
+        k = min(opts["refine_top_k"], population_size)
+        starts = _hybrid.refine_starts(st, k)
+        first_best = np.asarray(st.best_solution, float)
+        num_starts, key = k, jax.random.fold_in(key, 1)
+        evaluations = population_size * g1
+    else:
+        steps, num_starts = num_generations, population_size
+        k_starts, key = jax.random.split(key)
+        lower, upper = task.bounds
+        u = np.asarray(jax.random.uniform(k_starts, (num_starts, task.num_dims),
+                                          task.params().dt.dtype))
+        starts = lower[None] + (upper - lower)[None] * u  # uniform, like the metaheuristics
+    record.update(opts, smooth_eps=task.smooth_eps)
+    plan = engine.plan_gradient(label, tx, task, num_starts, steps, record=record,
+                                space=opts["space"])
+    state, h, c, r = engine.run_generations(plan, key, starts=starts)
+    compile_s, run_s = compile_s + c, run_s + r
+    evaluations += opts["grad_cost"] * num_starts * steps
+
+    # Exact re-score at the tuning dt (one fixed noise key): the per-start bests (+ IEHO best).
+    cand = np.asarray(state.start_best_solution, float)
+    if first_best is not None:
+        cand = np.concatenate([first_best[None], cand])
+    exact, c = engine.exact_fitness(cand, task)
+    compile_s += c
+    evaluations += cand.shape[0]
+    i = int(np.argmin(exact))  # ties keep index 0 = the IEHO best in the hybrid
+    surrogate = np.minimum.accumulate(np.asarray(h, float))
+    if history:
+        surrogate = np.minimum(surrogate, history[-1])
+    history.extend(surrogate.tolist())
+    if progress is not None and callable(progress) and progress is not True:
+        progress(num_generations, num_generations, float(exact[i]))
+    config_plan = plan._replace(population_size=population_size,
+                                num_generations=num_generations)
+    info = {"steps": steps,
+            "surrogate_best_fitness": float(np.min(np.asarray(state.start_best_fitness))),
+            "ieho_phase_fitness": None if first_best is None else float(exact[0])}
+    config = tune_config(config_plan, seed, gradient=info)
+    return _result(config_plan, seed, cand[i], float(exact[i]), np.asarray(history), compile_s,
+                   run_s, t0, evaluations, 1, config)
