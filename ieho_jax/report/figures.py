@@ -1,13 +1,15 @@
-"""Figures (matplotlib, Agg canvas): convergence, tracking, fixed point. Used by cli/io only.
+"""Figures (matplotlib, Agg canvas): convergence, tracking, fixed point.
 
-Every function returns a ``matplotlib.figure.Figure`` built without pyplot, so importing this
-module never changes the user's matplotlib backend; ``Figure.savefig`` renders with Agg.
-Trajectories are :class:`ieho_jax.rollout.Trajectory` objects (fields (S,) or (S, P)).
+The only module of the package that imports matplotlib; :mod:`ieho_jax.report.files`
+imports it lazily, inside the functions that draw. Every function returns a
+``matplotlib.figure.Figure`` built without pyplot, so importing this module never changes
+the user's matplotlib backend; ``Figure.savefig`` renders with Agg. Trajectories are
+:class:`ieho_jax.sim.rollout.Trajectory` objects (fields (S,) or (S, P)).
 """
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg

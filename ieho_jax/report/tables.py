@@ -1,0 +1,241 @@
+"""Markdown and CSV tables of a comparison: Table 4 (tuned values), Table 5 (errors), rank sums.
+
+Every builder takes the summary of :func:`ieho_jax.tuning.summarize` and the comparison's
+config and returns ``(markdown, csv)`` text; :func:`write_compare_tables` writes them
+(atomically). A config is the ``ieho_jax.compare/2`` dict, whose ``"task"`` holds the tuning
+task (scenario, objective, tuned names, dt, ...), or a flat config of the earlier format
+(``"tuning_scenario"``, ``"objective"``, ``"dt"``, ... at the top level): both are read.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+
+from ieho_jax.util.files import atomic_write_text
+from ieho_jax.util.paper import TABLE4, TABLE5, TABLE5_METRICS, display_name
+
+# The paper's Table 4 lists these tuned values of this controller, in this order.
+_PAPER_TUNED = ["k1", "lam", "k2"]
+_PAPER_CONTROLLER = "stsm"
+
+GAIN_LABELS = {"k1": "k1", "lam": "λ", "k2": "k2", "fitness": "fitness"}
+METRIC_LABELS = {"c_t": "C_T (s)", "ise_x": "ISE_x", "ise_y": "ISE_y", "iae_x": "IAE_x",
+                 "iae_y": "IAE_y"}
+
+
+# ----------------------------------------------------------------------------------------
+# Reading a config of either shape
+
+
+def task_section(config: Mapping) -> Mapping:
+    """The task dict of a config: ``config["task"]``, or the config itself when it is flat."""
+    task = config.get("task")
+    return task if isinstance(task, Mapping) else config
+
+
+def tuning_scenario(config: Mapping) -> str:
+    task = task_section(config)
+    return task["tuning_scenario"] if "tuning_scenario" in task else task["scenario"]
+
+
+def objective_name(config: Mapping) -> str:
+    objective = task_section(config)["objective"]
+    return objective["name"] if isinstance(objective, Mapping) else objective
+
+
+def tuned_names(config: Mapping) -> list[str]:
+    return list(task_section(config).get("tuned", _PAPER_TUNED))
+
+
+def _label(name: str) -> str:
+    return GAIN_LABELS.get(name, name)
+
+
+# ----------------------------------------------------------------------------------------
+# Formatting
+
+
+def _g(v) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    return f"{v:.5g}"
+
+
+def _iqr(cell: Mapping) -> str:
+    return f"{_g(cell['median'])} [{_g(cell['q25'])}, {_g(cell['q75'])}]"
+
+
+def _csv(rows: Iterable[Sequence], header: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for row in rows:
+        w.writerow(["" if v is None else v for v in row])
+    return buf.getvalue()
+
+
+def _md(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _run_description(config: Mapping) -> str:
+    task = task_section(config)
+    return (
+        f"tuned on {tuning_scenario(config)} with the {objective_name(config)!r} objective, "
+        f"P = {config['population_size']}, G = {config['num_generations']}, tuning dt = "
+        f"{task['dt']:g} s, T = {task['T']:g} s; metrics re-evaluated at dt = "
+        f"{task['eval_dt']:g} s"
+    )
+
+
+def _representative_note(config: Mapping) -> str:
+    s = len(config["seeds"])
+    return (
+        f"\"ours\" is the winner of each algorithm's median seed (the seed whose tuning "
+        f"fitness ranks {(s + 1) // 2} of {s}, best first: the lower median; seed shown); "
+        f"\"median [IQR]\" is the median [25th, 75th percentile] over all {s} seeds"
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Tables
+
+
+def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
+    """(Markdown, CSV) of the tuned values found, ours beside the paper's Table 4.
+
+    One column group per tuned name (the task's ``"tuned"`` order); the paper's column only
+    when the task tunes exactly (k1, λ, k2) of the STSM controller, the values it published.
+    The CSV always has a ``paper`` column (empty where there is no paper value).
+    """
+    tuned = tuned_names(config)
+    controller = task_section(config).get("controller", _PAPER_CONTROLLER)
+    with_paper = tuned == _PAPER_TUNED and controller == _PAPER_CONTROLLER
+    header = ["Algorithm", "seed"]
+    for q in tuned:
+        header += [f"{_label(q)} ours", f"{_label(q)} median [IQR]"]
+        if with_paper:
+            header.append(f"{_label(q)} paper")
+    header += ["fitness ours", "fitness median [IQR]"]
+    rows, csv_rows = [], []
+    for a in config["algorithms"]:
+        if a not in summary["gains"]:
+            continue
+        g = summary["gains"][a]
+        paper = TABLE4.get(a) if with_paper else None
+        seed = summary["representative"][a]
+        row = [display_name(a), str(seed)]
+        for i, q in enumerate(tuned):
+            row += [_g(g[q]["ours"]), _iqr(g[q])]
+            if with_paper:
+                row.append(_g(paper[i]) if paper else "–")
+            csv_rows.append([a, q, seed, g[q]["ours"], g[q]["median"], g[q]["q25"],
+                             g[q]["q75"], paper[i] if paper else None])
+        f = g["fitness"]
+        row += [_g(f["ours"]), _iqr(f)]
+        csv_rows.append([a, "fitness", seed, f["ours"], f["median"], f["q25"], f["q75"], None])
+        rows.append(row)
+    if with_paper:
+        title = "STSM gains (k1, λ, k2) found by each algorithm"
+        paper_note = (
+            " Paper: Oultiligh et al., Table 4 (their simulation settings are not fully "
+            "published, so the numbers cannot match exactly; on this model the paper "
+            "objective keeps improving towards the upper bounds of k1 and λ, MODEL.md §9)."
+        )
+    else:
+        title = f"tuned parameters ({', '.join(_label(q) for q in tuned)}) found by each algorithm"
+        paper_note = ""
+    md = (
+        f"# Table 4 — {title}\n\n"
+        f"Ours: {_run_description(config)}. {_representative_note(config)}. Fitness is the "
+        f"tuning objective at the tuning dt.{paper_note}\n\n" + _md(header, rows)
+    )
+    csv_text = _csv(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
+                               "median", "q25", "q75", "paper"])
+    return md, csv_text
+
+
+def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
+    """(Markdown, CSV) of C_T, ISE and IAE per scenario, ours beside the paper's Table 5."""
+    algorithms = [a for a in config["algorithms"] if a in summary["gains"]]
+    intro = (
+        "# Table 5 — tracking errors and computation time of the tuned controllers\n\n"
+        f"Ours: {_run_description(config)}. {_representative_note(config)}. C_T is our "
+        "tuning time per seed (the batched run of all seeds divided by their number, "
+        "compilation excluded, on this machine) — the paper's C_T is a MATLAB/Simulink time "
+        "and not comparable. ISE in m² s, IAE in m s, over the whole run with the "
+        "disturbance pulses on. Paper: Oultiligh et al., Table 5 (no fixed-point values "
+        "published).\n"
+    )
+    parts = [intro]
+    csv_rows = []
+    for sc, per_alg in summary["scenarios"].items():
+        header = ["Performance"]
+        for a in algorithms:
+            name = display_name(a)
+            header += [f"{name} ours", f"{name} median [IQR]", f"{name} paper"]
+        rows = []
+        for metric in TABLE5_METRICS:
+            row = [METRIC_LABELS[metric]]
+            for a in algorithms:
+                cell = per_alg[a][metric]
+                paper = TABLE5.get(sc, {}).get(a, {}).get(metric)
+                row += [_g(cell["ours"]), _iqr(cell), _g(paper)]
+                csv_rows.append([sc, a, metric, summary["representative"][a], cell["ours"],
+                                 cell["median"], cell["q25"], cell["q75"], paper])
+            rows.append(row)
+        parts.append(f"\n## {sc}\n\n" + _md(header, rows))
+    csv_text = _csv(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
+                               "ours", "median", "q25", "q75", "paper"])
+    return "".join(parts), csv_text
+
+
+def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
+    """(Markdown, CSV) of the two-sided Mann-Whitney U (rank-sum) tests."""
+    tests = summary["ranksum"]
+    s = len(config["seeds"])
+    header = ["quantity", "reference", "other", "reference median", "other median", "U", "p"]
+    rows = [[t["quantity"], display_name(t["reference"]), display_name(t["other"]),
+             _g(t["reference_median"]), _g(t["other_median"]), _g(t["U"]), _g(t["p_value"])]
+            for t in tests]
+    md = (
+        "# Rank-sum tests of IEHO against each other algorithm\n\n"
+        f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
+        "algorithm: lower is better for every quantity; p is the probability of a rank "
+        "separation at least this large if both algorithms' results came from the same "
+        f"distribution. With {s} seeds each, the smallest attainable p is "
+        f"{_g(2 / math.comb(2 * s, s))}. {_run_description(config)}.\n\n" + _md(header, rows)
+    )
+    csv_text = _csv(
+        [[t["quantity"], t["reference"], t["other"], t["reference_median"], t["other_median"],
+          t["n_reference"], t["n_other"], t["U"], t["p_value"]] for t in tests],
+        ["quantity", "reference", "other", "reference_median", "other_median", "n_reference",
+         "n_other", "U", "p_value"],
+    )
+    return md, csv_text
+
+
+def fitness_label(config: Mapping) -> str:
+    """Axis label of the tuning fitness for a run config (compare or tune, either shape)."""
+    rho = task_section(config).get("rho")
+    if rho:
+        return f"best-so-far fitness ISE_x + ISE_y + {rho:g}·effort"
+    return "best-so-far fitness ISE_x + ISE_y (m² s)"
+
+
+def write_compare_tables(out: str, summary: Mapping, config: Mapping) -> list[str]:
+    """table4/table5/ranksum as .md and .csv; returns the paths written."""
+    paths = []
+    for name, fn in (("table4", table4), ("table5", table5), ("ranksum", ranksum_table)):
+        md, csv_text = fn(summary, config)
+        for ext, text in (("md", md), ("csv", csv_text)):
+            path = os.path.join(out, f"{name}.{ext}")
+            atomic_write_text(path, text)
+            paths.append(path)
+    return paths
