@@ -1,43 +1,104 @@
-"""ieho_jax: JAX-vectorised batch tuning of super-twisting sliding-mode controllers.
+"""ieho_jax: JAX-vectorised batch tuning of trajectory-tracking controllers for a mobile robot.
 
 Public API (re-exports only):
 
 * :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
+* :func:`make_task`, :class:`Task` — the model (plant, controller, scenario, objective), the
+  simulation settings and the tuned parameters as one validated value;
+* :class:`Controller`, :class:`Gain`, :class:`Scenario`, :class:`Objective` and their
+  registries (``register_controller``, ``register_scenario``, ``register_objective``,
+  ``register_optimizer``): a user's own values are accepted wherever a name is;
 * :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO (MODEL.md §12);
 * :func:`tune`, :func:`compare`, :class:`TuneResult` — whole tuning runs (MODEL.md §9-§13);
 * :func:`sweep` — algorithms × grids × scenarios × seeds, streamed to a JSON-lines file;
-* :class:`RobotParams`, :class:`KinematicParams`, :class:`DisturbanceParams`, ``SCENARIOS``.
+* :func:`use_cpu_cores` — one XLA host device per CPU core (call before JAX starts).
 """
 
-from ieho_jax.controller import KinematicParams
-from ieho_jax.disturbance import DisturbanceParams
-from ieho_jax.optimizers import OPTIMIZERS, OptimizeResult, get_optimizer, make_run, minimize
-from ieho_jax.robot import PRESETS, RobotParams
-from ieho_jax.rollout import METRIC_NAMES, Metrics, Trajectory, evaluate, simulate
-from ieho_jax.scenarios import SCENARIOS
-from ieho_jax.tuning import TuneResult, compare, tune
-from ieho_jax.sweep import sweep  # noqa: E402  (the function shadows the module name)
+from ieho_jax.optimizers import (
+    OPTIMIZERS,
+    OptimizeResult,
+    get_optimizer,
+    make_run,
+    minimize,
+    register_optimizer,
+)
+from ieho_jax.physics import (
+    CONTROLLERS,
+    PRESETS,
+    ROBOT,
+    SCENARIOS,
+    STSM,
+    Controller,
+    ControllerContext,
+    ControllerInput,
+    DisturbanceParams,
+    Gain,
+    KinematicParams,
+    Plant,
+    RobotParams,
+    Scenario,
+    register_controller,
+    register_scenario,
+    zeros_init,
+)
+from ieho_jax.sharding import use_cpu_cores
+from ieho_jax.sim import (
+    METRIC_NAMES,
+    OBJECTIVES,
+    Metrics,
+    Objective,
+    Task,
+    Trajectory,
+    evaluate,
+    from_config,
+    make_task,
+    register_objective,
+    simulate,
+)
+from ieho_jax.tuning import TuneResult, compare, sweep, tune
+from ieho_jax.util import paper
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
+    "CONTROLLERS",
+    "Controller",
+    "ControllerContext",
+    "ControllerInput",
     "DisturbanceParams",
+    "Gain",
     "KinematicParams",
     "METRIC_NAMES",
     "Metrics",
+    "OBJECTIVES",
     "OPTIMIZERS",
+    "Objective",
     "OptimizeResult",
     "PRESETS",
+    "Plant",
+    "ROBOT",
     "RobotParams",
     "SCENARIOS",
+    "STSM",
+    "Scenario",
+    "Task",
     "Trajectory",
     "TuneResult",
     "compare",
     "evaluate",
+    "from_config",
     "get_optimizer",
     "make_run",
+    "make_task",
     "minimize",
+    "paper",
+    "register_controller",
+    "register_objective",
+    "register_optimizer",
+    "register_scenario",
     "simulate",
     "sweep",
     "tune",
+    "use_cpu_cores",
+    "zeros_init",
 ]

@@ -1,0 +1,435 @@
+"""What the commands share: errors, number and name parsing, progress, and the generated flags.
+
+* The **task flags** (``--scenario``, ``--controller``, ``--tune``, ``--bounds``, ``--dt`` ...)
+  are described once, in :data:`TASK_FLAGS`; :func:`add_task_flags` adds the ones a command
+  uses and :func:`task_kwargs` turns the parsed flags back into
+  :func:`~ieho_jax.sim.task.make_task` keyword arguments. Choices are read from the registries
+  (scenarios, controllers, objectives) and defaults from :mod:`ieho_jax.sim.task` when the
+  parser is built.
+* The **hyper-parameter flags** (``--gamma``, ``--w``, ``--num-clans`` ...) are generated from
+  the optimiser registry: :func:`hyperparameter_flags`.
+
+Nothing here imports the tuning or report modules: ``--help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import sys
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+
+class CLIError(Exception):
+    """Bad command-line input; printed as one line, exit status 2."""
+
+
+# ----------------------------------------------------------------------------------------
+# Parsing helpers
+
+
+def number(text: str) -> float:
+    """argparse type: a float, with a one-line message for anything else."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    return value
+
+
+def names(text: str) -> list[str]:
+    """argparse type: a comma- (or space-) separated list of names."""
+    return [t for t in text.replace(" ", ",").split(",") if t]
+
+
+def one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Make argparse report bad flags of this sub-command as one line (exit status 2)."""
+
+    def error(message: str):
+        parser.exit(2, f"{parser.prog}: error: {message}\n")
+
+    parser.error = error
+    return parser
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Progress bars on stderr: with --progress, or when not --json and stderr is a terminal."""
+    return bool(args.progress) or (not args.json and sys.stderr.isatty())
+
+
+def flag(name: str) -> str:
+    """The command-line spelling of a Python name: num_clans -> --num-clans."""
+    return "--" + name.replace("_", "-")
+
+
+def _finite(value: float) -> bool:
+    return math.isfinite(value)
+
+
+# ----------------------------------------------------------------------------------------
+# Task flags: one table, two functions
+
+
+class TaskFlag(NamedTuple):
+    """One task option on the command line.
+
+    name: the make_task keyword, also the argparse dest.
+    flag: its spelling (a command may rename it, e.g. compare's --tuning-scenario).
+    type: the argparse type, or None for a switch (``action`` in ``extra``).
+    default: make_task's default (None: make_task decides, e.g. the objective's), or a
+      callable returning it, read when the parser is built.
+    help: the help text, or a callable returning it (read when the parser is built).
+    group: "task" (model and simulation) or "objective" (how candidates are scored).
+    extra: further add_argument keywords (nargs, metavar, action, choices; a callable
+      choices is read when the parser is built).
+    """
+
+    name: str
+    flag: str
+    type: Callable | None
+    default: Any
+    help: str | Callable[[], str]
+    group: str = "task"
+    extra: dict | None = None
+
+
+@functools.lru_cache(maxsize=1)
+def _defaults():
+    """make_task()'s own choices (scenario, controller, objective): the default task."""
+    from ieho_jax.sim.task import make_task
+
+    return make_task()
+
+
+def _scenario_help() -> str:
+    from ieho_jax.physics.scenarios import SCENARIOS
+
+    listing = ", ".join(f"{n} ({s.description})" if s.description else n
+                        for n, s in SCENARIOS.items())
+    return f"reference to track: {listing}; default {_defaults().scenario.name}"
+
+
+def _controller_help() -> str:
+    from ieho_jax.physics.controllers import CONTROLLERS
+
+    listing = ", ".join(f"{n} ({c.description}; gains {','.join(c.gain_names)})"
+                        if c.description else n for n, c in CONTROLLERS.items())
+    return f"the dynamic controller: {listing}; default {_defaults().controller.name}"
+
+
+def _tune_help() -> str:
+    from ieho_jax.physics.kinematic import TUNABLE
+
+    d = _defaults()
+    return (f"comma-separated names of the tuned parameters, in order (default: the "
+            f"controller's gains, {d.controller.name}: {','.join(d.controller.gain_names)}); "
+            f"the kinematic constants {','.join(TUNABLE)} may be added, e.g. "
+            f"--tune {','.join(d.controller.gain_names + tuple(TUNABLE)[:1])}")
+
+
+def _bounds_help() -> str:
+    from ieho_jax.physics.controllers import CONTROLLERS
+    from ieho_jax.physics.kinematic import TUNABLE
+
+    boxes = []
+    for c in CONTROLLERS.values():
+        boxes += [f"{g.name} [{g.lower:g}, {g.upper:g}]" for g in c.gains]
+    boxes += [f"{n} [{lo:g}, {hi:g}]" for n, (lo, hi, _unit) in TUNABLE.items()]
+    return ("search box of one tuned parameter (repeatable), e.g. --bounds k1=0.1,40; "
+            f"defaults: {', '.join(boxes)}")
+
+
+def _objective_help() -> str:
+    from ieho_jax.sim.objectives import OBJECTIVES
+
+    listing = "; ".join(f"{n}: {o.description}" for n, o in OBJECTIVES.items())
+    return f"tuning objective. {listing}. Default {_defaults().objective.name}"
+
+
+def _realistic(name: str):
+    from ieho_jax.sim.objectives import OBJECTIVES
+
+    return OBJECTIVES["realistic"].options[name] if "realistic" in OBJECTIVES else None
+
+
+def _disturbance_help() -> str:
+    from ieho_jax.physics.disturbance import DisturbanceParams
+
+    d = DisturbanceParams()
+    return (f"switch off the disturbance pulses ({d.u_amp:g} m/s² at {d.u_start:g}-{d.u_end:g} s, "
+            f"{d.w_amp:g} rad/s² at {d.w_start:g}-{d.w_end:g} s)")
+
+
+def _tau_max_help() -> str:
+    return (f"wheel-torque limit in N·m (default: the objective's; paper: unlimited, "
+            f"realistic/robust: {_realistic('tau_max'):g})")
+
+
+def _noise_help() -> str:
+    su, sw = _realistic("noise")
+    return (f"measurement-noise std on u (m/s) and omega (rad/s) (default: the objective's; "
+            f"paper: none, realistic/robust: {su:g} {sw:g})")
+
+
+def _rho_help() -> str:
+    return (f"effort weight: fitness = ISE_x + ISE_y + rho*effort (default: the objective's; "
+            f"paper: 0, realistic/robust: {_realistic('rho'):g})")
+
+
+def _robust_help(what: str) -> Callable[[], str]:
+    def text() -> str:
+        from ieho_jax.sim import ensemble as ens
+
+        return {
+            "ensemble": f"robust: realisations per generation (default {ens.DEFAULT_ENSEMBLE})",
+            "risk": "robust: aggregate over the realisations (default mean)",
+            "cvar_alpha": f"robust: worst fraction averaged by --risk cvar "
+                          f"(default {ens.DEFAULT_CVAR_ALPHA:g})",
+            "heldout": f"robust: size of the fixed held-out report ensemble "
+                       f"(default {ens.DEFAULT_HELDOUT})",
+        }[what]
+
+    return text
+
+
+def _scenario_names() -> list[str]:
+    from ieho_jax.physics.scenarios import SCENARIOS
+
+    return sorted(SCENARIOS)
+
+
+def _controller_names() -> list[str]:
+    from ieho_jax.physics.controllers import CONTROLLERS
+
+    return sorted(CONTROLLERS)
+
+
+def _objective_names() -> list[str]:
+    from ieho_jax.sim.objectives import OBJECTIVES
+
+    return list(OBJECTIVES)
+
+
+def _risks():
+    from ieho_jax.sim.ensemble import RISKS
+
+    return list(RISKS)
+
+
+def _bound_arg(text: str) -> tuple[str, tuple[float, float]]:
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    parts = values.split(",")
+    try:
+        if not sep or not name or len(parts) != 2:
+            raise ValueError
+        lo, hi = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI, got {text!r}") from None
+    return name, (lo, hi)
+
+
+def _sim_const(name: str) -> Callable[[], float]:
+    def value() -> float:
+        from ieho_jax.sim import task
+
+        return getattr(task, name)
+
+    return value
+
+
+# Every task option flag, once. ``{dt}`` in a help text is the command's --dt default.
+TASK_FLAGS: tuple[TaskFlag, ...] = (
+    TaskFlag("scenario", "--scenario", str, lambda: _defaults().scenario.name, _scenario_help,
+             extra={"choices": _scenario_names}),
+    TaskFlag("controller", "--controller", str, lambda: _defaults().controller.name,
+             _controller_help, extra={"choices": _controller_names}),
+    TaskFlag("tuned", "--tune", names, None, _tune_help, extra={"metavar": "NAMES"}),
+    TaskFlag("bounds", "--bounds", _bound_arg, None, _bounds_help,
+             extra={"action": "append", "metavar": "NAME=LO,HI"}),
+    TaskFlag("dt", "--dt", number, _sim_const("DEFAULT_DT"),
+             "explicit-Euler step in seconds (default {dt:g})"),
+    TaskFlag("T", "--T", number, _sim_const("DEFAULT_T"),
+             lambda: f"horizon in seconds (default {_sim_const('DEFAULT_T')():g})"),
+    TaskFlag("eval_dt", "--eval-dt", number, _sim_const("EVAL_DT"),
+             lambda: "step of the re-evaluation of the best gains, whose metrics (and figures) "
+             f"are reported, in seconds (default {_sim_const('EVAL_DT')():g})"),
+    TaskFlag("disturbance", "--no-disturbance", None, True, _disturbance_help,
+             extra={"action": "store_false"}),
+    TaskFlag("tau_max", "--tau-max", number, None, _tau_max_help),
+    TaskFlag("literal_k2_sign", "--literal-k2-sign", None, False,
+             "stsm: use the −k2 printed in the paper's eq. 22 instead of the derived +k2",
+             extra={"action": "store_true"}),
+    TaskFlag("objective", "--objective", str, lambda: _defaults().objective.name,
+             _objective_help, "objective", extra={"choices": _objective_names}),
+    TaskFlag("noise", "--noise", number, None, _noise_help, "objective",
+             extra={"nargs": 2, "metavar": ("SU", "SW")}),
+    TaskFlag("rho", "--rho", number, None, _rho_help, "objective"),
+    TaskFlag("ensemble", "--ensemble", int, None, _robust_help("ensemble"), "objective",
+             extra={"metavar": "K"}),
+    TaskFlag("risk", "--risk", str, None, _robust_help("risk"), "objective",
+             extra={"choices": _risks}),
+    TaskFlag("cvar_alpha", "--cvar-alpha", number, None, _robust_help("cvar_alpha"),
+             "objective"),
+    TaskFlag("heldout", "--heldout", int, None, _robust_help("heldout"), "objective",
+             extra={"metavar": "N"}),
+)
+TASK_FLAG_NAMES = tuple(f.name for f in TASK_FLAGS)
+# simulate: one rollout with given values (no objective, so no noise; --dt is the step).
+SIMULATE_FLAGS = ("scenario", "controller", "tuned", "dt", "T", "disturbance", "tau_max",
+                  "literal_k2_sign")
+# tune, compare and sweep (sweep without --scenario: it takes --scenarios).
+TUNING_FLAGS = TASK_FLAG_NAMES
+
+_GROUP_TITLES = {
+    "task": "task (model, simulation and what is tuned)",
+    "objective": "objective (how candidate gains are scored)",
+}
+
+
+def _value(x):
+    return x() if callable(x) else x
+
+
+def add_task_flags(parser: argparse.ArgumentParser, *, dt_default: float,
+                   include: tuple[str, ...] = TUNING_FLAGS,
+                   rename: dict[str, str] | None = None,
+                   notes: dict[str, str] | None = None) -> None:
+    """Add the task flags named in ``include`` (in :data:`TASK_FLAGS` order) to ``parser``.
+
+    dt_default: this command's --dt default. rename: {name: flag} respellings (compare's
+    ``{"scenario": "--tuning-scenario"}``). notes: {name: text} put before a flag's help.
+    """
+    unknown = sorted(set(include) - set(TASK_FLAG_NAMES))
+    if unknown:
+        raise ValueError(f"unknown task flag(s) {unknown}")
+    rename = dict(rename or {})
+    groups: dict[str, Any] = {}
+    for f in TASK_FLAGS:
+        if f.name not in include:
+            continue
+        if f.group not in groups:
+            groups[f.group] = parser.add_argument_group(_GROUP_TITLES[f.group])
+        extra = {k: _value(v) for k, v in (f.extra or {}).items()}
+        default = dt_default if f.name == "dt" else _value(f.default)
+        if extra.get("action") == "append":
+            default = None
+        help_text = _value(f.help).replace("{dt:g}", f"{dt_default:g}")
+        if notes and f.name in notes:
+            help_text = f"{notes[f.name]}; {help_text}"
+        help_text = help_text.replace("%", "%%")
+        kw = dict(dest=f.name, default=default, help=help_text, **extra)
+        if f.type is not None:
+            kw["type"] = f.type
+        groups[f.group].add_argument(rename.get(f.name, f.flag), **kw)
+
+
+def task_kwargs(args: argparse.Namespace) -> dict:
+    """make_task keyword arguments from the parsed task flags.
+
+    Only the options the user gave or whose command default differs from make_task's (e.g.
+    simulate's --dt) are returned; checks that need the flag names are done here (one line).
+    """
+    out: dict = {}
+    for f in TASK_FLAGS:
+        if not hasattr(args, f.name):
+            continue
+        value = getattr(args, f.name)
+        if f.name == "bounds":
+            if not value:
+                continue
+            bounds: dict = {}
+            for name, pair in value:
+                if name in bounds:
+                    raise CLIError(f"--bounds {name} given twice")
+                bounds[name] = pair
+            value = bounds
+        elif isinstance(value, list):
+            value = tuple(value)
+        if value is None or value == _value(f.default):
+            continue
+        out[f.name] = value
+    noise = out.get("noise")
+    if noise is not None and not all(_finite(v) and v >= 0 for v in noise):
+        raise CLIError(f"--noise needs two finite values >= 0, got {list(noise)}")
+    rho = out.get("rho")
+    if rho is not None and not (_finite(rho) and rho >= 0):
+        raise CLIError(f"--rho must be a finite number >= 0, got {rho}")
+    if out.get("heldout") is not None and getattr(args, "objective", None) != "robust":
+        raise CLIError("--heldout applies only to --objective robust")
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Hyper-parameter flags, generated from the optimiser registry
+
+
+def hyperparameter_flags() -> tuple[dict, dict]:
+    """From the optimiser registry: ({numeric name: {algorithm: default}},
+    {static option name: {algorithm: default}}) over every registered algorithm."""
+    import inspect
+
+    from ieho_jax.optimizers import OPTIMIZERS, get_optimizer
+
+    numeric: dict = {}
+    options: dict = {}
+    for algorithm, factory in OPTIMIZERS.items():
+        defaults = get_optimizer(algorithm).default_params
+        for name, value in defaults._asdict().items():
+            numeric.setdefault(name, {})[algorithm] = float(value)
+        for name, param in inspect.signature(factory).parameters.items():
+            if param.kind is inspect.Parameter.KEYWORD_ONLY and name != "num_generations":
+                options.setdefault(name, {})[algorithm] = param.default
+    return numeric, options
+
+
+def option_kind(by_alg: dict) -> type:
+    """The type of a static option from its defaults (str when every default is None)."""
+    known = [v for v in by_alg.values() if v is not None]
+    return type(known[0]) if known else str
+
+
+def add_hyperparameter_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per hyper-parameter and static option of any registered optimiser."""
+    numeric, options = hyperparameter_flags()
+    group = parser.add_argument_group(
+        "hyper-parameters (defaults: the paper's Table 3; each applies to the algorithms named)"
+    )
+    for name, by_alg in numeric.items():
+        defaults = ", ".join(f"{a} {v:g}" for a, v in by_alg.items())
+        group.add_argument(flag(name), dest="hp_" + name, type=number,
+                           default=argparse.SUPPRESS, metavar="X", help=f"default: {defaults}")
+    for name, by_alg in options.items():
+        defaults = ", ".join(f"{a} {v!r}" for a, v in by_alg.items())
+        kind = option_kind(by_alg)
+        help_text = f"static option; default: {defaults}".replace("%", "%%")
+        if kind is bool:
+            group.add_argument(flag(name), dest="hp_" + name,
+                               action=argparse.BooleanOptionalAction,
+                               default=argparse.SUPPRESS, help=help_text)
+        else:
+            group.add_argument(flag(name), dest="hp_" + name, type=kind,
+                               default=argparse.SUPPRESS, metavar=kind.__name__.upper(),
+                               help=help_text)
+
+
+def chosen_hyperparameters(args: argparse.Namespace) -> dict:
+    """The hyper-parameter flags given, checked against the chosen algorithm's names."""
+    given = {k[3:]: v for k, v in vars(args).items() if k.startswith("hp_")}
+    numeric, options = hyperparameter_flags()
+    algorithm = args.algorithm
+    if algorithm.startswith("ieho+"):  # the hybrid takes IEHO's flags
+        algorithm = "ieho"
+    valid_numeric = [n for n, by_alg in numeric.items() if algorithm in by_alg]
+    valid_options = [n for n, by_alg in options.items() if algorithm in by_alg]
+    bad = [n for n in given if n not in valid_numeric + valid_options]
+    if bad:
+        have = ", ".join(flag(n) for n in valid_numeric) or "none"
+        opts = ", ".join(flag(n) for n in valid_options) or "none"
+        raise CLIError(
+            f"{', '.join(flag(n) for n in bad)} is not a hyper-parameter of {algorithm} "
+            f"(its hyper-parameters: {have}; its options: {opts})"
+        )
+    return given

@@ -1,0 +1,71 @@
+"""``ieho-jax simulate``: one closed-loop simulation, its metrics printed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from ieho_jax.cli.common import (
+    SIMULATE_FLAGS,
+    CLIError,
+    add_task_flags,
+    number,
+    one_line_errors,
+    task_kwargs,
+)
+from ieho_jax.util.paper import TABLE4
+
+PAPER_IEHO_GAINS = TABLE4["ieho"]  # Table 4: (k1, lam, k2)
+
+
+def add(sub) -> None:
+    from ieho_jax.sim.task import EVAL_DT
+
+    gains = " ".join(f"{v:g}" for v in PAPER_IEHO_GAINS)
+    p = one_line_errors(sub.add_parser(
+        "simulate",
+        help="run one closed-loop simulation and print its metrics",
+        description="Simulate the robot under the chosen controller (default: STSM) with the "
+        "given values of the tuned parameters and print the MODEL.md §9 metrics (ISE, IAE, "
+        "fitness = ISE_x + ISE_y, peak error after 15 s, control effort, max torque, final "
+        "error, divergence flag).",
+    ))
+    p.add_argument(
+        "--gains", nargs="+", type=number, metavar="VALUE", default=None,
+        help="one value per tuned parameter, in --tune order (default: for stsm's k1 lam k2 the "
+        f"paper's IEHO gains {gains}; otherwise the values the task uses when not tuned)",
+    )
+    add_task_flags(p, dt_default=EVAL_DT, include=SIMULATE_FLAGS)
+    p.add_argument("--json", action="store_true", help="print one JSON object of the metrics")
+    p.set_defaults(func=run)
+
+
+def default_values(task) -> tuple:
+    """The values simulated without --gains: the paper's for the default STSM task, otherwise
+    each tuned name's untuned value (the controller's gain default, the kinematic constant)."""
+    if task.controller.name == "stsm" and task.tuned == task.controller.gain_names:
+        return tuple(PAPER_IEHO_GAINS)
+    gains = dict(zip(task.controller.gain_names, task.gains))
+    kinematic = task.kinematic._asdict()
+    return tuple(float(gains[n]) if n in gains else float(kinematic[n]) for n in task.tuned)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ieho_jax.sim.api import evaluate
+    from ieho_jax.sim.task import make_task
+
+    task = make_task(**task_kwargs(args))
+    values = default_values(task) if args.gains is None else tuple(args.gains)
+    if len(values) != task.num_dims:
+        raise CLIError(f"--gains needs {task.num_dims} value(s), one per tuned parameter "
+                       f"({' '.join(task.tuned)}), got {len(values)}")
+    metrics = evaluate(values, task=task).to_dict()
+    if args.json:
+        print(json.dumps(metrics))
+        return 0
+    named = " ".join(f"{n}={v:g}" for n, v in zip(task.tuned, values))
+    controller = "" if task.controller.name == "stsm" else f", controller {task.controller.name}"
+    print(f"scenario {task.scenario.name}{controller}, dt = {task.dt:g} s, gains {named}")
+    for name, value in metrics.items():
+        print(f"  {name:12s} {value}")
+    return 0

@@ -1,0 +1,148 @@
+"""``ieho-jax sweep``: algorithms x hyper-parameter grids x scenarios x seeds, JSON lines."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from ieho_jax.cli.common import (
+    TUNING_FLAGS,
+    CLIError,
+    add_task_flags,
+    hyperparameter_flags,
+    names,
+    one_line_errors,
+    option_kind,
+    show_progress,
+    task_kwargs,
+)
+
+# sweep takes --scenarios (the tuning scenarios), not the single --scenario.
+SWEEP_FLAGS = tuple(n for n in TUNING_FLAGS if n != "scenario")
+
+
+def _grid_arg(text: str) -> tuple[str, list[str]]:
+    name, sep, values = text.partition("=")
+    name = name.strip().replace("-", "_")
+    if not sep or not name or not names(values):
+        raise argparse.ArgumentTypeError(f"expected NAME=V1,V2,..., got {text!r}")
+    return name, names(values)
+
+
+def _grid_values(name: str, texts: list[str], numeric: dict, options: dict) -> list:
+    """Convert one --grid's values with the type of the hyper-parameter or option."""
+    if name in numeric:
+        kind = float
+    elif name in options:
+        kind = option_kind(options[name])
+    else:
+        raise CLIError(
+            f"unknown grid name {name!r}; hyper-parameters: {', '.join(numeric)}; options: "
+            f"{', '.join(options)}"
+        )
+    out = []
+    for text in texts:
+        if kind is bool:
+            if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise CLIError(f"--grid {name}: not a boolean: {text!r}")
+            out.append(text.lower() in ("true", "1", "yes"))
+            continue
+        try:
+            out.append(kind(text))
+        except ValueError:
+            raise CLIError(f"--grid {name}: not a{'n' if kind is int else ''} "
+                           f"{kind.__name__}: {text!r}") from None
+    return out
+
+
+def _part_arg(text: str) -> tuple[int, int]:
+    index, sep, count = text.partition("/")
+    try:
+        if not sep:
+            raise ValueError
+        return int(index), int(count)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected I/N (e.g. 0/4), got {text!r}") from None
+
+
+def add(sub) -> None:
+    from ieho_jax.sim.task import DEFAULT_DT
+
+    p = one_line_errors(sub.add_parser(
+        "sweep",
+        help="tune over algorithms x hyper-parameter grids x scenarios x seeds, one JSON "
+        "line per run",
+        description="Run every algorithm x grid point x scenario x seed (all seeds of a "
+        "point in one compiled call; numeric hyper-parameters reuse the compiled program) and "
+        "append one JSON-lines record per finished run to --out. Rerun with the same --out to "
+        "resume: finished runs are skipped, a partial last line is repaired.",
+    ))
+    p.add_argument("--out", metavar="FILE.jsonl", required=True, help="records file (appended)")
+    p.add_argument("--algorithms", type=names, default=["ieho"],
+                   help="comma-separated algorithms (default ieho)")
+    p.add_argument("--seeds", type=int, default=1, help="number of seeds 0..N-1 (default 1)")
+    p.add_argument("--grid", type=_grid_arg, action="append", default=[],
+                   metavar="NAME=V1,V2",
+                   help="hyper-parameter or static option values to sweep (repeatable), e.g. "
+                   "--grid gamma=0.3,0.5 --grid w=0.5,0.7; each algorithm sweeps the names it has")
+    p.add_argument("--scenarios", type=names, default=["scenario1"],
+                   help="comma-separated tuning scenarios (default scenario1)")
+    p.add_argument("--part", type=_part_arg, default=None, metavar="I/N",
+                   help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
+                   "e.g. one per host, each with its own --out")
+    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
+    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    add_task_flags(p, dt_default=DEFAULT_DT, include=SWEEP_FLAGS)
+    p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
+    p.add_argument("--progress", action="store_true",
+                   help="show progress bars even with --json or when stderr is not a terminal")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    t0 = time.perf_counter()
+    if args.seeds < 1:
+        raise CLIError(f"--seeds must be >= 1, got {args.seeds}")
+    numeric, options = hyperparameter_flags()
+    grid: dict = {}
+    for name, texts in args.grid:
+        if name in grid:
+            raise CLIError(f"--grid {name} given twice")
+        grid[name] = _grid_values(name, texts, numeric, options)
+    task_options = task_kwargs(args)
+    from ieho_jax.tuning import prepare_sweep, run_sweep
+
+    setup = prepare_sweep(
+        args.out, [a.lower() for a in args.algorithms], grid, args.scenarios, args.seeds,
+        population_size=args.population_size, num_generations=args.num_generations,
+        part=args.part, **task_options,
+    )
+    log = sys.stderr if args.json else sys.stdout
+    ran = []
+
+    def on_batch(label, records):
+        ran.extend(r["run_id"] for r in records)
+        print(f"ran {label} in {records[0]['batch_run_time_s']:.2f} s (+ "
+              f"{records[0]['batch_compile_time_s']:.2f} s compiling) -> {args.out}",
+              file=log, flush=True)
+
+    records = run_sweep(setup, progress=True if show_progress(args) else None,
+                        on_batch=on_batch)
+    wall = time.perf_counter() - t0
+    if not records:
+        raise CLIError("this part of the sweep holds no runs (more parts than batches)")
+    best = min(records, key=lambda r: r["best_fitness"])
+    if args.json:
+        print(json.dumps({"out": args.out, "runs": len(records), "ran": len(ran),
+                          "resumed": len(records) - len(ran), "best": {
+                              k: best[k] for k in ("run_id", "algorithm", "scenario", "seed",
+                                                   "grid", "best_gains", "best_fitness")},
+                          "wall_time_s": wall}))
+        return 0
+    print(f"sweep of {len(records)} runs: {len(ran)} ran, {len(records) - len(ran)} already "
+          f"in {args.out}; best fitness {best['best_fitness']:.6g} ({best['algorithm']} "
+          f"{best['grid']} {best['scenario']} seed {best['seed']}); {wall:.1f} s")
+    return 0
