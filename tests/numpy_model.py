@@ -71,12 +71,12 @@ def robot_params(robot=None):
                                           ("m_c", "m_w", "I_c", "I_w", "I_m", "d_c", "L", "b"))
     d = 2.0 * L
     m = m_c + 2.0 * m_w
-    I = I_c + m_c * d_c ** 2 + 2.0 * m_w * L ** 2 + 2.0 * I_m
+    inertia = I_c + m_c * d_c ** 2 + 2.0 * m_w * L ** 2 + 2.0 * I_m
     M11 = m + 2.0 * I_w / b ** 2
-    M22 = I + I_w * d ** 2 / (2.0 * b ** 2)
+    M22 = inertia + I_w * d ** 2 / (2.0 * b ** 2)
     g1 = 1.0 / (b * M11)
     g2 = (d / 2.0) / (b * M22)
-    p.update(d=d, m=m, I=I, M11=M11, M22=M22, g1=g1, g2=g2)
+    p.update(d=d, m=m, I=inertia, M11=M11, M22=M22, g1=g1, g2=g2)
     return p
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import ieho_jax
-from ieho_jax import checkpoint as ckpt
+from ieho_jax.tuning import checkpoint as ckpt
 from ieho_jax.tuning import compile_count
 
 SMALL = dict(population_size=8, num_generations=4, T=1.0, dt=0.02, eval_dt=0.02, num_clans=2)
@@ -76,7 +76,7 @@ SCRIPT = textwrap.dedent(
     import json, sys
     import jax, numpy as np
     import ieho_jax
-    from ieho_jax import checkpoint as ckpt
+    from ieho_jax.tuning import checkpoint as ckpt
     kw = dict(population_size=8, num_generations=3, T=1.0, dt=0.02, eval_dt=0.02, num_clans=2,
               seed=5)
     out = {"devices": len(jax.devices())}

@@ -6,9 +6,10 @@ import numpy as np
 import optax
 import pytest
 
-from ieho_jax import gradient, rollout, tune
-from ieho_jax.optimizers import minimize
+from ieho_jax import make_task, tune
+from ieho_jax.optimizers import gradient, minimize
 from ieho_jax.optimizers.problems import box, shifted, shifted_optimum
+from ieho_jax.sim.rollout import rollout
 
 LOWER, UPPER = np.array([0.01, 0.01, 0.0]), np.array([30.0, 30.0, 1.0])
 T_SHORT = 2.0  # s: 400 steps at dt = 5e-3 keep compilation and runs small
@@ -16,11 +17,12 @@ T_SHORT = 2.0  # s: 400 steps at dt = 5e-3 keep compilation and runs small
 
 def test_surrogate_gradient_matches_finite_differences_and_is_finite_in_the_box():
     with jax.enable_x64(True):
-        p = rollout.make_params(5e-3, smooth_eps=1e-2)
-        n = rollout.num_steps_for(T_SHORT, 5e-3)
+        task = make_task(scenario="scenario1", dt=5e-3, T=T_SHORT, smooth_eps=1e-2)
+        p, model, n = task.params(), task.model, task.num_steps()
+        assert n == 400
 
         def f(g):
-            return rollout.rollout(g, p, "scenario1", n, smooth=True)[0].fitness
+            return rollout(g, p, model, n, smooth=True)[0].fitness
 
         points = np.array([
             [5.0, 3.0, 0.4],  # interior

@@ -47,7 +47,8 @@ def test_notebook_saved_without_outputs(path):
     nbformat.validate(nb)
     dirty = [
         i for i, cell in enumerate(nb.cells)
-        if cell.cell_type == "code" and (cell.get("outputs") or cell.get("execution_count") is not None)
+        if cell.cell_type == "code"
+        and (cell.get("outputs") or cell.get("execution_count") is not None)
     ]
     assert not dirty, f"{path.name}: code cells {dirty} have outputs or an execution count"
 

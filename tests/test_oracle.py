@@ -39,7 +39,6 @@ import math
 
 import numpy as np
 import pytest
-
 from numpy_model import METRIC_NAMES, SCENARIOS, simulate_numpy
 
 jax = pytest.importorskip("jax")

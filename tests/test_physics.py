@@ -10,7 +10,6 @@ import contextlib
 
 import numpy as np
 import pytest
-
 from numpy_model import METRIC_NAMES, robot_params, simulate_numpy
 
 IEHO = (23.740, 16.843, 4.889e-4)
@@ -104,7 +103,7 @@ def test_oracle_first_steps_by_hand():
                                              rel=1e-13)
     assert m["x"][1, 0] == 0.28 and m["psi"][1, 0] == 0.0   # u = omega = 0 at t = 0
     # step 1: backward difference of the references and the first integrals enter
-    x1, y1, psi1 = 0.28, -0.23, 0.0
+    x1, y1 = 0.28, -0.23  # psi = 0 at step 1 (omega = 0 at t = 0)
     u1, w1 = m["u"][1, 0], m["omega"][1, 0]
     t1 = dt
     ex1, ey1 = math.cos(0.1 * t1) - x1, math.sin(0.1 * t1) - y1

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 import ieho_jax
-from ieho_jax import ensemble as ens
 from ieho_jax.cli import main as cli_main
-from ieho_jax.objectives import OBJECTIVES, get_objective, robust_objective
-from ieho_jax.rollout import evaluate, make_params, num_steps_for
+from ieho_jax.sim import ensemble as ens
+from ieho_jax.sim.api import evaluate, evaluate_ensemble
+from ieho_jax.sim.objectives import OBJECTIVES, get_objective, robust_objective
+from ieho_jax.sim.task import make_task, num_steps_for
 
 jax.devices()  # initialise the backend before any in-process CLI call
 
@@ -48,13 +49,15 @@ def test_noise_off_is_deterministic():
     for name in ieho_jax.METRIC_NAMES:
         np.testing.assert_array_equal(np.asarray(base[name]), np.asarray(off[name]))
     n = num_steps_for(SHORT["T"], SHORT["dt"])
-    p = make_params(SHORT["dt"], noise=(0.0, 0.0), tau_max=20.0, rho=1e-3)
+    task = make_task(**SHORT, noise=(0.0, 0.0), tau_max=20.0, rho=1e-3)
+    assert task.num_steps() == n
+    p, model = task.params(), task.model
     # robust with no noise and the ranges pinned to the nominal pulses: the nominal fitness
     d = p.disturbance
     pinned = {"u_amp": (3.5, 3.5), "w_amp": (7.0, 7.0), "u_start": (1.0, 1.0),
               "w_start": (2.0, 2.0)}
     rob = robust_objective(3, "worst", ranges=pinned)
-    fr = jax.jit(lambda k, g, p: rob.fitness(k, g, p, "scenario1", n))(jax.random.key(5), GAINS, p)
+    fr = jax.jit(lambda k, g, p: rob.fitness(k, g, p, model, n))(jax.random.key(5), GAINS, p)
     early = evaluate(GAINS, **SHORT, tau_max=20.0, rho=1e-3,
                      disturbance=dict(u_start=1.0, u_end=3.0, w_start=2.0, w_end=4.0))
     assert not np.allclose(np.asarray(early.fitness), np.asarray(base.fitness))
@@ -79,10 +82,11 @@ def test_ensemble_mean_equals_single_evaluations():
     k = 3
     key = jax.random.key(42)
     n = num_steps_for(SHORT["T"], SHORT["dt"])
-    p = make_params(SHORT["dt"], **REALISTIC)
+    task = make_task(scenario="scenario1", **SHORT, **REALISTIC)
+    p, model = task.params(), task.model
     ranges = {"u_start": (0.5, 2.0), "w_start": (1.0, 3.0)}  # pulses inside the 4 s run
     obj = robust_objective(k, "mean", ranges=ranges)
-    fit = jax.jit(lambda key, g, p: obj.fitness(key, g, p, "scenario1", n))
+    fit = jax.jit(lambda key, g, p: obj.fitness(key, g, p, model, n))
     mean = np.asarray(fit(key, GAINS, p))
     real = ens.draw_realisations(key, k, p.disturbance, ranges)
     singles = []
@@ -152,8 +156,9 @@ def robust_result():
 def test_tune_robust_reports_heldout(robust_result):
     r = robust_result
     assert r.objective == "robust"
-    assert r.config["ensemble"] == 2 and r.config["heldout"] == 3
-    assert r.config["noise"] == [0.01, 0.02] and r.config["tau_max"] == 20.0
+    task = r.config["task"]
+    assert task["objective"]["ensemble"] == 2 and task["objective"]["heldout"] == 3
+    assert task["noise"] == [0.01, 0.02] and task["tau_max"] == 20.0
     rm = r.robust_metrics
     assert rm["heldout"] == 3 and rm["risk"] == "mean"
     for name in ("fitness", "effort", "max_torque", "chattering", "peak_error"):
@@ -161,8 +166,8 @@ def test_tune_robust_reports_heldout(robust_result):
     assert rm["max_torque"]["worst"] <= 20.0 + 1e-5
     assert rm["objective"] == pytest.approx(rm["fitness"]["mean"])
     # the held-out ensemble is fixed: evaluate_ensemble reproduces it
-    per = ens.evaluate_ensemble(r.best_gains, dt=5e-3, T=4.0, num_realisations=3,
-                                noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
+    per = evaluate_ensemble(r.best_gains, dt=5e-3, T=4.0, num_realisations=3,
+                            noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
     assert float(np.mean(per["fitness"])) == pytest.approx(rm["fitness"]["mean"], rel=1e-6)
     json.dumps(r.to_dict())
 
@@ -186,19 +191,20 @@ def test_cli_robust_run(robust_result, capsys):
             "--T", "4", "--dt", "0.005", "--eval-dt", "0.005", "--json"]
     assert run_cli(argv) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["config"]["ensemble"] == 2
+    assert out["config"]["task"]["objective"]["ensemble"] == 2
     assert out["best_gains"] == list(robust_result.best_gains)
     assert out["robust_metrics"]["heldout"] == 3
 
 
 def test_cli_flags_reach_tune():
-    from ieho_jax.cli import _robust_kwargs, build_parser
+    from ieho_jax.cli import build_parser
+    from ieho_jax.cli.common import task_kwargs
 
     args = build_parser().parse_args(["tune", "--objective", "robust", "--ensemble", "3",
                                       "--risk", "cvar", "--cvar-alpha", "0.5", "--noise",
                                       "0", "0.03", "--rho", "0.01", "--tau-max", "15"])
-    assert _robust_kwargs(args) == dict(noise=[0.0, 0.03], rho=0.01, ensemble=3, risk="cvar",
-                                        cvar_alpha=0.5)
+    assert task_kwargs(args) == dict(objective="robust", noise=(0.0, 0.03), rho=0.01,
+                                     ensemble=3, risk="cvar", cvar_alpha=0.5, tau_max=15.0)
     assert args.tau_max == 15.0
 
 

@@ -8,12 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import TABLE4
 
 import ieho_jax
-from ieho_jax import rollout
 from ieho_jax.cli import main as cli_main
-
-from conftest import TABLE4
+from ieho_jax.sim import api
+from ieho_jax.sim.rollout import rollout
 
 GAINS = np.array(list(TABLE4.values()))
 T_SHORT = 8.0  # s; short horizons keep these tests fast, the physics tests run 63 s
@@ -50,12 +50,13 @@ def test_vmap_equals_loop_of_single_evaluations():
 
 
 def test_jit_equals_eager():
-    p = rollout.make_params(5e-3)
+    task = ieho_jax.make_task(scenario="scenario1", dt=5e-3)
+    p, model = task.params(), task.model
     g = jnp.asarray(GAINS, jnp.float32)
     n = 60  # eager mode runs the scan as a Python loop: keep it short
-    jitted = rollout._evaluate_jit(g, p, jax.random.key(0), scenario="scenario1", num_steps=n)
+    jitted = api.evaluate_jit(g, p, jax.random.key(0), model=model, num_steps=n)
     with jax.disable_jit():
-        eager = rollout.rollout(g, p, "scenario1", n)[0]
+        eager = rollout(g, p, model, n)[0]
     for name in ieho_jax.METRIC_NAMES:
         np.testing.assert_allclose(jitted[name], eager[name], rtol=1e-4, atol=1e-7)
 
@@ -75,16 +76,16 @@ def test_float32_agrees_with_float64():
 
 def test_new_values_do_not_recompile():
     ieho_jax.evaluate(GAINS, T=T_SHORT)  # compile this shape once
-    before = rollout.trace_count()
+    before = api.trace_count()
     ieho_jax.evaluate(GAINS * 1.1, T=T_SHORT)
     ieho_jax.evaluate(GAINS, T=T_SHORT, robot={"m_c": 20.0, "b": 0.1})
     ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance={"u_amp": 1.0, "w_start": 3.0})
     ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance=False, tau_max=10.0)
     ieho_jax.evaluate(GAINS, T=T_SHORT, literal_k2_sign=True, kinematic={"k_x": 1.0})
     ieho_jax.evaluate(GAINS, T=T_SHORT, start=(0.5, 0.5, 0.3))
-    assert rollout.trace_count() == before
+    assert api.trace_count() == before
     ieho_jax.evaluate(GAINS[:2], T=T_SHORT)  # a new population size compiles once
-    assert rollout.trace_count() == before + 1
+    assert api.trace_count() == before + 1
 
 
 def test_parameter_values_matter():
@@ -142,7 +143,7 @@ def test_divergence_gives_finite_penalty():
         (dict(dt=0.0), "dt must be > 0"),
         (dict(dt=-1e-3), "dt must be > 0"),
         (dict(dt=100.0), "must not exceed the horizon"),
-        (dict(dt=float("nan")), "dt must be a finite"),
+        (dict(dt=float("nan")), "dt must be finite"),
         (dict(T=-1.0), "T must be > 0"),
         (dict(robot={"m_c": 0.0}), "m_c must be > 0"),
         (dict(robot={"m_w": -1.0}), "m_w must be > 0"),
@@ -152,17 +153,17 @@ def test_divergence_gives_finite_penalty():
         (dict(robot="nope"), "unknown robot preset"),
         (dict(kinematic={"a": 0.0}), "a must be > 0"),
         (dict(disturbance={"u_start": 5.0, "u_end": 1.0}), "start <= end"),
-        (dict(tau_max=-1.0), "tau_max must be a positive"),
+        (dict(tau_max=-1.0), "tau_max must be > 0"),
         (dict(start=(1.0, 2.0)), "start must be"),
     ],
 )
 def test_bad_input_raises_before_compiling(kwargs, message):
     kwargs = dict(kwargs)
     gains = kwargs.pop("gains", GAINS[0])
-    before = rollout.trace_count()
+    before = api.trace_count()
     with pytest.raises((ValueError, TypeError), match=__import__("re").escape(message)):
         ieho_jax.evaluate(gains, **kwargs)
-    assert rollout.trace_count() == before
+    assert api.trace_count() == before
 
 
 def test_simulate_bad_every():
@@ -238,12 +239,13 @@ def test_rho_adds_weighted_effort():
 
 
 def test_smooth_surrogate_is_close_and_differentiable():
-    p = rollout.make_params(5e-3, smooth_eps=1e-3)
+    task = ieho_jax.make_task(scenario="scenario1", dt=5e-3, smooth_eps=1e-3)
+    p, model = task.params(), task.model
     n = 400
     g = jnp.asarray(GAINS[1], jnp.float32)
 
     def fitness(gains, smooth):
-        return rollout.rollout(gains[None], p, "scenario1", n, smooth=smooth)[0].fitness[0]
+        return rollout(gains[None], p, model, n, smooth=smooth)[0].fitness[0]
 
     exact = float(jax.jit(lambda g: fitness(g, False))(g))
     smooth = jax.jit(lambda g: fitness(g, True))
@@ -256,14 +258,14 @@ def test_smooth_surrogate_is_close_and_differentiable():
         fd = (float(smooth(g + e)) - float(smooth(g - e))) / (2 * h)
         assert float(grad[i]) == pytest.approx(fd, rel=0.05, abs=1e-5)
     with pytest.raises(ValueError, match="smooth_eps"):
-        rollout.make_params(5e-3, smooth_eps=0.0)
+        ieho_jax.make_task(dt=5e-3, smooth_eps=0.0)
 
 
 def test_noise_path_with_zero_sigma_equals_noiseless_path():
-    p = rollout.make_params(5e-3)
+    task = ieho_jax.make_task(scenario="scenario1", dt=5e-3)
     g = jnp.asarray(GAINS, jnp.float32)
-    kw = dict(scenario="scenario1", num_steps=400)
-    with_path = rollout._evaluate_jit(g, p, jax.random.key(5), noisy=True, **kw)
-    without = rollout._evaluate_jit(g, p, jax.random.key(5), noisy=False, **kw)
+    kw = dict(model=task.model, num_steps=400)
+    with_path = api.evaluate_jit(g, task.params(), jax.random.key(5), noisy=True, **kw)
+    without = api.evaluate_jit(g, task.params(), jax.random.key(5), noisy=False, **kw)
     for name in ieho_jax.METRIC_NAMES:
         np.testing.assert_array_equal(with_path[name], without[name])

@@ -11,8 +11,8 @@ import jax
 import pytest
 
 from ieho_jax import cli
-from ieho_jax.sweep import append_record, open_append, read_records, sweep
 from ieho_jax.tuning import compile_count
+from ieho_jax.tuning.sweep import append_record, open_append, read_records, sweep
 
 SMALL = dict(population_size=8, num_generations=2, T=1.0, dt=0.02, eval_dt=0.02)
 CLI_SMALL = ["--population-size", "8", "--num-generations", "2", "--T", "1", "--dt", "0.02",
@@ -125,7 +125,7 @@ def test_bad_input_errors_before_compiling(tmp_path, capsys):
 
 
 def test_parts_split_a_sweep_and_ids_are_stable(tmp_path):
-    from ieho_jax.sweep import prepare_sweep
+    from ieho_jax.tuning.sweep import prepare_sweep
 
     def ids(**kw):
         setup = prepare_sweep(str(tmp_path / "p.jsonl"), ["pso", "gwo"], {"w": [0.5, 0.7]},

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 import ieho_jax
-from ieho_jax.objectives import OBJECTIVES, Objective
 from ieho_jax.cli import main as cli_main
+from ieho_jax.sim.objectives import OBJECTIVES, Objective
+from ieho_jax.tuning import engine
 
-# The tune() function is re-exported as ieho_jax.tune; its module is ieho_jax.tuning.
+# The tune() function is re-exported as ieho_jax.tune; its package is ieho_jax.tuning (the
+# run engine is ieho_jax.tuning.engine).
 tune_mod = importlib.import_module("ieho_jax.tuning")
 jax.devices()  # initialise the backend: in-process CLI calls must not change the device count
 
@@ -64,23 +66,24 @@ def test_rerun_from_config_reuses_compiled_programs(result):
     heavier = ieho_jax.tune(**{**result.config, "robot": {"m_c": 20.0}})
     assert heavier.best_fitness != result.best_fitness
     assert tune_mod.compile_count() == before  # new option values never recompile
-    assert again.compile_time_s == 0.0 and heavier.config["robot"]["m_c"] == 20.0
+    assert again.compile_time_s == 0.0 and heavier.config["task"]["robot"]["m_c"] == 20.0
 
 
-def _quadratic(key, gains, params, scenario, num_steps):
+def _quadratic(key, gains, params, model, num_steps):
     """A cheap stand-in objective (fast to compile): distance to (2, 3, 0.25)."""
-    del key, params, scenario, num_steps
+    del key, params, model, num_steps
     return jnp.sum((gains - jnp.asarray([[2.0, 3.0, 0.25]], gains.dtype)) ** 2, axis=1)
 
 
 def test_chunked_run_equals_one_scan(monkeypatch):
     cheap = Objective("quadratic", "test stand-in", {}, _quadratic)
     monkeypatch.setitem(OBJECTIVES, "quadratic", cheap)
-    plan = tune_mod._plan("ieho", "scenario1", cheap, 10, 12, TINY["dt"], BOUNDS,
-                          {"num_clans": 5}, tune_mod.rollout_config(cheap, T=TINY["T"]), None)
+    task = ieho_jax.make_task(scenario="scenario1", objective=cheap, dt=TINY["dt"],
+                              bounds=BOUNDS, T=TINY["T"])
+    plan = engine.plan_strategy("ieho", task, 10, 12, {"num_clans": 5}, None)
     assert plan.chunks == (1,) * 12
     key = jax.random.key(0)
-    runs = [tune_mod._run_generations(plan._replace(chunks=c), key, None)
+    runs = [engine.run_generations(plan._replace(chunks=c), key, None)
             for c in ((1,) * 12, (4, 4, 4), (12,))]
     for state, history, _, _ in runs[1:]:
         np.testing.assert_array_equal(history, runs[0][1])
@@ -102,13 +105,13 @@ def test_progress_callback_and_realistic_objective():
                       progress=lambda d, t, b: calls.append((d, t, b)), **TINY)
     assert [c[0] for c in calls] == [1, 2, 3] and all(c[1] == 3 for c in calls)
     assert [c[2] for c in calls] == list(r.history)
-    assert r.config["noise"] == [0.01, 0.02] and r.config["tau_max"] == 20.0
-    assert r.config["rho"] == 1e-3
+    assert r.config["task"]["noise"] == [0.01, 0.02] and r.config["task"]["tau_max"] == 20.0
+    assert r.config["task"]["rho"] == 1e-3
     assert r.metrics["max_torque"] <= 20.0 + 1e-4
     # the metrics use a fixed evaluation noise sequence: reproducible
     m = ieho_jax.evaluate(r.best_gains, "scenario1", TINY["eval_dt"], T=TINY["T"],
                           noise=(0.01, 0.02), tau_max=20.0, rho=1e-3,
-                          key=jax.random.key(tune_mod.EVAL_NOISE_SEED))
+                          key=jax.random.key(engine.EVAL_NOISE_SEED))
     np.testing.assert_allclose(r.metrics["fitness"], float(m.fitness), rtol=1e-5)
 
 
