@@ -26,3 +26,22 @@ def test_readme_test_command_matches_ci():
         ci = fh.read()
     command = "python -m pytest -q -n 2"
     assert command in readme and command.replace("python ", "python3 ") in ci
+
+
+def test_readme_user_controller_tunes_as_written():
+    blocks = re.findall(r"```python\n(.*?)```", _readme(), re.S)
+    (block,) = [b for b in blocks if "ieho_jax.Controller(" in b]
+    import ieho_jax
+
+    namespace: dict = {}
+    try:
+        exec(compile(block, "README.md", "exec"), namespace)
+        result = namespace["result"]
+        assert result.controller == "pd" and result.tuned == ("kp", "kd")
+        assert set(result.best_values) == {"kp", "kd"}
+        assert len(result.history) == 10 and result.best_fitness < 1.0
+        assert ieho_jax.CONTROLLERS["pd"] is namespace["pd"]  # registered by name
+        again = ieho_jax.tune(**result.config)  # its config names the registered controller
+        assert again.best_gains == result.best_gains
+    finally:
+        ieho_jax.CONTROLLERS.pop("pd", None)
