@@ -17,10 +17,7 @@ import math
 
 import numpy as np
 
-from ieho_jax.controller import KinematicParams
-from ieho_jax.disturbance import DisturbanceParams
-from ieho_jax.robot import RobotParams, derive
-from ieho_jax.scenarios import get_scenario
+from ieho_jax.physics import DisturbanceParams, KinematicParams, RobotParams, derive, get_scenario
 
 
 def _constants():
@@ -31,9 +28,12 @@ def _constants():
 
 _REFERENCES = {  # MODEL.md §7 in NumPy float64, so the baselines never call JAX
     "fixed_point": lambda t: (np.full_like(t, 2.0), np.full_like(t, 2.0), 0 * t, 0 * t),
-    "scenario1": lambda t: (np.cos(0.1 * t), np.sin(0.1 * t), -0.1 * np.sin(0.1 * t), 0.1 * np.cos(0.1 * t)),
+    "scenario1": lambda t: (
+        np.cos(0.1 * t), np.sin(0.1 * t), -0.1 * np.sin(0.1 * t), 0.1 * np.cos(0.1 * t)
+    ),
     "scenario2": lambda t: (
-        1.5 * np.sin(0.1 * t), 0.75 * np.sin(0.2 * t), 0.15 * np.cos(0.1 * t), 0.15 * np.cos(0.2 * t)
+        1.5 * np.sin(0.1 * t), 0.75 * np.sin(0.2 * t),
+        0.15 * np.cos(0.1 * t), 0.15 * np.cos(0.2 * t),
     ),
 }
 
@@ -48,7 +48,8 @@ def _tables(scenario: str, dt: float, num_steps: int):
     return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w
 
 
-def numpy_rollout(gains: np.ndarray, scenario: str = "scenario1", dt: float = 5e-3, T: float = 63.0):
+def numpy_rollout(gains: np.ndarray, scenario: str = "scenario1", dt: float = 5e-3,
+                  T: float = 63.0):
     """Fitness (P,) of gains (P, 3): vectorised over the population."""
     gains = np.atleast_2d(np.asarray(gains, dtype=float))
     num = gains.shape[0]
@@ -57,10 +58,10 @@ def numpy_rollout(gains: np.ndarray, scenario: str = "scenario1", dt: float = 5e
     n_steps = int(round(T / dt))
     x_d, y_d, x_d_dot, y_d_dot, d_u, d_w = _tables(scenario, dt, n_steps)
     start = get_scenario(scenario).start
-    x = np.full(num, start[0]); y = np.full(num, start[1]); psi = np.full(num, start[2])
-    u = np.zeros(num); w = np.zeros(num)
-    ie_v = np.zeros(num); ie_w = np.zeros(num); is1 = np.zeros(num); is2 = np.zeros(num)
-    ise_x = np.zeros(num); ise_y = np.zeros(num)
+    x, y, psi = (np.full(num, v) for v in start)
+    u, w = np.zeros(num), np.zeros(num)
+    ie_v, ie_w, is1, is2 = (np.zeros(num) for _ in range(4))
+    ise_x, ise_y = np.zeros(num), np.zeros(num)
     inv_dt, inv_a = 1.0 / dt, 1.0 / kp.a
     inv_g1, inv_g2 = 1.0 / dr["g1"], 1.0 / dr["g2"]
     inv_m11, inv_m22 = 1.0 / dr["M11"], 1.0 / dr["M22"]
@@ -86,8 +87,9 @@ def numpy_rollout(gains: np.ndarray, scenario: str = "scenario1", dt: float = 5e
         s2 = e_w + k1 * ie_w
         sg1 = np.sign(s1)
         sg2 = np.sign(s2)
-        u1 = ((u_ref - prev_u) * inv_dt + k1 * e_v + lam * np.sqrt(np.abs(s1)) * sg1 + k2 * is1) * inv_g1
-        u2 = ((w_ref - prev_w) * inv_dt + k1 * e_w + lam * np.sqrt(np.abs(s2)) * sg2 + k2 * is2) * inv_g2
+        twist1, twist2 = np.sqrt(np.abs(s1)) * sg1, np.sqrt(np.abs(s2)) * sg2
+        u1 = ((u_ref - prev_u) * inv_dt + k1 * e_v + lam * twist1 + k2 * is1) * inv_g1
+        u2 = ((w_ref - prev_w) * inv_dt + k1 * e_w + lam * twist2 + k2 * is2) * inv_g2
         # tau_r + tau_l = u1 and tau_r - tau_l = u2 (no torque limit in this benchmark)
         u_dot = (u1 * inv_b + mcdc * w * w) * inv_m11 + d_u[n]
         w_dot = (hdb * u2 - mcdc * w * u) * inv_m22 + d_w[n]

@@ -2,7 +2,7 @@
 
 The run is the paper's (Table 3): P = 400 gain sets, G = 60 generations, fitness ISE_x + ISE_y
 (eq. 28, ``evaluate``'s fitness) of a 63 s ``scenario1`` rollout at dt = 5e-3 s, computed by the
-pure ``ieho_jax.rollout.rollout`` inside ``make_run``: one jitted ``lax.scan`` over generations
+pure ``ieho_jax.sim.rollout.rollout`` inside ``make_run``: one jitted ``lax.scan`` over generations
 (the rollout parameters are passed as traced ``data``, so nothing is baked into the program).
 For each algorithm (ieho, eho, pso, gwo) it measures, on the current device:
 
@@ -71,15 +71,17 @@ def measure_algorithm(name, population_size, num_generations, num_steps, dt, see
     import jax.numpy as jnp
     import numpy as np
 
+    import ieho_jax
     from ieho_jax.optimizers import make_run
-    from ieho_jax.rollout import make_params, rollout
     from ieho_jax.sharding import constrain_population
+    from ieho_jax.sim.rollout import rollout
 
-    data = make_params(dt, scenario=SCENARIO)
+    task = ieho_jax.make_task(dt=dt, scenario=SCENARIO)
+    data, model = task.params(), task.model
 
     def fitness(population, params):  # (P, 3) -> (P,), evaluate()'s fitness
         population = constrain_population(population, mesh)
-        return rollout(population, params, SCENARIO, num_steps)[0].fitness
+        return rollout(population, params, model, num_steps)[0].fitness
 
     def trivial(population, params):  # the optimiser alone: sum of squares
         return jnp.sum(constrain_population(population, mesh) ** 2, axis=-1)
@@ -160,8 +162,8 @@ def measure(algorithms, population_size, num_generations, T, dt, seeds, sequenti
     """The report of this process's devices (run in a subprocess per device count)."""
     import jax
 
-    from ieho_jax.rollout import num_steps_for
     from ieho_jax.sharding import population_mesh
+    from ieho_jax.sim.task import num_steps_for
 
     num_steps = num_steps_for(T, dt)
     devices = jax.devices()

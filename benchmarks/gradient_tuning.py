@@ -31,22 +31,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax import gradient, rollout, tune
+from ieho_jax import make_task, tune
+from ieho_jax.optimizers import gradient
+from ieho_jax.sim.rollout import rollout
+from ieho_jax.sim.task import DEFAULT_SMOOTH_EPS
 
 METHODS = ("ieho", "adam", "ieho+adam")
 
 
 def measure_grad_cost(num_starts: int, T: float, dt: float = 5e-3, repeats: int = 3) -> dict:
     """``{"forward_s", "smooth_forward_s", "value_and_grad_s", "cost"}`` on ``num_starts`` gains."""
-    p = rollout.make_params(dt, smooth_eps=gradient.DEFAULT_SMOOTH_EPS)
-    n = rollout.num_steps_for(T, dt)
+    task = make_task(dt=dt, T=T, scenario="scenario1", smooth_eps=DEFAULT_SMOOTH_EPS)
+    p, model, n = task.params(), task.model, task.num_steps()
     rng = np.random.default_rng(0)
     g = jnp.asarray(rng.uniform([0.01, 0.01, 0.0], [30.0, 30.0, 1.0], (num_starts, 3)),
                     p.dt.dtype)
-    fwd = jax.jit(lambda g: rollout.rollout(g, p, "scenario1", n)[0].fitness)
-    sfwd = jax.jit(lambda g: rollout.rollout(g, p, "scenario1", n, smooth=True)[0].fitness)
+    fwd = jax.jit(lambda g: rollout(g, p, model, n)[0].fitness)
+    sfwd = jax.jit(lambda g: rollout(g, p, model, n, smooth=True)[0].fitness)
     vg = jax.jit(lambda g: gradient.value_and_grad_rows(
-        lambda x: rollout.rollout(x, p, "scenario1", n, smooth=True)[0].fitness, g))
+        lambda x: rollout(x, p, model, n, smooth=True)[0].fitness, g))
 
     def best_time(f):
         jax.block_until_ready(f(g))  # compile

@@ -19,7 +19,7 @@ over the seeds (median, inter-quartile range) and the wall time of one run (medi
 compile time apart). Each peer gets the fastest honest fitness it can use:
 
 * mealpy calls its fitness one candidate at a time: the STSM fitness is the jitted
-  ``ieho_jax.rollout.rollout`` (the program ``ieho_jax.evaluate`` runs, without its per-call
+  ``ieho_jax.sim.rollout.rollout`` (the program ``ieho_jax.evaluate`` runs, without its per-call
   argument checks: 1.3 ms instead of 3.7 ms a call) on a (1, 3) batch; the benchmark
   functions are NumPy (float64) functions of one vector;
 * pyswarms calls it once per swarm with a NumPy batch: the same jitted rollout on (P, 3),
@@ -62,9 +62,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax import make_task
 from ieho_jax.optimizers import minimize
 from ieho_jax.optimizers.problems import PROBLEMS, box, shifted, shifted_optimum
-from ieho_jax.rollout import make_params, num_steps_for, rollout
+from ieho_jax.sim.rollout import rollout
+from ieho_jax.sim.task import num_steps_for
 
 STSM_LOWER = np.array([0.01, 0.01, 0.0])
 STSM_UPPER = np.array([30.0, 30.0, 1.0])
@@ -216,11 +218,12 @@ def function_problem(name, num_dims, population_size, num_generations):
 
 
 def stsm_problem(T, dt, population_size, num_generations):
-    params = make_params(dt, scenario="scenario1")
+    task = make_task(dt=dt, scenario="scenario1")
+    params, model = task.params(), task.model
     num_steps = num_steps_for(T, dt)
 
     def jax_fn(population):  # (P, 3) -> (P,): evaluate()'s fitness, ISE_x + ISE_y
-        return rollout(population, params, "scenario1", num_steps)[0].fitness
+        return rollout(population, params, model, num_steps)[0].fitness
 
     jitted = jax.jit(jax_fn)
 

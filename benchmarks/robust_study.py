@@ -8,7 +8,7 @@ Tunes the gains three times with one optimiser (same seed): on the paper objecti
 no noise, unlimited torque), the realistic one (MODEL.md §10: noise, |τ| <= 20 N·m,
 1e-3·effort) and the robust one (the realistic fitness averaged over K noise + disturbance
 realisations per generation). Every gain set (plus the paper's Table 4 IEHO gains) is then
-evaluated at ``--eval-dt`` on one fixed held-out ensemble (``ieho_jax.ensemble.heldout_key``,
+evaluated at ``--eval-dt`` on one fixed held-out ensemble (``ieho_jax.sim.ensemble.heldout_key``,
 never used for tuning) under realistic conditions: measurement noise, the 20 N·m limit and
 disturbance pulses with random amplitudes and onsets. Reports tracking error (ISE_x + ISE_y),
 effort, chattering (total variation of both wheel torques), peak torque and the realistic
@@ -26,7 +26,8 @@ import time
 import numpy as np
 
 import ieho_jax
-from ieho_jax import ensemble as ens
+from ieho_jax.sim import ensemble as ens
+from ieho_jax.sim.api import evaluate_ensemble
 
 PAPER_IEHO = (23.740, 16.843, 4.889e-4)  # Table 4
 REALISTIC = dict(noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
@@ -57,8 +58,8 @@ def run_study(algorithm="ieho", population_size=40, num_generations=15, ensemble
     gains = {f"{o}-tuned": list(r.best_gains) for o, r in tuned.items()}
     gains["paper Table 4 IEHO"] = list(PAPER_IEHO)
     labels = list(gains)
-    per = ens.evaluate_ensemble(np.asarray([gains[k] for k in labels]), "scenario1", eval_dt,
-                                num_realisations=heldout, T=T, **REALISTIC)
+    per = evaluate_ensemble(np.asarray([gains[k] for k in labels]), "scenario1", eval_dt,
+                            num_realisations=heldout, T=T, **REALISTIC)
     per["ise"] = per["ise_x"] + per["ise_y"]
     rows = {}
     for j, label in enumerate(labels):

@@ -36,7 +36,7 @@ def measure_jax(populations, dt, T, repeats):
     import numpy as np
 
     import ieho_jax
-    from ieho_jax import rollout
+    from ieho_jax.sim.api import trace_count
 
     out = {}
     rng = np.random.default_rng(0)
@@ -45,19 +45,19 @@ def measure_jax(populations, dt, T, repeats):
             [rng.uniform(1, 30, num), rng.uniform(1, 30, num), rng.uniform(0, 1, num)]
         )
         gains[0] = (23.740, 16.843, 4.889e-4)
-        before = rollout.trace_count()
+        before = trace_count()
         t0 = time.perf_counter()
         m = ieho_jax.evaluate(gains, dt=dt, T=T)
         jax.block_until_ready(m)
         first = time.perf_counter() - t0
-        assert rollout.trace_count() == before + 1
+        assert trace_count() == before + 1
         runs = []
         for i in range(repeats):
             g = gains * (1.0 + 1e-3 * (i + 1))  # new values: must not recompile
             t0 = time.perf_counter()
             jax.block_until_ready(ieho_jax.evaluate(g, dt=dt, T=T))
             runs.append(time.perf_counter() - t0)
-        assert rollout.trace_count() == before + 1, "evaluate recompiled for new gain values"
+        assert trace_count() == before + 1, "evaluate recompiled for new gain values"
         best = min(runs)
         out[num] = {
             "compile_s": max(first - best, 0.0),
@@ -94,9 +94,8 @@ def _jax_subprocess(host_devices, populations, dt, T, repeats):
 
 def measure_numpy(populations, dt, T):
     sys.path.insert(0, HERE)
-    from baselines import numpy_rollout
-
     import numpy as np
+    from baselines import numpy_rollout
 
     out = {}
     for num in populations:
