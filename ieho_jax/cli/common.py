@@ -64,6 +64,16 @@ def flag(name: str) -> str:
     return "--" + name.replace("_", "-")
 
 
+def add_budget_flags(parser: argparse.ArgumentParser) -> None:
+    """--population-size and --num-generations, defaulting to the paper's budget (Table 3)."""
+    from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
+
+    parser.add_argument("--population-size", type=int, default=DEFAULT_POPULATION_SIZE,
+                        help=f"P (default {DEFAULT_POPULATION_SIZE})")
+    parser.add_argument("--num-generations", type=int, default=DEFAULT_NUM_GENERATIONS,
+                        help=f"G (default {DEFAULT_NUM_GENERATIONS})")
+
+
 def _finite(value: float) -> bool:
     return math.isfinite(value)
 

@@ -9,6 +9,7 @@ import sys
 from ieho_jax.cli.common import (
     TUNING_FLAGS,
     CLIError,
+    add_budget_flags,
     add_task_flags,
     names,
     one_line_errors,
@@ -37,8 +38,7 @@ def add(sub) -> None:
     p.add_argument("--scenarios", type=names, default=["scenario1", "scenario2"],
                    help="comma-separated evaluation scenarios besides the fixed point "
                    "(default scenario1,scenario2)")
-    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
-    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    add_budget_flags(p)
     p.add_argument("--num-clans", type=int, default=None,
                    help="clans of IEHO and EHO (default 50); must divide P into clans of >= 2")
     # --tuning-scenario: the scenario of the tuning objective (--scenarios are evaluated).

@@ -9,6 +9,7 @@ import sys
 from ieho_jax.cli.common import (
     TUNING_FLAGS,
     CLIError,
+    add_budget_flags,
     add_task_flags,
     hyperparameter_flags,
     names,
@@ -91,8 +92,7 @@ def add(sub) -> None:
     p.add_argument("--part", type=_part_arg, default=None, metavar="I/N",
                    help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
                    "e.g. one per host, each with its own --out")
-    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
-    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    add_budget_flags(p)
     add_task_flags(p, dt_default=DEFAULT_DT, include=SWEEP_FLAGS)
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",

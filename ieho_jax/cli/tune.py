@@ -7,6 +7,7 @@ import json
 
 from ieho_jax.cli.common import (
     TUNING_FLAGS,
+    add_budget_flags,
     add_hyperparameter_flags,
     add_task_flags,
     chosen_hyperparameters,
@@ -35,8 +36,7 @@ def add(sub) -> None:
                    "smooth surrogate (P starts, G steps); ieho+adam: IEHO then Adam refinement")
     p.add_argument("--learning-rate", type=float, default=None,
                    help="gradient algorithms only: optax learning rate in log-gain units (0.05)")
-    p.add_argument("--population-size", type=int, default=400, help="P (default 400)")
-    p.add_argument("--num-generations", type=int, default=60, help="G (default 60)")
+    add_budget_flags(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     add_task_flags(p, dt_default=DEFAULT_DT, include=TUNING_FLAGS)
     add_hyperparameter_flags(p)

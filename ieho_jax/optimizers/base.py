@@ -26,9 +26,25 @@ import numpy as np
 
 from ieho_jax.util.checks import check_choice, check_int, float_dtype
 
+# The paper's budget (Table 3), the default of every optimiser, tune, compare, sweep and the CLI.
+DEFAULT_POPULATION_SIZE = 400
+DEFAULT_NUM_GENERATIONS = 60
+
 __all__ = [
-    "Strategy", "check_bounds", "check_box", "check_choice", "check_int", "clip", "float_dtype",
-    "replace_params", "sanitize_fitness", "scalar", "uniform_draws", "uniform_population",
+    "DEFAULT_NUM_GENERATIONS",
+    "DEFAULT_POPULATION_SIZE",
+    "Strategy",
+    "check_bounds",
+    "check_box",
+    "check_choice",
+    "check_int",
+    "clip",
+    "float_dtype",
+    "replace_params",
+    "sanitize_fitness",
+    "scalar",
+    "uniform_draws",
+    "uniform_population",
     "update_best",
 ]
 

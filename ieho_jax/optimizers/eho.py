@@ -30,6 +30,8 @@ import jax
 import jax.numpy as jnp
 
 from .base import (
+    DEFAULT_NUM_GENERATIONS,
+    DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
     check_choice,
@@ -218,11 +220,11 @@ def make_elephant_strategy(
 
 
 def make_eho(
-    population_size: int = 400,
+    population_size: int = DEFAULT_POPULATION_SIZE,
     num_dims: int = 3,
     *,
     num_clans: int = 50,
-    num_generations: int = 60,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
     elitism: int | None = None,
     clan_layout: str = "round_robin",
     plus_one: bool = True,

@@ -53,7 +53,14 @@ from ieho_jax.optimizers.base import (
     sanitize_fitness,
 )
 from ieho_jax.optimizers.registry import OPTIMIZERS
-from ieho_jax.optimizers.run import OptimizeResult, Run, RunCarry, as_typed_key, resolve_keys
+from ieho_jax.optimizers.run import (
+    OptimizeResult,
+    Run,
+    RunCarry,
+    as_typed_key,
+    check_data,
+    resolve_keys,
+)
 
 GRAD_COST = 15.0  # forward-equivalents of one value_and_grad of the rollout (CPU, see below)
 DELTA_FRACTION = 1e-3  # log-space offset as a fraction of the box width
@@ -285,10 +292,7 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
 
     def run_chunk_checked(carry, params, num_steps: int, data=None):
         num_steps = check_int("num_steps", num_steps, 1)
-        if fitness_takes_data and data is None:
-            raise ValueError("this run was built with fitness_takes_data=True: pass data")
-        if not fitness_takes_data and data is not None:
-            raise ValueError("data given but the run was built with fitness_takes_data=False")
+        check_data(fitness_takes_data, data)
         return chunk_jit(carry, params, data, num_steps)
 
     return Run(init=init_checked, run_chunk=run_chunk_checked, strategy=None)

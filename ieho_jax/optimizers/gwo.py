@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from .base import (
+    DEFAULT_NUM_GENERATIONS,
+    DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
     check_int,
@@ -68,7 +70,8 @@ def gwo_a(generation, num_generations: int):
 
 
 def make_gwo(
-    population_size: int = 400, num_dims: int = 3, *, num_generations: int = 60
+    population_size: int = DEFAULT_POPULATION_SIZE, num_dims: int = 3, *,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
 ) -> Strategy:
     """Build GWO for static sizes.
 

@@ -23,7 +23,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .base import Strategy, check_choice, check_int, clip, float_dtype, scalar
+from .base import (
+    DEFAULT_NUM_GENERATIONS,
+    DEFAULT_POPULATION_SIZE,
+    Strategy,
+    check_choice,
+    check_int,
+    clip,
+    float_dtype,
+    scalar,
+)
 from .eho import (
     CLAN_LAYOUTS,
     check_clans,
@@ -50,11 +59,11 @@ def ieho_alpha(generation, num_generations: int, schedule: str = "rising"):
 
 
 def make_ieho(
-    population_size: int = 400,
+    population_size: int = DEFAULT_POPULATION_SIZE,
     num_dims: int = 3,
     *,
     num_clans: int = 50,
-    num_generations: int = 60,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
     elitism: int = 0,
     clan_layout: str = "round_robin",
     center_mode: str = "literal",

@@ -8,7 +8,7 @@ from typing import Callable, Sequence
 import jax
 
 from . import gradient
-from .base import check_box
+from .base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE, check_box
 from .registry import build_strategy, get_factory, static_option_names
 from .run import OptimizeResult, make_run, resolve_keys
 
@@ -23,8 +23,8 @@ def minimize(
     fitness_fn: Callable,
     bounds: Sequence,
     algorithm="ieho",
-    population_size: int = 400,
-    num_generations: int = 60,
+    population_size: int = DEFAULT_POPULATION_SIZE,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
     seed: int | Sequence[int] = 0,
     key: jax.Array | None = None,
     **hyperparams,

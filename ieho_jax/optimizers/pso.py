@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 
 from .base import (
+    DEFAULT_NUM_GENERATIONS,
+    DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
     check_int,
@@ -61,7 +63,8 @@ def sample_noise(key, population_size: int, num_dims: int, dtype=None) -> PSONoi
 
 
 def make_pso(
-    population_size: int = 400, num_dims: int = 3, *, num_generations: int = 60
+    population_size: int = DEFAULT_POPULATION_SIZE, num_dims: int = 3, *,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
 ) -> Strategy:
     """Build inertia-weight PSO for static sizes.
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ieho_jax.util.checks import jsonable
 
-from .base import Strategy, check_int, replace_params
+from .base import DEFAULT_POPULATION_SIZE, Strategy, check_int, replace_params
 from .eho import make_eho
 from .gwo import make_gwo
 from .ieho import make_ieho
@@ -82,7 +82,8 @@ def static_option_names(algorithm) -> list[str]:
     return [k for k, v in sig.parameters.items() if v.kind is inspect.Parameter.KEYWORD_ONLY]
 
 
-def get_optimizer(name, population_size: int = 400, num_dims: int = 3, **static) -> Strategy:
+def get_optimizer(name, population_size: int = DEFAULT_POPULATION_SIZE, num_dims: int = 3,
+                  **static) -> Strategy:
     """Build the optimiser ``name`` (or factory) for static sizes.
 
     ``static`` are the factory's keyword options (e.g. ``num_clans``, ``num_generations``,

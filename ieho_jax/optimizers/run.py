@@ -126,15 +126,20 @@ def make_run(
 
     def run_chunk_checked(carry: RunCarry, params, num_steps: int, data=None):
         num_steps = check_int("num_steps", num_steps, 1)
-        if fitness_takes_data and data is None:
-            raise ValueError("this run was built with fitness_takes_data=True: pass data")
-        if not fitness_takes_data and data is not None:
-            raise ValueError("data given but the run was built with fitness_takes_data=False")
+        check_data(fitness_takes_data, data)
         return chunk_jit(carry, params, data, num_steps)
 
     init_checked.jitted = init_jit  # for inspection (e.g. ``_cache_size()``) in tests
     run_chunk_checked.jitted = chunk_jit
     return Run(init=init_checked, run_chunk=run_chunk_checked, strategy=strategy)
+
+
+def check_data(fitness_takes_data: bool, data) -> None:
+    """``data`` is given exactly when the run was built with ``fitness_takes_data``."""
+    if fitness_takes_data and data is None:
+        raise ValueError("this run was built with fitness_takes_data=True: pass data")
+    if not fitness_takes_data and data is not None:
+        raise ValueError("data given but the run was built with fitness_takes_data=False")
 
 
 def as_typed_key(key, batched: bool):

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 from ieho_jax.optimizers.registry import algorithm_name, get_factory
 from ieho_jax.physics.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
@@ -93,8 +94,8 @@ def prepare_compare(
     *,
     tuning_scenario=None,
     objective=None,
-    population_size: int = 400,
-    num_generations: int = 60,
+    population_size: int = DEFAULT_POPULATION_SIZE,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
     dt: float | None = None,
     eval_dt: float | None = None,
     bounds=None,

@@ -22,6 +22,7 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers import hybrid as _hybrid
+from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
@@ -115,8 +116,8 @@ def tune(
     algorithm="ieho",
     scenario=None,
     objective=None,
-    population_size: int = 400,
-    num_generations: int = 60,
+    population_size: int = DEFAULT_POPULATION_SIZE,
+    num_generations: int = DEFAULT_NUM_GENERATIONS,
     seed: int = 0,
     dt: float | None = None,
     bounds=None,
