@@ -351,15 +351,13 @@ def minimize_gradient(
 def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
     """(gradient options, the rest: IEHO hyper-parameters of the hybrid), checked.
 
-    ``smooth_eps`` (the surrogate width) is returned with the options too: the tuning layer
-    moves it into the task.
+    The surrogate width ``smooth_eps`` is a task setting, not an option of the runner.
     """
     hp = dict(hp)
     hp.pop("gradient", None)  # the informational record of an earlier result's config
     opts = {
         "learning_rate": float(hp.pop("learning_rate", DEFAULT_LEARNING_RATE)),
         "space": _check_space(hp.pop("space", "log")),
-        "smooth_eps": hp.pop("smooth_eps", None),
         "grad_cost": float(hp.pop("grad_cost", GRAD_COST)),
     }
     if hybrid:
@@ -368,10 +366,7 @@ def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
         if not 0.0 < opts["hybrid_fraction"] < 1.0:
             raise ValueError(f"hybrid_fraction must be in (0, 1), got {opts['hybrid_fraction']}")
         check_int("refine_top_k", opts["refine_top_k"], 1)
-    for k in ("learning_rate", "smooth_eps", "grad_cost"):
-        if opts[k] is None:
-            continue
-        opts[k] = float(opts[k])
+    for k in ("learning_rate", "grad_cost"):
         if not (math.isfinite(opts[k]) and opts[k] > 0):
             raise ValueError(f"{k} must be a positive finite number, got {opts[k]}")
     if not hybrid and hp:

@@ -179,11 +179,7 @@ def wheel_torques(u1, u2):
 
 
 def check_controller(controller: Controller) -> Controller:
-    """Validate a Controller value (names, bounds) before anything compiles."""
-    if not isinstance(controller, Controller):
-        raise TypeError(f"controller must be a name or an ieho_jax Controller, got {controller!r}")
-    if not isinstance(controller.name, str) or not controller.name:
-        raise ValueError("a controller needs a non-empty name")
+    """Validate a Controller's gains and law (the registry checks its type and name)."""
     if not controller.gains:
         raise ValueError(f"controller {controller.name!r} declares no gains")
     names = [g.name for g in controller.gains]

@@ -63,11 +63,7 @@ _BUILT_IN = [
 
 
 def check_scenario(scenario: Scenario) -> Scenario:
-    """Validate a Scenario value (name, start pose, reference) before anything compiles."""
-    if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a name or an ieho_jax Scenario, got {scenario!r}")
-    if not isinstance(scenario.name, str) or not scenario.name:
-        raise ValueError("a scenario needs a non-empty name")
+    """Validate a Scenario's reference and start pose (the registry checks its type and name)."""
     if not callable(scenario.reference):
         raise TypeError(f"scenario {scenario.name!r}: reference must be a function of t")
     try:

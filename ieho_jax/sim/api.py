@@ -16,7 +16,7 @@ import numpy as np
 from ieho_jax.sharding import pad_population, population_mesh, population_sharding
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.rollout import Metrics, Trajectory, rollout
-from ieho_jax.sim.task import Task, check_values, make_task
+from ieho_jax.sim.task import check_values, make_task
 from ieho_jax.util.checks import float_dtype, resolve_key
 
 _TRACES = {"evaluate": 0, "simulate": 0}
@@ -44,17 +44,6 @@ def _simulate_jit(values, p, noise_key, *, model, num_steps, every, noisy=True):
     return metrics, ys, t, x_d, y_d
 
 
-def task_for(task=None, scenario=None, dt=None, **options) -> Task:
-    """The task of a call: ``task`` (or defaults) with the given options applied."""
-    if scenario is not None:
-        options["scenario"] = scenario
-    if dt is not None:
-        options["dt"] = dt
-    if task is None and not options:
-        return make_task()
-    return make_task(task, **options)
-
-
 def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None,
              **options) -> Metrics:
     """Closed-loop metrics of a batch of parameter vectors (MODEL.md §6, §9).
@@ -80,7 +69,7 @@ def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None
       effort. Compiled once per (model, P, N); new values of any number reuse the compiled
       rollout. Only the metrics leave the device.
     """
-    t = task_for(task, scenario, dt, **options)
+    t = make_task(task, scenario=scenario, dt=dt, **options)
     arr = check_values(gains, t)
     noise_key = resolve_key(key, required=t.noisy)
     p = t.params()
@@ -109,7 +98,7 @@ def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=No
     """
     if not isinstance(every, (int, np.integer)) or isinstance(every, bool) or every < 1:
         raise ValueError(f"every must be a positive integer, got {every!r}")
-    t = task_for(task, scenario, dt, **options)
+    t = make_task(task, scenario=scenario, dt=dt, **options)
     arr = check_values(gains, t)
     noise_key = resolve_key(key, required=t.noisy)
     batch = jnp.asarray(np.atleast_2d(arr), float_dtype())
@@ -142,7 +131,7 @@ def evaluate_ensemble(gains, scenario=None, dt=None, *,
     """
     num = _ens.check_ensemble(num_realisations, "num_realisations")
     ranges = _ens.check_ranges(ranges)
-    t = task_for(task, scenario, None, **options)
+    t = make_task(task, scenario=scenario, **options)
     t = t.replace(dt=t.eval_dt if dt is None else dt)
     arr = check_values(gains, t)
     key = _ens.heldout_key() if key is None else resolve_key(key)

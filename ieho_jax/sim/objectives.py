@@ -124,10 +124,7 @@ def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
 
 
 def check_objective(objective: Objective) -> Objective:
-    if not isinstance(objective, Objective):
-        raise TypeError(f"objective must be a name or an ieho_jax Objective, got {objective!r}")
-    if not isinstance(objective.name, str) or not objective.name:
-        raise ValueError("an objective needs a non-empty name")
+    """Validate an Objective's fitness and options (the registry checks its type and name)."""
     if not callable(objective.fitness):
         raise TypeError(f"objective {objective.name!r}: fitness must be callable")
     unknown = sorted(set(objective.options) - set(PAPER_OPTIONS))

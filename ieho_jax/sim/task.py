@@ -131,10 +131,6 @@ class Task:
         """A new task with some options changed (validated again by :func:`make_task`)."""
         return make_task(self, **changes)
 
-    def values_dict(self, values) -> dict:
-        """{tuned name: value} of one decision vector (D,)."""
-        return {n: float(v) for n, v in zip(self.tuned, np.asarray(values, float))}
-
     # ------------------------------------------------------------------ JSON
     def to_config(self) -> dict:
         """A JSON-serialisable dict; :func:`from_config` rebuilds an equal task."""
@@ -295,30 +291,35 @@ def _check_controller_params(controller: Controller, given, literal_k2_sign, bas
     return params
 
 
+def _finite_floats(value, size: int) -> tuple | None:
+    """``value`` as a tuple of ``size`` finite floats, or None when it is not one."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+        return None
+    return tuple(float(v) for v in arr)
+
+
 def _check_noise(noise) -> tuple | None:
     if noise is None:
         return None
-    try:
-        sigma = np.asarray(noise, dtype=float)
-    except (TypeError, ValueError):
-        sigma = np.full(3, np.nan)
-    if sigma.shape != (2,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+    sigma = _finite_floats(noise, 2)
+    if sigma is None or min(sigma) < 0:
         raise ValueError(
             f"noise must be None or (sigma_u, sigma_omega), two finite values >= 0, got {noise!r}"
         )
-    return (float(sigma[0]), float(sigma[1]))
+    return sigma
 
 
 def _check_start(start) -> tuple | None:
     if start is None:
         return None
-    try:
-        arr = np.asarray(start, dtype=float)
-    except (TypeError, ValueError):
-        arr = np.full(4, np.nan)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+    pose = _finite_floats(start, 3)
+    if pose is None:
         raise ValueError(f"start must be a finite (x, y, psi) triple, got {start!r}")
-    return tuple(float(v) for v in arr)
+    return pose
 
 
 def make_task(task=None, **options) -> Task:
@@ -347,6 +348,9 @@ def make_task(task=None, **options) -> Task:
       start: (x, y, ψ) replacing the scenario's start pose; None: the scenario's own.
       penalty: finite fitness of a diverged rollout (1e6).
       smooth_eps: width of the smooth surrogate used by gradient tuning (1e-2).
+
+    Every option given as None is taken as not given (the base task's value, else the
+    default); only ``start=None`` is a value (the scenario's own start pose).
 
     Returns:
       Task. Raises ValueError / TypeError with a one-line message for bad input.
@@ -397,13 +401,9 @@ def make_task(task=None, **options) -> Task:
     eval_dt = check_real("eval_dt", pick("eval_dt", EVAL_DT), positive=True, unit="s")
     num_steps_for(T, dt)
     num_steps_for(T, eval_dt, "eval_dt")
-    robot = plant.resolve(options["robot"] if options.get("robot") is not None
-                          else (base.robot if base is not None else None))
-    kinematic = resolve_kinematic(options["kinematic"] if options.get("kinematic") is not None
-                                  else (base.kinematic if base is not None else None))
-    dist_given = options.get("disturbance")
-    disturbance = resolve_disturbance(
-        dist_given if dist_given is not None else (base.disturbance if base is not None else True))
+    robot = plant.resolve(pick("robot", None))
+    kinematic = resolve_kinematic(pick("kinematic", None))
+    disturbance = resolve_disturbance(pick("disturbance", True))
 
     explicit = set(base.explicit) if base is not None else set()
     resolved = {}
@@ -471,11 +471,7 @@ def from_config(config: Mapping) -> Task:
     obj = dict(config.get("objective") or {"name": "paper"})
     name = obj.pop("name", "paper")
     options = {k: config[k] for k in SETTINGS if k in config}
-    # Every setting in a config was resolved when it was written: keep it as given.
-    for k in OBJECTIVE_DEFAULTS:
-        if k in options and options[k] is None:
-            options.pop(k)
-    task = make_task(
+    return make_task(
         controller=config.get("controller", "stsm"),
         scenario=config.get("scenario", "scenario1"),
         objective=name, tuned=config.get("tuned"), bounds=config.get("bounds"),
@@ -483,9 +479,6 @@ def from_config(config: Mapping) -> Task:
         **{k: v for k, v in obj.items() if k in ROBUST_SETTINGS},
         **options,
     )
-    if "start" in config and config["start"] is None and task.start is not None:
-        task = task.replace(start=None)
-    return task
 
 
 def check_values(values, task: Task) -> np.ndarray:

@@ -29,7 +29,6 @@ from ieho_jax.sim.task import (
     task_options,
 )
 from ieho_jax.tuning import engine
-from ieho_jax.tuning.tune import build_task
 from ieho_jax.util.checks import check_seed, jsonable
 from ieho_jax.util.progress import progress_callback
 
@@ -117,7 +116,7 @@ def prepare_compare(
         if tuning_scenario is not None and given is not None:
             raise ValueError("give the tuning scenario once: tuning_scenario= (or scenario=)")
         tuning_scenario = given if tuning_scenario is None else tuning_scenario
-    the_task = build_task(task, scenario=tuning_scenario, objective=objective, dt=dt,
+    the_task = make_task(task, scenario=tuning_scenario, objective=objective, dt=dt,
                           bounds=bounds, eval_dt=eval_dt, **opts)
     if the_task.start is not None:
         raise ValueError("compare evaluates several scenarios: each starts from its own pose")

@@ -37,10 +37,10 @@ from ieho_jax.optimizers.registry import (
     static_option_names,
 )
 from ieho_jax.sharding import num_devices
-from ieho_jax.sim.task import OPTION_NAMES, from_config, task_options
+from ieho_jax.sim.task import OPTION_NAMES, from_config, make_task, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import check_algorithms, check_scenarios, check_seeds
-from ieho_jax.tuning.tune import build_task, tune_config
+from ieho_jax.tuning.tune import tune_config
 from ieho_jax.util.checks import jsonable
 from ieho_jax.util.progress import progress_callback
 
@@ -245,7 +245,7 @@ def prepare_sweep(
                         f"options are {', '.join(OPTION_NAMES)}")
     if "scenario" in opts:
         raise TypeError("sweep tunes on every scenario of scenarios=[...]; scenario= is not used")
-    the_task = build_task(task, objective=objective, dt=dt, bounds=bounds, eval_dt=eval_dt,
+    the_task = make_task(task, objective=objective, dt=dt, bounds=bounds, eval_dt=eval_dt,
                           scenario=scenarios[0], **opts)
     names = [algorithm_name(a) for a in algorithms]
     fixed = dict(hyperparams or {})

@@ -29,7 +29,7 @@ from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import engine
-from ieho_jax.util.checks import check_int, check_seed, jsonable
+from ieho_jax.util.checks import check_int, check_seed, float_dtype, jsonable
 from ieho_jax.util.progress import progress_callback
 
 # Keys of configs written by earlier versions that tune accepts and ignores.
@@ -107,11 +107,6 @@ def _split_options(options: Mapping, hyperparams) -> tuple[dict, dict]:
     return task_opts, hp
 
 
-def build_task(task=None, **given) -> Task:
-    """make_task with the None-valued keywords dropped (tune/compare/sweep's own defaults)."""
-    return make_task(task, **{k: v for k, v in given.items() if v is not None or k == "start"})
-
-
 def tune(
     algorithm="ieho",
     scenario=None,
@@ -178,7 +173,7 @@ def tune(
     smooth_eps = hp.pop("smooth_eps", None)  # a task setting, accepted here for old configs
     if smooth_eps is not None:
         task_opts.setdefault("smooth_eps", smooth_eps)
-    the_task = build_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
+    the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
     seed = check_seed(seed)
     if _grad.is_gradient_algorithm(algorithm):
@@ -258,8 +253,6 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
     population_size = check_int("population_size", population_size, 2 if hybrid else 1)
     num_generations = check_int("num_generations", num_generations, 2 if hybrid else 1)
     opts, ieho_hp = _grad.gradient_options(hp, hybrid)
-    if opts.pop("smooth_eps") is not None:  # pragma: no cover - moved into the task by tune
-        raise AssertionError("smooth_eps must be a task setting")
     tx = _grad.resolve_optimizer(opt_name, opts["learning_rate"])
     key = jax.random.key(seed)
     compile_s = run_s = 0.0
@@ -288,8 +281,7 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
         steps, num_starts = num_generations, population_size
         k_starts, key = jax.random.split(key)
         lower, upper = task.bounds
-        u = np.asarray(jax.random.uniform(k_starts, (num_starts, task.num_dims),
-                                          task.params().dt.dtype))
+        u = np.asarray(jax.random.uniform(k_starts, (num_starts, task.num_dims), float_dtype()))
         starts = lower[None] + (upper - lower)[None] * u  # uniform, like the metaheuristics
     record.update(opts, smooth_eps=task.smooth_eps)
     plan = engine.plan_gradient(label, tx, task, num_starts, steps, record=record,

@@ -23,9 +23,19 @@ class Registry(dict, Generic[T]):
         for value in initial:
             self[value.name] = value
 
+    def validate(self, value: T) -> T:
+        """The registry's type and a non-empty name, then the kind's own ``check``."""
+        article = "an" if self.kind[0] in "aeiou" else "a"
+        if not isinstance(value, self.value_type):
+            raise TypeError(f"{self.kind} must be a name or an ieho_jax "
+                            f"{self.value_type.__name__}, got {value!r}")
+        if not isinstance(value.name, str) or not value.name:
+            raise ValueError(f"{article} {self.kind} needs a non-empty name")
+        return self.check(value)
+
     def register(self, value: T, *, replace: bool = False) -> T:
-        """Make ``value`` available by its name wherever a {kind} name is accepted."""
-        self.check(value)
+        """Make ``value`` available by its name wherever a name of this kind is accepted."""
+        self.validate(value)
         existing = super().get(value.name)
         if existing is not None and not replace and existing is not value:
             raise ValueError(f"a {self.kind} named {value.name!r} is already registered "
@@ -36,7 +46,7 @@ class Registry(dict, Generic[T]):
     def resolve(self, value) -> T:
         """A registered value by name, or a value of the registry's type itself (checked)."""
         if isinstance(value, self.value_type):
-            return self.check(value)
+            return self.validate(value)
         if not isinstance(value, str) or value not in self:
             raise ValueError(f"unknown {self.kind} {value!r}; choose one of "
                              f"{', '.join(sorted(self))} or pass a {self.value_type.__name__}")
