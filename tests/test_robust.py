@@ -56,8 +56,12 @@ def test_noise_off_is_deterministic():
     d = p.disturbance
     pinned = {"u_amp": (3.5, 3.5), "w_amp": (7.0, 7.0), "u_start": (1.0, 1.0),
               "w_start": (2.0, 2.0)}
-    rob = robust_objective(3, "worst", ranges=pinned)
+    rob = robust_objective(3, "worst", ranges=pinned, uncertainty=False)
     fr = jax.jit(lambda k, g, p: rob.fitness(k, g, p, model, n))(jax.random.key(5), GAINS, p)
+    # model uncertainty on (the default) perturbs the plant: the fitness moves off nominal
+    unc = robust_objective(3, "worst", ranges=pinned)
+    fu = jax.jit(lambda k, g, p: unc.fitness(k, g, p, model, n))(jax.random.key(5), GAINS, p)
+    assert not np.allclose(np.asarray(fu), np.asarray(fr), rtol=1e-4)
     early = evaluate(GAINS, **SHORT, tau_max=20.0, rho=1e-3,
                      disturbance=dict(u_start=1.0, u_end=3.0, w_start=2.0, w_end=4.0))
     assert not np.allclose(np.asarray(early.fitness), np.asarray(base.fitness))
@@ -91,13 +95,28 @@ def test_ensemble_mean_equals_single_evaluations():
     real = ens.draw_realisations(key, k, p.disturbance, ranges)
     singles = []
     for i in range(k):
-        noise_key, dist = ens.realisation(real, i)
+        noise_key, dist, mismatch = ens.realisation(real, i)
         assert 0.5 <= dist["u_start"] <= 2.0 and dist["u_end"] == pytest.approx(dist["u_start"] + 2)
+        # model uncertainty (MODEL.md §16, on by default): factors in the default ranges
+        assert 0.8 <= mismatch["m_c"] <= 1.2 and 0.8 <= mismatch["I_c"] <= 1.2
+        assert 0.98 <= mismatch["b"] <= 1.02 and mismatch["m_c"] != 1.0
         singles.append(np.asarray(evaluate(GAINS, **SHORT, **REALISTIC, key=noise_key,
-                                           disturbance=dist).fitness))
+                                           disturbance=dist, mismatch=mismatch).fitness))
+        if i == 0:  # the controller keeps the nominal g1, g2: not the same as another robot
+            robot = {name: getattr(task.robot, name) * f for name, f in mismatch.items()}
+            known = evaluate(GAINS, **SHORT, **REALISTIC, key=noise_key, disturbance=dist,
+                             robot=robot).fitness
+            assert not np.allclose(np.asarray(known), singles[0], rtol=1e-4)
     singles = np.stack(singles)
     assert np.ptp(singles, axis=0).max() > 0  # the realisations differ
     np.testing.assert_allclose(mean, singles.mean(axis=0), rtol=1e-5)
+    # without model uncertainty the same key gives the same noise and pulses, nominal plant
+    off = robust_objective(k, "mean", ranges=ranges, uncertainty=False)
+    mean_off = np.asarray(jax.jit(lambda key, g, p: off.fitness(key, g, p, model, n))(key, GAINS, p))
+    nominal = [np.asarray(evaluate(GAINS, **SHORT, **REALISTIC, key=ens.realisation(real, i)[0],
+                                   disturbance=ens.realisation(real, i)[1]).fitness)
+               for i in range(k)]
+    np.testing.assert_allclose(mean_off, np.mean(nominal, axis=0), rtol=1e-5)
     # same key, same ensemble; another key, another one
     np.testing.assert_array_equal(mean, np.asarray(fit(key, GAINS, p)))
     assert not np.array_equal(mean, np.asarray(fit(jax.random.key(43), GAINS, p)))

@@ -329,7 +329,14 @@ def test_task_replace_and_objective_defaults():
 def test_tune_config_of_the_earlier_version_reruns(name):
     old = json.loads((LEGACY / name).read_text())
     assert "task" not in old["config"]  # really the flat format of 0.1.0
-    r = tune(**old["config"])
+    config = dict(old["config"])
+    if config.get("objective") == "robust":
+        # 0.1.0 had no model uncertainty (MODEL.md §16): as keywords, the flat config now
+        # means today's default (uncertainty on), so the old run needs it switched off.
+        # (Read as a config, by make_task / from_config, it is switched off automatically.)
+        config["uncertainty"] = False
+        assert not make_task(old["config"]).objective.settings.get("uncertainty", False)
+    r = tune(**config)
     np.testing.assert_allclose(r.best_gains, old["best_gains"], rtol=1e-6)
     assert r.best_fitness == pytest.approx(old["best_fitness"], rel=1e-6)
     np.testing.assert_allclose(r.history, old["history"], rtol=1e-6)

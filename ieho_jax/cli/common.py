@@ -199,6 +199,9 @@ def _robust_help(what: str) -> Callable[[], str]:
                           f"(default {ens.DEFAULT_CVAR_ALPHA:g})",
             "heldout": f"robust: size of the fixed held-out report ensemble "
                        f"(default {ens.DEFAULT_HELDOUT})",
+            "uncertainty": "robust: realisations perturb noise and disturbance only, not the "
+                           "plant (by default m_c, I_c x U[0.8, 1.2] and b x U[0.98, 1.02], "
+                           "the controller keeping its nominal g1, g2)",
         }[what]
 
     return text
@@ -241,6 +244,16 @@ def _bound_arg(text: str) -> tuple[str, tuple[float, float]]:
     return name, (lo, hi)
 
 
+def _factor_arg(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    try:
+        if not sep or not name.strip():
+            raise ValueError
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NAME=FACTOR, got {text!r}") from None
+
+
 def _sim_const(name: str) -> Callable[[], float]:
     def value() -> float:
         from ieho_jax.sim import task
@@ -269,6 +282,10 @@ TASK_FLAGS: tuple[TaskFlag, ...] = (
     TaskFlag("disturbance", "--no-disturbance", None, True, _disturbance_help,
              extra={"action": "store_false"}),
     TaskFlag("tau_max", "--tau-max", number, None, _tau_max_help),
+    TaskFlag("mismatch", "--mismatch", _factor_arg, None,
+             "plant parameter times a factor the controller does not know, e.g. m_c=1.2 "
+             "(repeatable; the controller keeps the nominal g1, g2)",
+             extra={"action": "append", "metavar": "NAME=FACTOR"}),
     TaskFlag("literal_k2_sign", "--literal-k2-sign", None, False,
              "stsm: use the −k2 printed in the paper's eq. 22 instead of the derived +k2",
              extra={"action": "store_true"}),
@@ -285,11 +302,13 @@ TASK_FLAGS: tuple[TaskFlag, ...] = (
              "objective"),
     TaskFlag("heldout", "--heldout", int, None, _robust_help("heldout"), "objective",
              extra={"metavar": "N"}),
+    TaskFlag("uncertainty", "--no-uncertainty", None, True, _robust_help("uncertainty"),
+             "objective", extra={"action": "store_false"}),
 )
 TASK_FLAG_NAMES = tuple(f.name for f in TASK_FLAGS)
 # simulate: one rollout with given values (no objective, so no noise; --dt is the step).
 SIMULATE_FLAGS = ("scenario", "controller", "tuned", "dt", "T", "disturbance", "tau_max",
-                  "literal_k2_sign")
+                  "mismatch", "literal_k2_sign")
 # tune, compare and sweep (sweep without --scenario: it takes --scenarios).
 TUNING_FLAGS = TASK_FLAG_NAMES
 
@@ -356,6 +375,15 @@ def task_kwargs(args: argparse.Namespace) -> dict:
                     raise CLIError(f"--bounds {name} given twice")
                 bounds[name] = pair
             value = bounds
+        elif f.name == "mismatch":
+            if not value:
+                continue
+            factors: dict = {}
+            for name, factor in value:
+                if name in factors:
+                    raise CLIError(f"--mismatch {name} given twice")
+                factors[name] = factor
+            value = factors
         elif isinstance(value, list):
             value = tuple(value)
         if value is None or value == _value(f.default):
@@ -367,8 +395,9 @@ def task_kwargs(args: argparse.Namespace) -> dict:
     rho = out.get("rho")
     if rho is not None and not (_finite(rho) and rho >= 0):
         raise CLIError(f"--rho must be a finite number >= 0, got {rho}")
-    if out.get("heldout") is not None and getattr(args, "objective", None) != "robust":
-        raise CLIError("--heldout applies only to --objective robust")
+    for name, flag in (("heldout", "--heldout"), ("uncertainty", "--no-uncertainty")):
+        if out.get(name) is not None and getattr(args, "objective", None) != "robust":
+            raise CLIError(f"{flag} applies only to --objective robust")
     return out
 
 

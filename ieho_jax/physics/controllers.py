@@ -17,7 +17,9 @@ state after the Euler update of MODEL.md §6.6 (integrals updated with this step
 Every function must be elementwise over candidates (no reductions across the population,
 nothing that only works under ``vmap``), so the same law runs in a scan or inside a kernel.
 
-Built-in: ``stsm``, the super-twisting sliding-mode controller of MODEL.md §5 (the paper's).
+Built-in (MODEL.md §14): ``stsm``, the super-twisting sliding-mode controller of §5 (the
+paper's); ``smc``, first-order sliding mode with a boundary layer (gains c, K, φ); ``pid``, a
+velocity-loop PID with feed-forward and conditional-integration anti-windup (Kp, Ki, Kd).
 ``register_controller`` adds a user's controller, which is then available by name everywhere
 (``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``--controller``).
 """
@@ -43,6 +45,15 @@ class Gain(NamedTuple):
     unit: str = ""
     default: float | None = None  # used when the gain is not tuned (None: the box midpoint)
     description: str = ""
+    domain: str = "real"  # values the law accepts: "real", "nonnegative" or "positive"
+
+    def accepts(self, value: float) -> bool:
+        """Whether the law is defined for this value (bounds and fixed values are checked)."""
+        if self.domain == "positive":
+            return value > 0
+        if self.domain == "nonnegative":
+            return value >= 0
+        return True
 
     @property
     def value(self) -> float:
@@ -158,9 +169,11 @@ def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerConte
 STSM = Controller(
     name="stsm",
     gains=(
-        Gain("k1", 0.01, 30.0, "1/s", 23.740, "sliding-surface and proportional gain"),
-        Gain("lam", 0.01, 30.0, "(m/s)^1/2 / s", 16.843, "super-twisting gain λ"),
-        Gain("k2", 0.0, 1.0, "m/s^2", 4.889e-4, "integral-of-sign gain"),
+        Gain("k1", 0.01, 30.0, "1/s", 23.740, "sliding-surface and proportional gain",
+             "nonnegative"),
+        Gain("lam", 0.01, 30.0, "(m/s)^1/2 / s", 16.843, "super-twisting gain λ",
+             "nonnegative"),
+        Gain("k2", 0.0, 1.0, "m/s^2", 4.889e-4, "integral-of-sign gain", "nonnegative"),
     ),
     init=zeros_init(STSMState),
     law=stsm_law,
@@ -175,7 +188,111 @@ def wheel_torques(u1, u2):
 
 
 # ----------------------------------------------------------------------------------------
+# SMC: first-order sliding mode with a boundary layer (MODEL.md §14)
+
+
+class SMCState(NamedTuple):
+    """Integral states of the SMC law; each has the shape of the population."""
+
+    int_e_v: jnp.ndarray  # ∫ e_v dt, m
+    int_e_w: jnp.ndarray  # ∫ e_ω dt, rad
+
+
+def saturation(z):
+    """sat(z) = min(1, max(−1, z)), the boundary-layer switching function."""
+    return jnp.clip(z, -1.0, 1.0)
+
+
+def smc_law(gains, inp: ControllerInput, state: SMCState, ctx: ControllerContext):
+    """S = e + c∫e dt; U = (ref_dot + c e + K sat(S/φ)) / g (MODEL.md §14).
+
+    With u̇ ≈ g1 U1 this makes Ṡ = −K sat(S/φ): sign(S) outside the layer |S| ≤ φ, a linear
+    law of slope K/φ inside it (φ → 0 gives the discontinuous sign(S)). ``sat`` is continuous,
+    so the same law serves the smooth (gradient) rollouts.
+    """
+    c, k, phi = gains
+    inv_phi = 1.0 / phi
+    s1 = inp.e_v + c * state.int_e_v
+    s2 = inp.e_w + c * state.int_e_w
+    u1 = (inp.u_ref_dot + c * inp.e_v + k * saturation(s1 * inv_phi)) * ctx.inv_g1
+    u2 = (inp.w_ref_dot + c * inp.e_w + k * saturation(s2 * inv_phi)) * ctx.inv_g2
+    dt = ctx.dt
+    next_state = SMCState(state.int_e_v + inp.e_v * dt, state.int_e_w + inp.e_w * dt)
+    return u1, u2, next_state
+
+
+SMC = Controller(
+    name="smc",
+    gains=(
+        Gain("c", 0.01, 30.0, "1/s", 5.0, "sliding-surface gain", "nonnegative"),
+        Gain("K", 0.01, 30.0, "m/s^2", 5.0, "switching gain", "nonnegative"),
+        Gain("phi", 0.001, 1.0, "m/s", 0.05, "boundary-layer width φ", "positive"),
+    ),
+    init=zeros_init(SMCState),
+    law=smc_law,
+    description="first-order sliding mode with a boundary layer sat(S/φ) (MODEL.md §14)",
+)
+
+
+# ----------------------------------------------------------------------------------------
+# PID: velocity-loop PID with feed-forward and conditional-integration anti-windup (§14)
+
+
+class PIDState(NamedTuple):
+    """PID states; each has the shape of the population."""
+
+    int_e_v: jnp.ndarray  # ∫ e_v dt, m (frozen at steps where a wheel saturates)
+    int_e_w: jnp.ndarray  # ∫ e_ω dt, rad
+    prev_e_v: jnp.ndarray  # e_v at the previous step, m/s
+    prev_e_w: jnp.ndarray  # e_ω at the previous step, rad/s
+    started: jnp.ndarray  # 0 at the first step, 1 after it (ė = 0 at the first step)
+
+
+def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext):
+    """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference (MODEL.md §14).
+
+    Anti-windup (conditional integration): when a torque limit is set and either wheel's
+    torque (τR, τL) = ((U1 + U2)/2, (U1 − U2)/2) exceeds it at this step, neither integral is
+    updated at this step. Without a limit (tau_max = +inf) the integrals always update.
+    """
+    kp, ki, kd = gains
+    inv_dt = 1.0 / ctx.dt
+    de_v = state.started * (inp.e_v - state.prev_e_v) * inv_dt
+    de_w = state.started * (inp.e_w - state.prev_e_w) * inv_dt
+    u1 = (inp.u_ref_dot + kp * inp.e_v + ki * state.int_e_v + kd * de_v) * ctx.inv_g1
+    u2 = (inp.w_ref_dot + kp * inp.e_w + ki * state.int_e_w + kd * de_w) * ctx.inv_g2
+    tau_r, tau_l = wheel_torques(u1, u2)
+    saturated = jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l)) > ctx.tau_max
+    integrate = jnp.where(saturated, 0.0, ctx.dt)
+    next_state = PIDState(
+        state.int_e_v + inp.e_v * integrate,
+        state.int_e_w + inp.e_w * integrate,
+        inp.e_v,
+        inp.e_w,
+        jnp.ones_like(state.started),
+    )
+    return u1, u2, next_state
+
+
+PID = Controller(
+    name="pid",
+    gains=(
+        Gain("Kp", 0.01, 100.0, "1/s", 20.0, "proportional gain", "nonnegative"),
+        Gain("Ki", 0.0, 500.0, "1/s^2", 50.0, "integral gain", "nonnegative"),
+        Gain("Kd", 0.0, 1.0, "-", 0.0, "derivative gain", "nonnegative"),
+    ),
+    init=zeros_init(PIDState),
+    law=pid_law,
+    description="velocity-loop PID with feed-forward and conditional-integration anti-windup "
+    "(MODEL.md §14)",
+)
+
+
+# ----------------------------------------------------------------------------------------
 # Registry
+
+
+GAIN_DOMAINS = ("real", "nonnegative", "positive")
 
 
 def check_controller(controller: Controller) -> Controller:
@@ -192,11 +309,18 @@ def check_controller(controller: Controller) -> Controller:
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ValueError(f"controller {controller.name!r}: gain {g.name} needs finite "
                              f"bounds lower < upper, got ({g.lower}, {g.upper})")
+        if g.domain not in GAIN_DOMAINS:
+            raise ValueError(f"controller {controller.name!r}: gain {g.name} has domain "
+                             f"{g.domain!r}; choose one of {', '.join(GAIN_DOMAINS)}")
+        if not (g.accepts(lo) and g.accepts(g.value)):
+            raise ValueError(f"controller {controller.name!r}: gain {g.name} must be "
+                             f"{g.domain}, but its default bounds or value are not")
     if not callable(controller.law) or not callable(controller.init):
         raise TypeError(f"controller {controller.name!r}: law and init must be callables")
     return controller
 
 
-CONTROLLERS: Registry[Controller] = Registry("controller", Controller, check_controller, [STSM])
+CONTROLLERS: Registry[Controller] = Registry("controller", Controller, check_controller,
+                                             [STSM, SMC, PID])
 register_controller = CONTROLLERS.register
 get_controller = CONTROLLERS.resolve

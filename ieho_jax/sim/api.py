@@ -119,18 +119,21 @@ def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=No
 
 def evaluate_ensemble(gains, scenario=None, dt=None, *,
                       num_realisations: int = _ens.DEFAULT_HELDOUT, key=None, ranges=None,
-                      task=None, **options) -> dict:
+                      uncertainty: bool = True, task=None, **options) -> dict:
     """Per-realisation metrics of gains (D,) or (P, D) over an ensemble; NumPy (K,) or (K, P).
 
     key: None (the fixed held-out ensemble, :func:`~ieho_jax.sim.ensemble.heldout_key`), an
       int seed or a key. dt defaults to the task's eval_dt (1e-3 s).
+    ranges: {name: (lo, hi)} of the disturbance draws and (with ``uncertainty``, the
+      default) the plant factors m_c, I_c, b (MODEL.md §16; the controller keeps the nominal
+      g1, g2); ``uncertainty=False``: noise and disturbance only.
     options: make_task options (robot, disturbance (its widths), tau_max, noise, rho, ...);
       noise defaults to the objective's (off for "paper"), so pass the realistic noise for a
       realistic comparison. Includes ``chattering`` (total variation of both wheel torques,
       N·m).
     """
     num = _ens.check_ensemble(num_realisations, "num_realisations")
-    ranges = _ens.check_ranges(ranges)
+    ranges = _ens.check_ranges(ranges, uncertainty)
     t = make_task(task, scenario=scenario, **options)
     t = t.replace(dt=t.eval_dt if dt is None else dt)
     arr = check_values(gains, t)

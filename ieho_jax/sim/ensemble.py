@@ -1,8 +1,11 @@
-"""Ensembles of noise and disturbance realisations (MODEL.md §10, robust objective).
+"""Ensembles of noise, disturbance and model realisations (MODEL.md §10, §16; robust objective).
 
-A *realisation* is one measurement-noise key plus one disturbance (pulse amplitudes and onset
+A *realisation* is one measurement-noise key, one disturbance (pulse amplitudes and onset
 times drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance,
-2 s by default). An ensemble of K realisations is a :class:`Realisations` whose leaves carry a
+2 s by default) and, with model uncertainty on (the default), one plant mismatch: m_c and I_c
+scaled by factors drawn in [0.8, 1.2] (payload), b by [0.98, 1.02] (tyre wear). The controller
+keeps the nominal g1, g2: only the plant's dynamics see the perturbed values (MODEL.md §16).
+With uncertainty off the factor ranges are (1, 1): every factor is exactly 1. An ensemble of K realisations is a :class:`Realisations` whose leaves carry a
 leading (K,) axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.sim.rollout.rollout` over
 that axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
 same K realisations (common random numbers).
@@ -35,13 +38,22 @@ import numpy as np
 from ieho_jax.physics.disturbance import DisturbanceParams
 from ieho_jax.sim.rollout import METRIC_NAMES, Model, RolloutParams, rollout
 
-RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
+DISTURBANCE_RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
+MODEL_RANGE_NAMES = ("m_c", "I_c", "b")  # plant parameters scaled by a drawn factor (§16)
+RANGE_NAMES = DISTURBANCE_RANGE_NAMES + MODEL_RANGE_NAMES
 DEFAULT_RANGES = {
     "u_amp": (2.0, 5.0),  # m/s^2
     "w_amp": (4.0, 10.0),  # rad/s^2
     "u_start": (15.0, 25.0),  # s
     "w_start": (35.0, 45.0),  # s
 }
+DEFAULT_MODEL_RANGES = {  # factors of the nominal values (MODEL.md §16)
+    "m_c": (0.8, 1.2),  # payload
+    "I_c": (0.8, 1.2),
+    "b": (0.98, 1.02),  # tyre wear
+}
+NO_MODEL_RANGES = {name: (1.0, 1.0) for name in MODEL_RANGE_NAMES}
+MODEL_DRAW_TAG = 1  # the factors come from fold_in(draw key, 1): noise and pulses unchanged
 RISKS = ("mean", "worst", "cvar")
 DEFAULT_ENSEMBLE = 8
 DEFAULT_HELDOUT = 16
@@ -52,10 +64,12 @@ ENSEMBLE_METRICS = METRIC_NAMES + ("chattering",)
 
 
 class Realisations(NamedTuple):
-    """K realisations: typed noise keys (K,) and a DisturbanceParams of (K,) arrays."""
+    """K realisations: typed noise keys (K,), a DisturbanceParams of (K,) arrays and the
+    plant mismatch factors (K, 3) of (m_c, I_c, b)."""
 
     noise_keys: jax.Array
     disturbance: DisturbanceParams
+    factors: jax.Array
 
 
 # ----------------------------------------------------------------------------------------
@@ -77,9 +91,20 @@ def check_risk(risk, cvar_alpha) -> tuple[str, float]:
     return risk, float(cvar_alpha)
 
 
-def check_ranges(ranges) -> tuple:
-    """None | {name: (lo, hi)} -> hashable ((name, lo, hi), ...) in RANGE_NAMES order."""
-    merged = dict(DEFAULT_RANGES)
+def check_uncertainty(uncertainty) -> bool:
+    if not isinstance(uncertainty, (bool, np.bool_)):
+        raise TypeError(f"uncertainty must be True or False, got {uncertainty!r}")
+    return bool(uncertainty)
+
+
+def check_ranges(ranges, uncertainty: bool = True) -> tuple:
+    """None | {name: (lo, hi)} -> hashable ((name, lo, hi), ...) in RANGE_NAMES order.
+
+    uncertainty: model uncertainty on (factor ranges default to MODEL.md §16's) or off
+    (factor ranges (1, 1); giving another factor range is then an error).
+    """
+    uncertainty = check_uncertainty(uncertainty)
+    merged = {**DEFAULT_RANGES, **(DEFAULT_MODEL_RANGES if uncertainty else NO_MODEL_RANGES)}
     if ranges is not None:
         if not isinstance(ranges, Mapping):
             raise TypeError(f"ranges must be a dict {{name: (lo, hi)}} or None, got {ranges!r}")
@@ -87,6 +112,12 @@ def check_ranges(ranges) -> tuple:
         if unknown:
             raise ValueError(f"unknown range(s) {', '.join(unknown)}; valid: "
                              f"{', '.join(RANGE_NAMES)}")
+        if not uncertainty:
+            given = [n for n in MODEL_RANGE_NAMES
+                     if n in ranges and tuple(map(float, ranges[n])) != (1.0, 1.0)]
+            if given:
+                raise ValueError(f"range(s) {', '.join(given)} perturb the plant, but model "
+                                 "uncertainty is off (uncertainty=False)")
         merged.update(ranges)
     out = []
     for name in RANGE_NAMES:
@@ -99,12 +130,25 @@ def check_ranges(ranges) -> tuple:
             raise ValueError(f"range {name} must be finite with lo <= hi, got {(lo, hi)}")
         if name.endswith("_start") and lo < 0:
             raise ValueError(f"range {name} must be >= 0 s, got {(lo, hi)}")
+        if name in MODEL_RANGE_NAMES and lo <= 0:
+            raise ValueError(f"range {name} is a factor of the nominal value and must be > 0, "
+                             f"got {(lo, hi)}")
         out.append((name, lo, hi))
     return tuple(out)
 
 
 def ranges_dict(ranges: tuple) -> dict:
-    return {name: [lo, hi] for name, lo, hi in ranges}
+    """JSON form of checked ranges; factor ranges only when model uncertainty is on."""
+    out = {name: [lo, hi] for name, lo, hi in ranges}
+    if not has_uncertainty(ranges):
+        for name in MODEL_RANGE_NAMES:
+            out.pop(name, None)
+    return out
+
+
+def has_uncertainty(ranges: tuple) -> bool:
+    """Whether checked ranges perturb the plant (some factor range is not (1, 1))."""
+    return any((lo, hi) != (1.0, 1.0) for name, lo, hi in ranges if name in MODEL_RANGE_NAMES)
 
 
 # ----------------------------------------------------------------------------------------
@@ -126,13 +170,20 @@ def draw_realisations(key, num: int, base: DisturbanceParams, ranges=None) -> Re
     dtype = jnp.asarray(base.u_amp).dtype
     if not jnp.issubdtype(dtype, jnp.floating):
         dtype = jnp.result_type(float)
-    lo = jnp.asarray([r[1] for r in ranges], dtype)
-    hi = jnp.asarray([r[2] for r in ranges], dtype)
+    bounds = dict((name, (lo, hi)) for name, lo, hi in ranges)
     keys = jax.random.split(key, num)
     pair = jax.vmap(jax.random.split)(keys)  # (K, 2)
     noise_keys, draw_keys = pair[:, 0], pair[:, 1]
-    z = jax.vmap(lambda k: jax.random.uniform(k, (len(ranges),), dtype))(draw_keys)  # (K, 4)
-    v = lo[None, :] + (hi - lo)[None, :] * z
+
+    def draw(keys, names):
+        lo = jnp.asarray([bounds[n][0] for n in names], dtype)
+        hi = jnp.asarray([bounds[n][1] for n in names], dtype)
+        z = jax.vmap(lambda k: jax.random.uniform(k, (len(names),), dtype))(keys)  # (K, n)
+        return lo[None, :] + (hi - lo)[None, :] * z
+
+    v = draw(draw_keys, DISTURBANCE_RANGE_NAMES)
+    factors = draw(jax.vmap(lambda k: jax.random.fold_in(k, MODEL_DRAW_TAG))(draw_keys),
+                   MODEL_RANGE_NAMES)
     u_amp, w_amp, u_start, w_start = (v[:, i] for i in range(4))
     u_width = jnp.asarray(base.u_end, dtype) - jnp.asarray(base.u_start, dtype)
     w_width = jnp.asarray(base.w_end, dtype) - jnp.asarray(base.w_start, dtype)
@@ -140,13 +191,23 @@ def draw_realisations(key, num: int, base: DisturbanceParams, ranges=None) -> Re
         u_amp=u_amp, u_start=u_start, u_end=u_start + u_width,
         w_amp=w_amp, w_start=w_start, w_end=w_start + w_width,
     )
-    return Realisations(noise_keys, dist)
+    return Realisations(noise_keys, dist, factors)
 
 
 def realisation(real: Realisations, i: int) -> tuple:
-    """(noise key, disturbance dict of floats) of realisation i, for :func:`ieho_jax.evaluate`."""
+    """(noise key, disturbance dict, mismatch dict) of realisation i, for
+    :func:`ieho_jax.evaluate` (``key=``, ``disturbance=``, ``mismatch=``)."""
     dist = {name: float(np.asarray(v)[i]) for name, v in real.disturbance._asdict().items()}
-    return real.noise_keys[i], dist
+    factors = np.asarray(real.factors)[i]
+    mismatch = {name: float(f) for name, f in zip(MODEL_RANGE_NAMES, factors)}
+    return real.noise_keys[i], dist, mismatch
+
+
+def perturb(mismatch, factors):
+    """The plant mismatch (a params-shaped NamedTuple of factors) times a realisation's
+    (m_c, I_c, b) factors."""
+    return mismatch._replace(**{name: getattr(mismatch, name) * factors[i]
+                                for i, name in enumerate(MODEL_RANGE_NAMES)})
 
 
 def aggregate(values, risk: str = "mean", cvar_alpha: float = DEFAULT_CVAR_ALPHA):
@@ -179,8 +240,8 @@ def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int
     Returns (Metrics, chattering (K, P) or None).
     """
 
-    def one(noise_key, dist):
-        p = params._replace(disturbance=dist)
+    def one(noise_key, dist, factors):
+        p = params._replace(disturbance=dist, mismatch=perturb(params.mismatch, factors))
         m, ys = rollout(values, p, model, num_steps, noise_key, record=record)
         if not record:
             return m, None
@@ -188,7 +249,7 @@ def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int
         tv = jnp.sum(jnp.abs(tau[1:] - tau[:-1]), axis=(0, 1))
         return m, jnp.where(m.diverged, params.penalty, tv)
 
-    return jax.vmap(one)(real.noise_keys, real.disturbance)
+    return jax.vmap(one)(real.noise_keys, real.disturbance, real.factors)
 
 
 def ensemble_fitness(key, values, params: RolloutParams, model: Model, num_steps: int, *,

@@ -18,10 +18,11 @@ noise-free objective compile without the noise path.
 * ``"realistic"`` — MODEL.md §10: Gaussian noise (0.01 m/s, 0.02 rad/s) on the u, ω fed to
   the controller, |τ| ≤ 20 N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise each generation.
 * ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR)
-  over an ensemble of K noise AND disturbance realisations (:mod:`ieho_jax.sim.ensemble`):
+  over an ensemble of K noise, disturbance AND plant-mismatch realisations (MODEL.md §16;
+  ``uncertainty=False`` drops the mismatch) (:mod:`ieho_jax.sim.ensemble`):
   the generation key draws K realisations, the same for every candidate, and ``jax.vmap``
   runs K x P rollouts in one compiled call. :func:`robust_objective` builds (and caches)
-  one per (K, risk, cvar_alpha, ranges, heldout).
+  one per (K, risk, cvar_alpha, ranges, heldout, uncertainty).
 
 ``register_objective`` adds a user's objective, available by name everywhere.
 """
@@ -81,7 +82,7 @@ _BUILT_IN = [
     ),
 ]
 
-ROBUST_SETTINGS = ("ensemble", "risk", "cvar_alpha", "ranges", "heldout")
+ROBUST_SETTINGS = ("ensemble", "risk", "cvar_alpha", "ranges", "heldout", "uncertainty")
 
 
 def _robust_fitness(key, values, params, model, num_steps, *, smooth=False, noisy=True,
@@ -98,26 +99,33 @@ def _robust(ensemble: int, risk: str, cvar_alpha: float, ranges: tuple,
             heldout: int) -> Objective:
     fitness = partial(_robust_fitness, num=ensemble, ranges=ranges, risk=risk,
                       cvar_alpha=cvar_alpha)
+    uncertain = _ens.has_uncertainty(ranges)
+    what = "noise, disturbance and model" if uncertain else "noise and disturbance"
     desc = (f"{risk}{f'(alpha={cvar_alpha:g})' if risk == 'cvar' else ''} of the realistic "
-            f"fitness over K={ensemble} noise and disturbance realisations (MODEL.md §10)")
+            f"fitness over K={ensemble} {what} realisations (MODEL.md §10, §16)")
     settings = {"ensemble": ensemble, "risk": risk, "cvar_alpha": cvar_alpha,
                 "ranges": _ens.ranges_dict(ranges), "heldout": heldout}
+    if uncertain:  # written only when on: a config without it (0.2.0 and older) has it off
+        settings["uncertainty"] = True
     return Objective("robust", desc, REALISTIC_OPTIONS, fitness, settings, smooth=False,
                      needs_noise_key=True)
 
 
 def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
                      cvar_alpha: float = _ens.DEFAULT_CVAR_ALPHA, ranges=None,
-                     heldout: int = _ens.DEFAULT_HELDOUT) -> Objective:
+                     heldout: int = _ens.DEFAULT_HELDOUT, uncertainty: bool = True) -> Objective:
     """The robust objective for K = ``ensemble`` realisations; checked before compiling.
 
     The same settings return the same Objective (and fitness function): compiled runs are
-    reused. ranges: {u_amp, w_amp, u_start, w_start: (lo, hi)}, defaults
-    ``ensemble.DEFAULT_RANGES``; heldout: size of the fixed held-out report ensemble.
+    reused. ranges: {u_amp, w_amp, u_start, w_start: (lo, hi)} and, with model uncertainty,
+    the factor ranges {m_c, I_c, b: (lo, hi)}; defaults ``ensemble.DEFAULT_RANGES`` and
+    ``ensemble.DEFAULT_MODEL_RANGES``; heldout: size of the fixed held-out report ensemble;
+    uncertainty: perturb the plant too (MODEL.md §16, on by default; the controller keeps its
+    nominal g1, g2).
     """
     k = _ens.check_ensemble(ensemble)
     risk, alpha = _ens.check_risk(risk, cvar_alpha)
-    return _robust(k, risk, alpha, _ens.check_ranges(ranges),
+    return _robust(k, risk, alpha, _ens.check_ranges(ranges, uncertainty),
                    _ens.check_ensemble(heldout, "heldout"))
 
 
@@ -142,8 +150,8 @@ register_objective = OBJECTIVES.register
 def get_objective(objective, **settings) -> Objective:
     """A registered objective by name (or an Objective value), with its settings applied.
 
-    settings (None values ignored): ``ensemble, risk, cvar_alpha, ranges, heldout`` configure
-    ``"robust"``; given for another objective they are a ValueError.
+    settings (None values ignored): ``ensemble, risk, cvar_alpha, ranges, heldout,
+    uncertainty`` configure ``"robust"``; given for another objective they are a ValueError.
     """
     given = {k: v for k, v in settings.items() if v is not None}
     unknown = sorted(set(given) - set(ROBUST_SETTINGS))
@@ -154,6 +162,10 @@ def get_objective(objective, **settings) -> Objective:
         if not given:
             return obj
         current = dict(obj.settings)
+        current["uncertainty"] = current.get("uncertainty", False)
+        if given.get("uncertainty") is False and "ranges" not in given:
+            current["ranges"] = {k: v for k, v in current["ranges"].items()
+                                 if k not in _ens.MODEL_RANGE_NAMES}
         return robust_objective(**{**current, **given})
     if given:
         raise ValueError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} only to "

@@ -124,6 +124,13 @@ class RolloutParams(NamedTuple):
     noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
     rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort (MODEL.md §10)
     smooth_eps: jax.Array  # width of the smooth surrogate (used only by smooth rollouts)
+    mismatch: Any  # factors of the plant's true parameters (robot's type; 1: nominal), §16
+
+
+def true_robot(p: RolloutParams):
+    """The plant's true parameters: the nominal ones times the mismatch factors (MODEL.md
+    §16). The controller keeps the nominal g1, g2 derived from ``p.robot``."""
+    return type(p.robot)(*(v * f for v, f in zip(p.robot, p.mismatch)))
 
 
 class _Plant(NamedTuple):
@@ -211,7 +218,8 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
     """
     plant_model, controller = model.plant, model.controller
     gains, kp = split_values(values, model, p)
-    dr = plant_model.derive(p.robot)
+    dr = plant_model.derive(p.robot)  # nominal: what the controller knows
+    dr_true = plant_model.derive(true_robot(p))  # what the plant does (MODEL.md §16)
     dt = p.dt
     # Scalar reciprocals once per rollout: XLA keeps x / c as a (slow) vector division.
     inv_dt = 1.0 / dt
@@ -255,7 +263,7 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
             tau_r, tau_l, u_ref, w_ref, *next_leaves)
         # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
         x_dot, y_dot, psi_dot, u_dot, w_dot = plant_model.derivatives(
-            plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr)
+            plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr_true)
         # 6. Euler update of the plant (the controller's integrals are in next_state)
         new_plant = (
             plant.x + x_dot * dt,

@@ -46,7 +46,7 @@ FORMAT = "ieho_jax.task/1"
 
 # Settings a task holds (beyond the model's values), in the order of to_config.
 SETTINGS = ("dt", "T", "eval_dt", "robot", "kinematic", "disturbance", "tau_max", "noise", "rho",
-            "start", "penalty", "smooth_eps")
+            "start", "penalty", "smooth_eps", "mismatch")
 # Every keyword make_task accepts besides ``task``.
 OPTION_NAMES = ("plant", "controller", "scenario", "objective", "tuned", "bounds", "gains",
                 "controller_params", "literal_k2_sign") + SETTINGS + ROBUST_SETTINGS
@@ -79,6 +79,7 @@ class Task:
     start: tuple | None  # None: the scenario's own start pose
     penalty: float
     smooth_eps: float
+    mismatch: Any  # factors of the plant's true parameters (the robot's type; all 1: none)
     # The objective-default settings the user set (kept when the objective changes).
     explicit: frozenset = dataclasses.field(default=frozenset(), compare=False)
 
@@ -125,6 +126,7 @@ class Task:
             noise_sigma=np.asarray((0.0, 0.0) if self.noise is None else self.noise, f),
             rho=np.asarray(self.rho, f),
             smooth_eps=np.asarray(self.smooth_eps, f),
+            mismatch=as_arr(self.mismatch),
         )
 
     def replace(self, **changes) -> "Task":
@@ -135,6 +137,7 @@ class Task:
     def to_config(self) -> dict:
         """A JSON-serialisable dict; :func:`from_config` rebuilds an equal task."""
         ctrl_params = self.controller_params
+        mismatch = {k: v for k, v in self.mismatch._asdict().items() if v != 1.0}
         return jsonable({
             "format": FORMAT,
             "plant": self.plant.name,
@@ -157,6 +160,8 @@ class Task:
             "start": None if self.start is None else list(self.start),
             "penalty": self.penalty,
             "smooth_eps": self.smooth_eps,
+            # only when set: configs (and their hashes) of tasks without one are unchanged
+            **({"mismatch": mismatch} if mismatch else {}),
         })
 
 
@@ -192,6 +197,14 @@ def _check_tuned(tuned, controller: Controller) -> tuple:
     if len(set(tuned)) != len(tuned):
         raise ValueError(f"tuned repeats a name: {list(tuned)}")
     return tuned
+
+
+_DOMAIN_WORDS = {"positive": "> 0", "nonnegative": ">= 0", "real": "real"}
+
+
+def _gain(name: str, controller: Controller):
+    """The controller's Gain called ``name`` (None for a kinematic constant)."""
+    return next((g for g in controller.gains if g.name == name), None)
 
 
 def _default_bounds(name: str, controller: Controller) -> tuple[float, float]:
@@ -239,6 +252,10 @@ def _check_bounds(bounds, tuned: tuple, controller: Controller) -> tuple[tuple, 
         if name in _kin.TUNABLE and lo <= 0:
             raise ValueError(f"bounds of {name} must be > 0 (the kinematic law divides by "
                              f"it or needs a positive gain), got ({lo}, {hi})")
+        gain = _gain(name, controller)
+        if gain is not None and not gain.accepts(lo):
+            raise ValueError(f"bounds of {name} must be {_DOMAIN_WORDS[gain.domain]} (the "
+                             f"{controller.name} law needs it), got ({lo}, {hi})")
     return tuple(float(v) for v in lower), tuple(float(v) for v in upper)
 
 
@@ -255,6 +272,10 @@ def _check_gains(gains, controller: Controller, base: tuple | None) -> tuple:
             raise ValueError(f"unknown gain {name!r} of controller {controller.name!r}; "
                              f"its gains: {', '.join(names)}")
         values[names.index(name)] = check_real(f"gain {name}", value)
+        gain = controller.gains[names.index(name)]
+        if not gain.accepts(values[names.index(name)]):
+            raise ValueError(f"gain {name} of controller {controller.name!r} must be "
+                             f"{_DOMAIN_WORDS[gain.domain]}, got {value!r}")
     return tuple(float(v) for v in values)
 
 
@@ -322,6 +343,25 @@ def _check_start(start) -> tuple | None:
     return pose
 
 
+def _check_mismatch(mismatch, params_type, base):
+    """None | {parameter: factor} -> the plant's factors (params_type of floats, 1 = nominal)."""
+    if mismatch is None:
+        return base if base is not None else params_type(*(1.0 for _ in params_type._fields))
+    if isinstance(mismatch, params_type):
+        mismatch = mismatch._asdict()
+    if not isinstance(mismatch, Mapping):
+        raise TypeError(f"mismatch must be a dict {{plant parameter: factor}}, got {mismatch!r}")
+    fields = params_type._fields
+    unknown = sorted(set(mismatch) - set(fields))
+    if unknown:
+        raise ValueError(f"mismatch names unknown plant parameter(s) {', '.join(unknown)}; "
+                         f"valid: {', '.join(fields)}")
+    factors = {name: 1.0 for name in fields}
+    for name, value in mismatch.items():
+        factors[name] = check_real(f"mismatch factor of {name}", value, positive=True)
+    return params_type(**factors)
+
+
 def make_task(task=None, **options) -> Task:
     """Build and validate a :class:`Task` (the one validator; nothing compiles).
 
@@ -348,6 +388,9 @@ def make_task(task=None, **options) -> Task:
       start: (x, y, ψ) replacing the scenario's start pose; None: the scenario's own.
       penalty: finite fitness of a diverged rollout (1e6).
       smooth_eps: width of the smooth surrogate used by gradient tuning (1e-2).
+      mismatch: {plant parameter: factor}: the plant's true parameters are the nominal ones
+        (``robot``) times these factors, while the controller keeps the nominal g1, g2
+        (MODEL.md §16; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller does not know).
 
     Every option given as None is taken as not given (the base task's value, else the
     default); only ``start=None`` is a value (the scenario's own start pose).
@@ -427,12 +470,15 @@ def make_task(task=None, **options) -> Task:
         start = base.start if base is not None and base.scenario is scenario else None
     penalty = check_real("penalty", pick("penalty", DEFAULT_PENALTY), positive=True)
     smooth_eps = check_real("smooth_eps", pick("smooth_eps", DEFAULT_SMOOTH_EPS), positive=True)
+    mismatch = _check_mismatch(options.get("mismatch"), type(robot),
+                               base.mismatch if base is not None else None)
     return Task(
         plant=plant, controller=controller, scenario=scenario, objective=objective,
         tuned=tuned, lower=lower, upper=upper, gains=gains, controller_params=controller_params,
         dt=dt, T=T, eval_dt=eval_dt, robot=robot, kinematic=kinematic,
         disturbance=disturbance, tau_max=tau_max, noise=noise, rho=rho, start=start,
-        penalty=penalty, smooth_eps=smooth_eps, explicit=frozenset(explicit),
+        penalty=penalty, smooth_eps=smooth_eps, mismatch=mismatch,
+        explicit=frozenset(explicit),
     )
 
 
@@ -450,6 +496,8 @@ def legacy_options(config: Mapping) -> dict:
     out = {k: config[k] for k in LEGACY_KEYS if k in config}
     if "tuning_scenario" in config:  # compare configs
         out["scenario"] = config["tuning_scenario"]
+    if out.get("objective") == "robust":  # written before model uncertainty existed
+        out["uncertainty"] = False
     return out
 
 
@@ -470,6 +518,8 @@ def from_config(config: Mapping) -> Task:
         raise ValueError(f"unknown plant {config['plant']!r}; this version has {ROBOT.name!r}")
     obj = dict(config.get("objective") or {"name": "paper"})
     name = obj.pop("name", "paper")
+    if name == "robust":  # "uncertainty" is written only when on (absent in 0.2.0 configs)
+        obj.setdefault("uncertainty", False)
     options = {k: config[k] for k in SETTINGS if k in config}
     return make_task(
         controller=config.get("controller", "stsm"),
@@ -497,6 +547,14 @@ def check_values(values, task: Task) -> np.ndarray:
                          f"({', '.join(task.tuned)}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError("gains must be finite (found NaN or inf)")
+    cols = arr.reshape(-1, d)
+    for i, name in enumerate(task.tuned):
+        gain = _gain(name, task.controller)
+        bad = (cols[:, i] <= 0) if gain is None else ~np.vectorize(gain.accepts)(cols[:, i])
+        if np.any(bad):
+            need = "> 0" if gain is None else _DOMAIN_WORDS[gain.domain]
+            raise ValueError(f"{name} must be {need} for the {task.controller.name} task, got "
+                             f"{cols[np.argmax(bad), i]!r}")
     return arr
 
 

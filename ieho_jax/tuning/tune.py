@@ -227,10 +227,11 @@ def robust_report(best, task: Task) -> dict:
     """Mean, worst and CVaR of every metric of ``best`` over the fixed held-out ensemble."""
     robust = task.objective.robust
     per = evaluate_ensemble(best, task=task, dt=task.eval_dt,
-                            num_realisations=robust["heldout"], ranges=robust["ranges"])
+                            num_realisations=robust["heldout"], ranges=robust["ranges"],
+                            uncertainty=robust.get("uncertainty", False))
     alpha = robust["cvar_alpha"]
     out = {"heldout": robust["heldout"], "risk": robust["risk"], "cvar_alpha": alpha,
-           "eval_dt": task.eval_dt}
+           "eval_dt": task.eval_dt, "uncertainty": robust.get("uncertainty", False)}
     out.update(_ens.summarize(per, alpha))
     out["objective"] = float(np.asarray(_ens.aggregate(per["fitness"], robust["risk"], alpha)))
     return out
