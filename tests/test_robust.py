@@ -112,7 +112,8 @@ def test_ensemble_mean_equals_single_evaluations():
     np.testing.assert_allclose(mean, singles.mean(axis=0), rtol=1e-5)
     # without model uncertainty the same key gives the same noise and pulses, nominal plant
     off = robust_objective(k, "mean", ranges=ranges, uncertainty=False)
-    mean_off = np.asarray(jax.jit(lambda key, g, p: off.fitness(key, g, p, model, n))(key, GAINS, p))
+    fit_off = jax.jit(lambda key, g, p: off.fitness(key, g, p, model, n))
+    mean_off = np.asarray(fit_off(key, GAINS, p))
     nominal = [np.asarray(evaluate(GAINS, **SHORT, **REALISTIC, key=ens.realisation(real, i)[0],
                                    disturbance=ens.realisation(real, i)[1]).fitness)
                for i in range(k)]

@@ -45,6 +45,12 @@ def add(sub) -> None:
     add_task_flags(p, dt_default=DEFAULT_DT, include=TUNING_FLAGS,
                    rename={"scenario": "--tuning-scenario"},
                    notes={"scenario": "scenario of the tuning objective"})
+    p.add_argument("--controllers", type=names, default=None, metavar="NAMES",
+                   help="controller study: tune every listed controller (e.g. stsm,smc,pid) "
+                   "with every algorithm, evaluate every winner (scenarios, chattering, the "
+                   "held-out robust ensemble with model uncertainty) and write the study's "
+                   "tables and figures; --tune then names only kinematic constants added to "
+                   "each controller's gains (the cascade, e.g. --tune k_x,k_y)")
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",
                    help="show progress bars even with --json or when stderr is not a terminal")
@@ -79,6 +85,10 @@ def run(args: argparse.Namespace) -> int:
         hyperparams = {a: {"num_clans": args.num_clans} for a in algorithms if a in ELEPHANTS}
     options = task_kwargs(args)
     tuning_scenario = options.pop("scenario", None)
+    if args.controllers is not None:
+        if "controller" in options:
+            raise CLIError("give either --controller or --controllers, not both")
+        return run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0)
     setup = prepare_compare(
         algorithms, args.scenarios, range(args.seeds), tuning_scenario=tuning_scenario,
         population_size=args.population_size, num_generations=args.num_generations,
@@ -130,3 +140,94 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     print(f"compare finished in {wall:.1f} s")
     return 0
+
+
+def run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0) -> int:
+    """``compare --controllers``: one comparison per controller, then the study's outputs."""
+    import time
+
+    import numpy as np
+
+    from ieho_jax.report.study import (
+        open_study_dir,
+        save_study_records,
+        write_study_figures,
+        write_study_tables,
+    )
+    from ieho_jax.sim.api import simulate
+    from ieho_jax.tuning import engine
+    from ieho_jax.tuning.study import prepare_study, run_study, summarize_study
+    from ieho_jax.util.files import atomic_write_json
+
+    heldout = options.get("heldout")  # robust: the objective's held-out size is the study's
+    setup = prepare_study(
+        [c.lower() for c in args.controllers], algorithms, args.scenarios, range(args.seeds),
+        tuning_scenario=tuning_scenario, population_size=args.population_size,
+        num_generations=args.num_generations, hyperparams=hyperparams,
+        tuned=options.pop("tuned", None), bounds=options.pop("bounds", None),
+        **({"heldout": heldout} if heldout is not None else {}), **options,
+    )
+    done = open_study_dir(args.out, setup)
+    log = sys.stderr if args.json else sys.stdout
+    for c, records in done.items():
+        if records:
+            print(f"resumed {c}: {len(records)} finished runs from {args.out}/{c}", file=log)
+    ran = []
+
+    def on_batch(controller, algorithm, records):
+        path = save_study_records(args.out, controller, algorithm, records)
+        ran.append(f"{controller}/{algorithm}")
+        print(f"ran {controller} x {algorithm}: seeds {[r['seed'] for r in records]} -> "
+              f"{path}", file=log, flush=True)
+
+    results = run_study(setup, done=done, progress=True if show_progress(args) else None,
+                        on_batch=on_batch)
+    first = next(iter(setup.compares.values()))
+    summary = summarize_study(results, algorithms, first.eval_scenarios)
+    files = write_study_tables(args.out, summary, setup)
+    scenario = first.eval_scenarios[-1]
+    trajectories = {}
+    for a in algorithms:
+        columns = []
+        for c in setup.controllers:
+            seed = summary["representative"][a][c]
+            gains = next(r["best_gains"] for r in results[c]
+                         if r["algorithm"] == a and r["seed"] == seed)
+            task = setup.compares[c].task.replace(scenario=scenario)
+            traj = simulate(np.asarray(gains), task=task, dt=task.eval_dt,
+                            every=max(1, round(0.01 / task.eval_dt)),
+                            key=engine.eval_key() if task.noisy else None)
+            columns.append(traj)
+        trajectories[a] = _stack_trajectories(columns)
+    files += write_study_figures(args.out, results, summary, setup, trajectories)
+    all_path = f"{args.out.rstrip('/')}/records.json"
+    atomic_write_json(all_path, {c: rs for c, rs in results.items()})
+    files.append(all_path)
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps({"out": args.out, "ran": ran, "files": files,
+                          "representative": summary["representative"],
+                          "wall_time_s": wall}))
+        return 0
+    for a in algorithms:
+        for c, cell in summary["cells"][a].items():
+            q = cell["tuning/fitness"]
+            h = cell["heldout/fitness"]
+            print(f"{a:6s} {c:5s} tuning fitness {q['median']:.5g} [{q['q25']:.5g}, "
+                  f"{q['q75']:.5g}]  held-out fitness {h['median']:.5g}")
+    for path in files:
+        print(f"wrote {path}")
+    print(f"study finished in {wall:.1f} s")
+    return 0
+
+
+def _stack_trajectories(columns):
+    """One Trajectory whose columns are single-candidate trajectories (the same samples)."""
+    import numpy as np
+
+    first = columns[0]
+    fields = {}
+    for name in ("x", "y", "psi", "u", "omega", "x_d", "y_d", "tau_r", "tau_l",
+                 "distance_error"):
+        fields[name] = np.stack([np.asarray(getattr(t, name)) for t in columns], axis=1)
+    return type(first)(t=np.asarray(first.t), metrics=None, **fields)

@@ -127,3 +127,91 @@ def fixed_point_figure(traj, labels: Sequence[str], disturbance: Mapping | None 
         ax.grid(True, alpha=0.3)
         ax.legend()
     return fig
+
+
+def controllers_figure(traj, labels: Sequence[str], scenario: str,
+                       disturbance: Mapping | None = None) -> Figure:
+    """Tuned controllers side by side: path in the plane, distance error, τR and τL over time."""
+    fig = Figure(figsize=(13.0, 8.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_xy, ax_err = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 2)
+    ax_r, ax_l = fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)
+    x, y = _columns(traj.x), _columns(traj.y)
+    x_d, y_d = _columns(traj.x_d)[:, 0], _columns(traj.y_d)[:, 0]
+    err, tau_r, tau_l = _columns(traj.distance_error), _columns(traj.tau_r), _columns(traj.tau_l)
+    t = np.asarray(traj.t, dtype=float)
+    t_end = float(t[-1]) if t.size else 0.0
+    ax_xy.plot(x_d, y_d, color="k", linestyle="--", linewidth=1.5, label="reference")
+    for i, label in enumerate(labels):
+        ax_xy.plot(x[:, i], y[:, i], color=f"C{i}", linewidth=1.2, label=label)
+        ax_err.plot(t, err[:, i], color=f"C{i}", linewidth=1.2, label=label)
+        ax_r.plot(t, tau_r[:, i], color=f"C{i}", linewidth=0.8, label=label)
+        ax_l.plot(t, tau_l[:, i], color=f"C{i}", linewidth=0.8, label=label)
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.set_xlabel("x (m)")
+    ax_xy.set_ylabel("y (m)")
+    ax_xy.set_title(f"Trajectory, {SCENARIO_TITLES.get(scenario, scenario)}")
+    if np.all(err[1:] > 0) and err.size > 1:
+        ax_err.set_yscale("log")
+    ax_err.set_ylabel("distance error (m)")
+    ax_err.set_title("Distance error")
+    ax_r.set_ylabel("τR (N m)")
+    ax_r.set_title("Right wheel torque")
+    ax_l.set_ylabel("τL (N m)")
+    ax_l.set_title("Left wheel torque")
+    for ax in (ax_err, ax_r, ax_l):
+        _shade_disturbance(ax, disturbance, t_end)
+        ax.set_xlabel("time t (s)")
+    for ax in (ax_xy, ax_err, ax_r, ax_l):
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    return fig
+
+
+def boxplot_figure(groups: Mapping[str, Mapping[str, Sequence[float]]], title: str,
+                   ylabel: str, log: bool = True) -> Figure:
+    """One panel per outer key (e.g. algorithm), one box per inner key (e.g. controller)."""
+    fig, axes = _figure(max(1, len(groups)), width=4.5, height=4.0)
+    for ax, (panel, boxes) in zip(axes, groups.items()):
+        names = list(boxes)
+        data = [np.asarray(boxes[n], dtype=float) for n in names]
+        ax.boxplot(data, showfliers=True)
+        ax.set_xticks(range(1, len(names) + 1), names)
+        if log and all(np.all(d > 0) for d in data if d.size):
+            ax.set_yscale("log")
+        ax.set_title(panel)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.suptitle(title)
+    return fig
+
+
+def pareto_figure(points: Mapping[str, tuple], title: str) -> Figure:
+    """ISE against effort per controller: each controller's points and its Pareto front.
+
+    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}.
+    """
+    fig, (ax,) = _figure(1, width=7.0, height=5.0)
+    for i, (name, (effort, ise, notes)) in enumerate(points.items()):
+        effort, ise = np.asarray(effort, float), np.asarray(ise, float)
+        ax.scatter(effort, ise, color=f"C{i}", s=14, alpha=0.5, label=f"{name} winners")
+        order = np.argsort(effort)
+        front, best = [], np.inf
+        for j in order:  # lower ISE at higher effort only: the non-dominated points
+            if ise[j] < best:
+                front.append(j)
+                best = ise[j]
+        ax.plot(effort[front], ise[front], color=f"C{i}", linewidth=1.5, marker="o",
+                label=f"{name} front")
+        if notes is not None:
+            for j in front:
+                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=7, color=f"C{i}",
+                            xytext=(3, 3), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("effort ∫(τR² + τL²) dt (N² m² s)")
+    ax.set_ylabel("ISE_x + ISE_y (m² s)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return fig

@@ -8,6 +8,7 @@ anything compiles.
 from __future__ import annotations
 
 from functools import partial
+from typing import Mapping
 
 import jax
 import jax.numpy as jnp
@@ -44,13 +45,25 @@ def _simulate_jit(values, p, noise_key, *, model, num_steps, every, noisy=True):
     return metrics, ys, t, x_d, y_d
 
 
-def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None,
+def _values(values, options: dict):
+    """The decision values: the first argument, or the 0.1 keyword ``gains=`` given an array
+    (``gains`` as a dict is the task option: the values of untuned controller gains)."""
+    if values is None:
+        given = options.get("gains")
+        if given is None or isinstance(given, Mapping):
+            raise TypeError("missing the decision values: pass them first, shaped (D,) or (P, D)")
+        values = options.pop("gains")
+    return values
+
+
+def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, devices=None,
              **options) -> Metrics:
     """Closed-loop metrics of a batch of parameter vectors (MODEL.md §6, §9).
 
     Args:
-      gains: (D,) or (P, D) decision values in the task's ``tuned`` order — for the default
-        STSM task (k1, λ, k2).
+      values: (D,) or (P, D) decision values in the task's ``tuned`` order — for the default
+        STSM task the gains (k1, λ, k2); ``tuned=("Kp", "Ki", "Kd", "k_x")`` with
+        ``controller="pid"`` takes those four columns.
       scenario: "fixed_point", "scenario1" (circle, default), "scenario2" (figure-eight), a
         registered name or a Scenario.
       dt: Euler step, s (5e-3 for tuning, 1e-3 for reported tables).
@@ -62,15 +75,17 @@ def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None
       **options: any :func:`~ieho_jax.sim.task.make_task` option: ``controller`` (name or
         Controller), ``tuned``, ``T`` (63 s), ``robot``, ``kinematic``, ``disturbance``,
         ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise`` (σ_u m/s, σ_ω
-        rad/s), ``rho`` (effort weight), ``objective``, ``gains`` ...
+        rad/s), ``rho`` (effort weight), ``objective``, ``mismatch``, ``gains`` ({name:
+        value} of controller gains that are not tuned) ...
 
     Returns:
       Metrics, fields shaped () for gains (D,) or (P,) for (P, D); fitness includes rho ·
       effort. Compiled once per (model, P, N); new values of any number reuse the compiled
       rollout. Only the metrics leave the device.
     """
+    values = _values(values, options)
     t = make_task(task, scenario=scenario, dt=dt, **options)
-    arr = check_values(gains, t)
+    arr = check_values(values, t)
     noise_key = resolve_key(key, required=t.noisy)
     p = t.params()
     mesh = population_mesh(devices)
@@ -89,7 +104,7 @@ def evaluate(gains, scenario=None, dt=None, *, task=None, key=None, devices=None
     return m
 
 
-def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=None,
+def simulate(values=None, scenario=None, dt=None, *, every: int = 1, task=None, key=None,
              **options) -> Trajectory:
     """Time series of a closed-loop run, for plots; same arguments as :func:`evaluate`.
 
@@ -98,8 +113,9 @@ def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=No
     """
     if not isinstance(every, (int, np.integer)) or isinstance(every, bool) or every < 1:
         raise ValueError(f"every must be a positive integer, got {every!r}")
+    values = _values(values, options)
     t = make_task(task, scenario=scenario, dt=dt, **options)
-    arr = check_values(gains, t)
+    arr = check_values(values, t)
     noise_key = resolve_key(key, required=t.noisy)
     batch = jnp.asarray(np.atleast_2d(arr), float_dtype())
     metrics, ys, time, x_d, y_d = _simulate_jit(
@@ -117,7 +133,7 @@ def simulate(gains, scenario=None, dt=None, *, every: int = 1, task=None, key=No
                       distance_error=ys[:, 7], metrics=metrics)
 
 
-def evaluate_ensemble(gains, scenario=None, dt=None, *,
+def evaluate_ensemble(values=None, scenario=None, dt=None, *,
                       num_realisations: int = _ens.DEFAULT_HELDOUT, key=None, ranges=None,
                       uncertainty: bool = True, task=None, **options) -> dict:
     """Per-realisation metrics of gains (D,) or (P, D) over an ensemble; NumPy (K,) or (K, P).
@@ -134,9 +150,10 @@ def evaluate_ensemble(gains, scenario=None, dt=None, *,
     """
     num = _ens.check_ensemble(num_realisations, "num_realisations")
     ranges = _ens.check_ranges(ranges, uncertainty)
+    values = _values(values, options)
     t = make_task(task, scenario=scenario, **options)
     t = t.replace(dt=t.eval_dt if dt is None else dt)
-    arr = check_values(gains, t)
+    arr = check_values(values, t)
     key = _ens.heldout_key() if key is None else resolve_key(key)
     params = t.params()
     batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)

@@ -5,9 +5,11 @@ times drawn uniformly from ``ranges``; each pulse keeps the width of the base di
 2 s by default) and, with model uncertainty on (the default), one plant mismatch: m_c and I_c
 scaled by factors drawn in [0.8, 1.2] (payload), b by [0.98, 1.02] (tyre wear). The controller
 keeps the nominal g1, g2: only the plant's dynamics see the perturbed values (MODEL.md §16).
-With uncertainty off the factor ranges are (1, 1): every factor is exactly 1. An ensemble of K realisations is a :class:`Realisations` whose leaves carry a
-leading (K,) axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.sim.rollout.rollout` over
-that axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
+With uncertainty off the factor ranges are (1, 1): every factor is exactly 1.
+
+An ensemble of K realisations is a :class:`Realisations` whose leaves carry a leading (K,)
+axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.sim.rollout.rollout` over that
+axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
 same K realisations (common random numbers).
 
 Keys:

@@ -1,0 +1,228 @@
+"""Output files of a controller study (``ieho-jax compare --controllers ...``).
+
+A study directory holds ``config.json`` (the study's config: controllers, added kinematic
+constants, held-out size and every controller's compare config) and one compare directory
+per controller (``<controller>/config.json`` and ``<controller>/records/*.json``, written as
+each batch finishes, with the study evaluation inside each record): rerun with the same
+directory and configuration, a study skips every finished run. The tables and figures are
+written (atomically) at the top:
+
+* ``study_table.md/.csv`` — median [IQR] over seeds of every quantity per (algorithm,
+  controller): tuning fitness; ISE, IAE, peak error after 15 s, effort, chattering and peak
+  torque on the fixed point and each scenario; the same (plus the fitness) averaged over the
+  held-out robust ensemble;
+* ``study_gains.md/.csv`` — the tuned values;
+* ``study_ranksum.md/.csv`` — Mann-Whitney U tests between controllers at the same algorithm;
+* ``fig_controllers_<scenario>.png`` — trajectories and torques of the representative winners
+  (one figure per algorithm on the last evaluation scenario, scenario 2 by default);
+* ``fig_heldout_boxplot.png`` — the held-out fitness distribution per controller;
+* ``fig_ise_effort.png`` — ISE against effort of every winner on the tuning scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+
+from ieho_jax.report.files import CONFIG_FILE, open_compare_dir, save_records
+from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description
+from ieho_jax.tuning import study as _study
+from ieho_jax.util.checks import differences, jsonable
+from ieho_jax.util.files import atomic_write_json, atomic_write_text, ensure_out_dir, save_figure
+from ieho_jax.util.paper import display_name
+
+# The quantities of the Markdown rank-sum table (the CSV has every one).
+KEY_QUANTITIES = ("tuning/fitness", "heldout/fitness", "heldout/chattering")
+
+
+def _normalise(obj):
+    return json.loads(json.dumps(jsonable(obj)))
+
+
+def open_study_dir(out: str, setup) -> dict:
+    """Prepare a study directory; return {controller: finished records} found there."""
+    ensure_out_dir(out)
+    path = os.path.join(out, CONFIG_FILE)
+    config = _normalise(setup.config)
+    if os.path.exists(path):
+        try:
+            with open(path, encoding="utf-8") as f:
+                old = json.load(f)
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ValueError(f"cannot read {path}: {' '.join(str(exc).split())}") from None
+        if not isinstance(old, dict) or old.get("format") != _study.FORMAT:
+            raise ValueError(f"{out!r} holds something other than a controller study "
+                             f"({path}): use another --out")
+        if old != config:
+            diff = differences(old, config)
+            raise ValueError(
+                f"{out!r} holds a study with another configuration (differs in "
+                f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
+                "or delete it")
+    else:
+        atomic_write_json(path, config)
+    return {c: open_compare_dir(os.path.join(out, c), cmp.config)
+            for c, cmp in setup.compares.items()}
+
+
+def save_study_records(out: str, controller: str, algorithm: str, records) -> str:
+    """Add finished (evaluated) records to ``<controller>/records/<algorithm>.json``."""
+    return save_records(os.path.join(out, controller), algorithm, records)
+
+
+# ----------------------------------------------------------------------------------------
+# Tables
+
+
+def _quantity_label(q: str) -> str:
+    evaluation, metric = q.split("/")
+    label = _study.METRIC_LABELS.get(metric, metric)
+    if evaluation == "tuning":
+        return "tuning fitness"
+    if evaluation == _study.HELDOUT:
+        return f"held-out {label}"
+    return f"{evaluation} {label}"
+
+
+def study_table(summary: Mapping, setup) -> tuple[str, str]:
+    """(Markdown, CSV): median [IQR] per (algorithm, controller) of every quantity."""
+    first = next(iter(setup.compares.values()))
+    config = first.config
+    cells = summary["cells"]
+    groups: dict = {}
+    for q in summary["quantities"]:
+        groups.setdefault(q.split("/")[0], []).append(q)
+    sections = []
+    for evaluation, qs in groups.items():
+        header = ["algorithm", "controller"] + [_quantity_label(q).replace(
+            f"{evaluation} ", "") if evaluation != "tuning" else _quantity_label(q) for q in qs]
+        rows = []
+        for algorithm, per_c in cells.items():
+            for c, cell in per_c.items():
+                rows.append([display_name(algorithm), c] + [_iqr(cell[q]) for q in qs])
+        title = {"tuning": "Tuning fitness (the objective, on the tuning scenario)",
+                 _study.HELDOUT: f"Held-out robust ensemble ({setup.heldout} realisations of "
+                 "noise, disturbance pulses and model uncertainty; realistic conditions; "
+                 "mean over the realisations)"}.get(
+                     evaluation, f"{evaluation} at eval_dt, tuning conditions")
+        sections.append(f"## {title}\n\n" + _md(header, rows))
+    s = len(config["seeds"])
+    extra = setup.extra_tuned
+    md = (
+        "# Controller study: median [IQR] over seeds\n\n"
+        f"Controllers {', '.join(setup.controllers)}, each tuned "
+        f"({'its gains' + (' + ' + ', '.join(extra) if extra else '')}) by every algorithm "
+        f"over {s} seeds; {_run_description(config)}. Lower is better everywhere. Chattering "
+        "is the total variation of both wheel torques over the run.\n\n" + "\n".join(sections))
+    csv_rows = []
+    for algorithm, per_c in cells.items():
+        for c, cell in per_c.items():
+            for q in summary["quantities"]:
+                v = cell[q]
+                csv_rows.append([algorithm, c, q, v["median"], v["q25"], v["q75"], v["n"]])
+    csv_text = _csv(csv_rows, ["algorithm", "controller", "quantity", "median", "q25", "q75",
+                               "n"])
+    return md, csv_text
+
+
+def gains_table(summary: Mapping, setup) -> tuple[str, str]:
+    """(Markdown, CSV) of the tuned values, median [IQR] over seeds."""
+    rows, csv_rows = [], []
+    for algorithm, per_c in summary["gains"].items():
+        for c, cell in per_c.items():
+            rows.append([display_name(algorithm), c,
+                         ", ".join(f"{n} = {_iqr(v)}" for n, v in cell.items())])
+            for n, v in cell.items():
+                csv_rows.append([algorithm, c, n, v["median"], v["q25"], v["q75"]])
+    md = ("# Tuned values, median [IQR] over seeds\n\n"
+          + _md(["algorithm", "controller", "values"], rows))
+    return md, _csv(csv_rows, ["algorithm", "controller", "name", "median", "q25", "q75"])
+
+
+def study_ranksum_table(summary: Mapping, setup) -> tuple[str, str]:
+    """(Markdown of the key quantities, CSV of every one) of the controller rank-sum tests."""
+    tests = summary["ranksum"]
+    s = len(next(iter(setup.compares.values())).config["seeds"])
+    keys = set(KEY_QUANTITIES) | {q for q in summary["quantities"] if q.endswith("/ise")}
+    header = ["algorithm", "quantity", "A", "B", "median A", "median B", "U", "p"]
+    rows = [[display_name(t["algorithm"]), _quantity_label(t["quantity"]), t["a"], t["b"],
+             _g(t["median_a"]), _g(t["median_b"]), _g(t["U"]), _g(t["p_value"])]
+            for t in tests if t["quantity"] in keys]
+    md = ("# Rank-sum tests between controllers at the same algorithm\n\n"
+          f"Two-sided Mann-Whitney U tests over {s} seeds per controller (lower is better); "
+          f"with {s} seeds each the smallest attainable p is "
+          f"{_g(2 / math.comb(2 * s, s))}. ISE per scenario, the tuning and held-out "
+          "fitness and the held-out chattering here; study_ranksum.csv has every quantity."
+          "\n\n" + _md(header, rows))
+    csv_text = _csv([[t["algorithm"], t["quantity"], t["a"], t["b"], t["median_a"],
+                      t["median_b"], t["n_a"], t["n_b"], t["U"], t["p_value"]] for t in tests],
+                    ["algorithm", "quantity", "a", "b", "median_a", "median_b", "n_a", "n_b",
+                     "U", "p_value"])
+    return md, csv_text
+
+
+def write_study_tables(out: str, summary: Mapping, setup) -> list[str]:
+    paths = []
+    for name, fn in (("study_table", study_table), ("study_gains", gains_table),
+                     ("study_ranksum", study_ranksum_table)):
+        md, csv_text = fn(summary, setup)
+        for ext, text in (("md", md), ("csv", csv_text)):
+            path = os.path.join(out, f"{name}.{ext}")
+            atomic_write_text(path, text)
+            paths.append(path)
+    atomic_write_json(os.path.join(out, "study_summary.json"), summary)
+    paths.append(os.path.join(out, "study_summary.json"))
+    return paths
+
+
+# ----------------------------------------------------------------------------------------
+# Figures
+
+
+def write_study_figures(out: str, results: Mapping[str, Sequence[Mapping]], summary: Mapping,
+                        setup, trajectories: Mapping[str, object]) -> list[str]:
+    """The study's figures; trajectories: {algorithm: Trajectory of the representative
+    winners of every controller (columns in setup.controllers order)} on the last
+    evaluation scenario."""
+    from ieho_jax.report import figures
+
+    first = next(iter(setup.compares.values()))
+    scenario = first.eval_scenarios[-1]
+    disturbance = first.task.to_config()["disturbance"]
+    paths = []
+    for algorithm, traj in trajectories.items():
+        reps = summary["representative"][algorithm]
+        labels = [f"{c} (seed {reps[c]})" for c in setup.controllers if c in reps]
+        fig = figures.controllers_figure(traj, labels, scenario, disturbance)
+        fig.suptitle(f"{display_name(algorithm)}-tuned controllers on {scenario} "
+                     f"({first.task.objective.name} objective)")
+        path = os.path.join(out, f"fig_controllers_{scenario}_{algorithm}.png")
+        save_figure(fig, path)
+        paths.append(path)
+    groups = {}
+    for algorithm, reps in summary["representative"].items():
+        groups[display_name(algorithm)] = {
+            c: next(r for r in results[c] if r["algorithm"] == algorithm
+                    and r["seed"] == seed)["study"][_study.HELDOUT]["fitness_per_realisation"]
+            for c, seed in reps.items()}
+    fig = figures.boxplot_figure(
+        groups, f"Held-out robust ensemble ({setup.heldout} realisations: noise, pulses, "
+        "model uncertainty), representative winners", "realistic fitness")
+    path = os.path.join(out, "fig_heldout_boxplot.png")
+    save_figure(fig, path)
+    paths.append(path)
+    tuning = first.task.scenario.name
+    if tuning not in first.eval_scenarios:
+        tuning = first.eval_scenarios[-1]
+    points = {}
+    for c in setup.controllers:
+        rs = results[c]
+        points[c] = ([r["study"][tuning]["effort"] for r in rs],
+                     [r["study"][tuning]["ise"] for r in rs], None)
+    fig = figures.pareto_figure(points, f"ISE against effort of every winner on {tuning}")
+    path = os.path.join(out, "fig_ise_effort.png")
+    save_figure(fig, path)
+    paths.append(path)
+    return paths

@@ -1,0 +1,300 @@
+"""The controller study: several controllers tuned by every algorithm on one objective.
+
+"Is STSM + IEHO worth it?" needs the baselines tuned the same way. A study runs one
+:func:`~ieho_jax.tuning.compare.compare` per controller (same algorithms, seeds, objective,
+scenario and budget; each controller with its own gains and bounds, plus optionally the same
+kinematic constants: the *cascade*), then evaluates every winner the same way:
+
+* on the fixed point and every evaluation scenario at the task's eval_dt, under the tuning
+  conditions (the objective's noise and torque limit): ISE = ISE_x + ISE_y, IAE = IAE_x +
+  IAE_y, peak distance error after 15 s, effort, chattering (total variation of both wheel
+  torques, N·m) and peak torque;
+* on the fixed held-out robust ensemble (:func:`~ieho_jax.sim.ensemble.heldout_key`) on the
+  tuning scenario, under the realistic conditions (noise, 20 N·m limit, ρ = 1e-3) with random
+  disturbance pulses AND model uncertainty (MODEL.md §16): every metric's mean over the
+  realisations, and the per-realisation fitness (for box plots).
+
+:func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller) and two-sided
+Mann-Whitney U tests between every pair of controllers at the same algorithm. Nothing here
+writes files (the CLI and :mod:`ieho_jax.report.study` do).
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Callable, Iterable, Mapping, NamedTuple, Sequence
+
+import numpy as np
+
+from ieho_jax.physics import kinematic as _kin
+from ieho_jax.physics.controllers import get_controller
+from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.api import evaluate_ensemble, simulate
+from ieho_jax.sim.task import Task
+from ieho_jax.tuning import engine
+from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
+from ieho_jax.tuning.stats import representative_seed
+
+FORMAT = "ieho_jax.study/1"
+DEFAULT_CONTROLLERS = ("stsm", "smc", "pid")
+HELDOUT = "heldout"  # the key of the held-out ensemble's metrics in a study evaluation
+# Every metric a study reports, per evaluation (a scenario, or the held-out ensemble).
+METRICS = ("ise", "iae", "peak_error", "effort", "chattering", "max_torque")
+HELDOUT_METRICS = ("fitness",) + METRICS
+METRIC_LABELS = {
+    "fitness": "fitness", "ise": "ISE (m² s)", "iae": "IAE (m s)",
+    "peak_error": "peak error t≥15 s (m)", "effort": "effort (N² m² s)",
+    "chattering": "chattering TV(τ) (N m)", "max_torque": "peak torque (N m)",
+}
+
+
+def check_controllers(controllers) -> tuple:
+    """One controller or a sequence of registered names / Controller values, none repeated."""
+    if isinstance(controllers, str) or not isinstance(controllers, Iterable):
+        controllers = (controllers,)
+    out = tuple(get_controller(c).name for c in controllers)
+    if not out:
+        raise ValueError("controllers must name at least one controller")
+    if len(set(out)) != len(out):
+        raise ValueError(f"controllers must not repeat, got {list(out)}")
+    return out
+
+
+def check_extra_tuned(extra, controllers: Sequence[str]) -> tuple:
+    """Kinematic constants tuned with every controller's gains (the cascade), none repeated."""
+    if extra is None:
+        return ()
+    if isinstance(extra, str):
+        extra = tuple(t for t in extra.replace(" ", ",").split(",") if t)
+    extra = tuple(extra)
+    gains = {g for c in controllers for g in get_controller(c).gain_names}
+    for name in extra:
+        if name in gains:
+            raise ValueError(f"{name!r} is a controller gain: a study always tunes each "
+                             f"controller's own gains; name only the kinematic constants to "
+                             f"add ({', '.join(_kin.TUNABLE)})")
+        if name not in _kin.TUNABLE:
+            raise ValueError(f"unknown kinematic constant {name!r}; a study may add "
+                             f"{', '.join(_kin.TUNABLE)} to the controllers' gains")
+    if len(set(extra)) != len(extra):
+        raise ValueError(f"tuned repeats a name: {list(extra)}")
+    return extra
+
+
+class StudySetup(NamedTuple):
+    """A validated study: one compare setup per controller, and the study's config."""
+
+    compares: dict  # controller name -> CompareSetup
+    controllers: tuple
+    extra_tuned: tuple
+    heldout: int  # realisations of the held-out robust ensemble
+    config: dict  # JSON-serialisable
+
+
+def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None, bounds=None,
+                  heldout: int = _ens.DEFAULT_HELDOUT, **compare_kwargs) -> StudySetup:
+    """Check every input of a study (nothing compiles).
+
+    Args:
+      controllers: registered names or Controller values (default stsm, smc, pid).
+      *args, **compare_kwargs: :func:`~ieho_jax.tuning.compare.prepare_compare`'s arguments
+        (algorithms, scenarios, seeds, objective, population_size, ...), the same for every
+        controller (``controller`` and ``tuned`` excepted).
+      tuned: kinematic constants (k_x, k_y, l_x, l_y) tuned with each controller's gains.
+      bounds: {name: (lower, upper)} overrides of the added constants' bounds.
+      heldout: size of the held-out robust ensemble every winner is evaluated on.
+    """
+    for name in ("controller", "task"):
+        if compare_kwargs.get(name) is not None:
+            raise TypeError(f"a study sets the {name} itself (one compare per controller); "
+                            f"pass controllers=")
+    controllers = check_controllers(controllers)
+    extra = check_extra_tuned(tuned, controllers)
+    if bounds is not None:
+        if not isinstance(bounds, Mapping):
+            raise TypeError("a study's bounds must be a dict {kinematic constant: (lo, hi)}")
+        stray = sorted(set(bounds) - set(extra))
+        if stray:
+            raise ValueError(f"bounds given for {', '.join(stray)}, not among the added "
+                             f"constants ({', '.join(extra) or 'none'})")
+    heldout = _ens.check_ensemble(heldout, "heldout")
+    compares = {}
+    for name in controllers:
+        gains = get_controller(name).gain_names
+        compares[name] = prepare_compare(*args, controller=name, tuned=gains + extra,
+                                         bounds=dict(bounds) if bounds else None,
+                                         **compare_kwargs)
+    config = {
+        "format": FORMAT,
+        "controllers": list(controllers),
+        "extra_tuned": list(extra),
+        "heldout": heldout,
+        "compare": {c: s.config for c, s in compares.items()},
+    }
+    return StudySetup(compares, controllers, extra, heldout, config)
+
+
+# ----------------------------------------------------------------------------------------
+# Evaluating the winners
+
+
+def total_variation(tau_r, tau_l) -> np.ndarray:
+    """Chattering: Σ_n |τR[n+1] − τR[n]| + |τL[n+1] − τL[n]| per column, N·m."""
+    tau_r, tau_l = np.asarray(tau_r, float), np.asarray(tau_l, float)
+    return (np.abs(np.diff(tau_r, axis=0)).sum(axis=0)
+            + np.abs(np.diff(tau_l, axis=0)).sum(axis=0))
+
+
+def _scenario_metrics(metrics, tv, i: int) -> dict:
+    m = {k: float(np.asarray(metrics[k])[i]) for k in
+         ("ise_x", "ise_y", "iae_x", "iae_y", "peak_error", "effort", "max_torque")}
+    return {"ise": m["ise_x"] + m["ise_y"], "iae": m["iae_x"] + m["iae_y"],
+            "peak_error": m["peak_error"], "effort": m["effort"],
+            "chattering": float(tv[i]), "max_torque": m["max_torque"],
+            "diverged": bool(np.asarray(metrics["diverged"])[i])}
+
+
+def evaluate_winners(values, setup: CompareSetup, heldout: int) -> list[dict]:
+    """The study's evaluation of winners (P, D) tuned by ``setup``: one dict per row.
+
+    ``{scenario: {ise, iae, peak_error, effort, chattering, max_torque, diverged}, ...,
+    "heldout": {metric: mean over the realisations, ..., "fitness_per_realisation": [K],
+    "diverged_fraction"}}``.
+    """
+    values = np.atleast_2d(np.asarray(values, float))
+    task: Task = setup.task
+    out = [dict() for _ in range(values.shape[0])]
+    for sc in setup.eval_scenarios:
+        t = task.replace(scenario=sc)
+        traj = simulate(values, task=t, dt=t.eval_dt,
+                        key=engine.eval_key() if t.noisy else None)
+        tv = total_variation(traj.tau_r, traj.tau_l)
+        tv = np.where(np.asarray(traj.metrics.diverged), task.penalty, tv)
+        for i in range(values.shape[0]):
+            out[i][sc] = _scenario_metrics(traj.metrics, tv, i)
+    robust = task.replace(objective="robust")
+    per = evaluate_ensemble(values, task=robust, dt=task.eval_dt, num_realisations=heldout,
+                            uncertainty=True)
+    for i in range(values.shape[0]):
+        col = {k: np.asarray(v)[:, i] for k, v in per.items()}
+        row = {
+            "fitness": float(np.mean(col["fitness"])),
+            "ise": float(np.mean(col["ise_x"] + col["ise_y"])),
+            "iae": float(np.mean(col["iae_x"] + col["iae_y"])),
+        }
+        for k in ("peak_error", "effort", "chattering", "max_torque"):
+            row[k] = float(np.mean(col[k]))
+        row["fitness_per_realisation"] = col["fitness"].astype(float).tolist()
+        row["diverged_fraction"] = float(np.mean(col["diverged"]))
+        out[i][HELDOUT] = row
+    return out
+
+
+def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None = None,
+              progress: bool | Callable | None = None,
+              on_batch: Callable[[str, str, list], None] | None = None) -> dict:
+    """Run (or resume) every controller's comparison and its study evaluation.
+
+    done: {controller: finished records}; a record without a ``study`` evaluation (or with
+    one for another held-out size) is evaluated again, not re-tuned.
+    on_batch(controller, algorithm, records) is called after each batch (to save it).
+    Returns {controller: records}, each record with its ``study`` evaluation.
+    """
+    done = dict(done or {})
+    out = {}
+    for controller, cmp in setup.compares.items():
+        finished = [dict(r) for r in done.get(controller, ())]
+
+        def evaluated(algorithm, records, controller=controller, cmp=cmp):
+            need = [r for r in records if r.get("study_heldout") != setup.heldout]
+            if need:
+                rows = evaluate_winners([r["best_gains"] for r in need], cmp, setup.heldout)
+                for r, row in zip(need, rows):
+                    r["study"] = row
+                    r["study_heldout"] = setup.heldout
+                    r["controller"] = controller
+            if on_batch is not None and need:
+                on_batch(controller, algorithm, records)
+            return records
+
+        # finished records first (they may lack the study evaluation), then the missing runs
+        by_alg: dict = {}
+        for r in finished:
+            by_alg.setdefault(r["algorithm"], []).append(r)
+        for algorithm, records in by_alg.items():
+            evaluated(algorithm, records)
+        records = run_compare(cmp, done=finished, progress=progress,
+                              on_batch=lambda a, rs: evaluated(a, rs))
+        out[controller] = records
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Statistics
+
+
+def _quartiles(values) -> dict:
+    v = np.asarray(values, dtype=float)
+    q25, med, q75 = np.percentile(v, [25, 50, 75])
+    return {"median": float(med), "q25": float(q25), "q75": float(q75), "n": int(v.size)}
+
+
+def study_value(record: Mapping, evaluation: str, metric: str) -> float:
+    """One number of a record: its tuning fitness, or a study metric of one evaluation."""
+    if evaluation == "tuning":
+        return float(record["best_fitness"])
+    return float(record["study"][evaluation][metric])
+
+
+def quantities(eval_scenarios: Sequence[str]) -> list[tuple[str, str]]:
+    """(evaluation, metric) pairs of the study, in table order."""
+    out = [("tuning", "fitness")]
+    out += [(sc, m) for sc in eval_scenarios for m in METRICS]
+    out += [(HELDOUT, m) for m in HELDOUT_METRICS]
+    return out
+
+
+def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequence[str],
+                    eval_scenarios: Sequence[str]) -> dict:
+    """Median [IQR] over seeds and controller-vs-controller rank-sum tests.
+
+    Returns ``{"cells": {algorithm: {controller: {"evaluation/metric": quartiles}}},
+    "representative": {algorithm: {controller: seed}}, "gains": {algorithm: {controller:
+    {name: quartiles}}}, "ranksum": [{algorithm, quantity, a, b, median_a, median_b, U,
+    p_value}, ...]}``.
+    """
+    from scipy.stats import mannwhitneyu
+
+    qs = quantities(eval_scenarios)
+    cells: dict = {}
+    reps: dict = {}
+    gains: dict = {}
+    tests = []
+    controllers = list(results)
+    for algorithm in algorithms:
+        cells[algorithm], reps[algorithm], gains[algorithm] = {}, {}, {}
+        values = {}
+        for c in controllers:
+            rs = [r for r in results[c] if r["algorithm"] == algorithm]
+            if not rs:
+                continue
+            reps[algorithm][c] = representative_seed(rs)
+            tuned = rs[0].get("tuned") or []
+            g = np.asarray([r["best_gains"] for r in rs], float)
+            gains[algorithm][c] = {n: _quartiles(g[:, i]) for i, n in enumerate(tuned)}
+            values[c] = {q: [study_value(r, *q) for r in rs] for q in qs}
+            cells[algorithm][c] = {f"{e}/{m}": _quartiles(v) for (e, m), v in values[c].items()}
+        for a, b in itertools.combinations([c for c in controllers if c in values], 2):
+            for q in qs:
+                va, vb = values[a][q], values[b][q]
+                if np.allclose(va + vb, va[0]):
+                    u, p = len(va) * len(vb) / 2.0, 1.0  # all equal: no evidence either way
+                else:
+                    res = mannwhitneyu(va, vb, alternative="two-sided")
+                    u, p = float(res.statistic), float(res.pvalue)
+                tests.append({"algorithm": algorithm, "quantity": f"{q[0]}/{q[1]}", "a": a,
+                              "b": b, "median_a": float(np.median(va)),
+                              "median_b": float(np.median(vb)), "n_a": len(va),
+                              "n_b": len(vb), "U": u, "p_value": p})
+    return {"cells": cells, "representative": reps, "gains": gains, "ranksum": tests,
+            "quantities": [f"{e}/{m}" for e, m in qs]}

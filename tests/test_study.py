@@ -1,0 +1,166 @@
+"""The controller study: ``compare --controllers`` (tables, figures, resume), its evaluation
+of the winners (chattering, held-out ensemble with model uncertainty), statistics, bad input,
+and the benchmark script on a tiny budget."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+import ieho_jax
+from ieho_jax.cli import main as cli_main
+from ieho_jax.sim.api import evaluate_ensemble
+from ieho_jax.sim.ensemble import DEFAULT_HELDOUT
+from ieho_jax.tuning import study
+
+jax.devices()
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = ["--algorithms", "pso", "--seeds", "2", "--population-size", "8",
+        "--num-generations", "2", "--T", "2", "--dt", "0.01", "--eval-dt", "0.01",
+        "--scenarios", "scenario2"]
+
+
+def run_cli(argv) -> int:
+    try:
+        return cli_main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study") / "out"
+    argv = ["compare", "--controllers", "stsm,pid", "--objective", "realistic", *TINY,
+            "--out", str(out)]
+    assert run_cli(argv) == 0
+    return out, argv
+
+
+def _records(out, controller):
+    return json.loads((out / controller / "records" / "pso.json").read_text())
+
+
+def test_study_writes_tables_figures_and_records(tiny_study):
+    out, _ = tiny_study
+    for name in ("study_table.md", "study_table.csv", "study_gains.md", "study_ranksum.md",
+                 "study_ranksum.csv", "study_summary.json", "fig_heldout_boxplot.png",
+                 "fig_ise_effort.png", "fig_controllers_scenario2_pso.png", "config.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "study_summary.json").read_text())
+    assert set(summary["cells"]["pso"]) == {"stsm", "pid"}
+    table = (out / "study_table.md").read_text()
+    assert "| PSO | pid |" in table and "Held-out robust ensemble" in table
+    for c, names in (("stsm", ["k1", "lam", "k2"]), ("pid", ["Kp", "Ki", "Kd"])):
+        records = _records(out, c)
+        assert [r["seed"] for r in records] == [0, 1]
+        for r in records:
+            assert r["tuned"] == names and r["controller"] == c
+            assert set(r["study"]) == {"fixed_point", "scenario2", "heldout"}
+            held = r["study"]["heldout"]
+            assert len(held["fitness_per_realisation"]) == DEFAULT_HELDOUT
+            assert held["fitness"] == pytest.approx(np.mean(held["fitness_per_realisation"]))
+    # the summary's medians are the records' medians
+    fit = [r["best_fitness"] for r in _records(out, "pid")]
+    assert summary["cells"]["pso"]["pid"]["tuning/fitness"]["median"] == pytest.approx(
+        float(np.median(fit)))
+    ranks = [t for t in summary["ranksum"] if t["quantity"] == "heldout/fitness"]
+    assert len(ranks) == 1 and {ranks[0]["a"], ranks[0]["b"]} == {"stsm", "pid"}
+
+
+def test_study_evaluation_recomputed_independently(tiny_study):
+    """Chattering is the torques' total variation; the held-out ensemble uses the realistic
+    conditions with model uncertainty (different from the same ensemble without it)."""
+    out, _ = tiny_study
+    r = _records(out, "pid")[0]
+    kw = dict(controller="pid", T=2.0, noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
+    from ieho_jax.tuning.engine import eval_key
+
+    traj = ieho_jax.simulate(np.asarray(r["best_gains"]), scenario="scenario2", dt=0.01,
+                             key=eval_key(), **kw)
+    tv = (np.abs(np.diff(np.asarray(traj.tau_r))).sum()
+          + np.abs(np.diff(np.asarray(traj.tau_l))).sum())
+    sc2 = r["study"]["scenario2"]
+    assert sc2["chattering"] == pytest.approx(float(tv), rel=1e-5)
+    m = traj.metrics
+    assert sc2["ise"] == pytest.approx(float(m.ise_x + m.ise_y), rel=1e-5)
+    assert sc2["max_torque"] == pytest.approx(float(m.max_torque), rel=1e-5)
+    held = evaluate_ensemble(np.asarray(r["best_gains"]), scenario="scenario1",
+                                      dt=0.01, objective="robust", **kw)
+    np.testing.assert_allclose(r["study"]["heldout"]["fitness_per_realisation"],
+                               held["fitness"], rtol=1e-5)
+    nominal = evaluate_ensemble(np.asarray(r["best_gains"]), scenario="scenario1",
+                                         dt=0.01, objective="robust", uncertainty=False, **kw)
+    assert not np.allclose(nominal["fitness"], held["fitness"], rtol=1e-6)
+
+
+def test_study_rerun_resumes_without_running(tiny_study, capsys):
+    out, argv = tiny_study
+    before = {c: _records(out, c) for c in ("stsm", "pid")}
+    capsys.readouterr()
+    assert run_cli(argv) == 0
+    text = capsys.readouterr().out
+    assert "resumed stsm" in text and "ran " not in text
+    assert {c: _records(out, c) for c in ("stsm", "pid")} == before
+
+
+def test_study_with_another_config_is_refused(tiny_study, capsys):
+    out, argv = tiny_study
+    argv = [a if a != "realistic" else "paper" for a in argv]
+    assert run_cli(argv) == 2
+    assert "another configuration" in capsys.readouterr().err
+
+
+def test_cascade_tunes_the_kinematic_constants_of_every_controller():
+    setup = study.prepare_study(["smc", "pid"], ["pso"], tuned="k_x,k_y",
+                                bounds={"k_x": (0.1, 3.0)})
+    assert setup.compares["smc"].task.tuned == ("c", "K", "phi", "k_x", "k_y")
+    assert setup.compares["pid"].task.tuned == ("Kp", "Ki", "Kd", "k_x", "k_y")
+    assert setup.compares["pid"].task.lower[3:] == (0.1, 0.05)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(controllers=["stsm", "stsm"]), "must not repeat"),
+    (dict(controllers=["lqr"]), "unknown controller"),
+    (dict(tuned=("k1",)), "is a controller gain"),
+    (dict(tuned=("a",)), "unknown kinematic constant"),
+    (dict(tuned=("k_x", "k_x")), "repeats"),
+    (dict(tuned=("k_x",), bounds={"k_y": (0.1, 1.0)}), "not among the added"),
+    (dict(tuned=("k_x",), bounds={"k_x": (-1.0, 1.0)}), "must be > 0"),
+    (dict(controller="pid"), "pass controllers="),
+])
+def test_bad_study_input(kwargs, match):
+    args = {"controllers": ["stsm", "pid"], **kwargs}
+    with pytest.raises((ValueError, TypeError), match=match):
+        study.prepare_study(args.pop("controllers"), ["pso"], **args)
+
+
+def test_cli_controller_and_controllers_conflict(tmp_path, capsys):
+    rc = run_cli(["compare", "--controllers", "stsm,pid", "--controller", "smc", *TINY,
+                  "--out", str(tmp_path / "x")])
+    assert rc == 2 and "not both" in capsys.readouterr().err
+
+
+def test_total_variation_hand_case():
+    tau_r = np.array([[0.0, 1.0], [2.0, 1.0], [1.0, 1.0]])
+    tau_l = np.array([[0.0, 0.0], [-1.0, 0.0], [1.0, 3.0]])
+    np.testing.assert_allclose(study.total_variation(tau_r, tau_l), [2 + 1 + 1 + 2, 3.0])
+
+
+def test_controller_study_script_tiny(tmp_path):
+    out = tmp_path / "cs"
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "controller_study.py"), "--tiny",
+           "--objectives", "realistic", "--controllers", "stsm,pid", "--algorithms", "pso",
+           "--pareto-algorithms", "pso", "--no-cascade", "--rhos", "1e-2", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    table = (out / "main_table.md").read_text()
+    assert "| realistic | pso | stsm |" in table and "| realistic | pso | pid |" in table
+    result = json.loads((out / "controller_study.json").read_text())
+    # the Pareto view pools ρ = 1e-3 (the realistic part) and 1e-2: two winners per seed
+    assert {len(result["pareto"][c]["ise"]) for c in ("stsm", "pid")} == {4}
+    assert (out / "fig_pareto.png").stat().st_size > 0
