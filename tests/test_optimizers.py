@@ -22,7 +22,9 @@ from ieho_jax.optimizers.problems import PROBLEMS, box, shifted, shifted_optimum
 
 NAMES = sorted(OPTIMIZERS)
 P, D, G = 20, 3, 12
-STATIC = {"ieho": {"num_clans": 5}, "eho": {"num_clans": 5}, "pso": {}, "gwo": {}}
+STATIC = {"ieho": {"num_clans": 5}, "eho": {"num_clans": 5}, "pso": {}, "gwo": {},
+          "random": {}, "de": {}, "cmaes": {}}
+NO_PARAMS = ("gwo", "random")  # no numeric hyper-parameters
 LOWER = np.array([-5.0, -2.0, 0.0], np.float32)
 UPPER = np.array([5.0, 8.0, 3.0], np.float32)
 SHIFT = np.array([1.5, 4.0, 2.2], np.float32)
@@ -193,7 +195,13 @@ def test_no_recompilation_for_new_values(name):
     assert TRACES["count"] == before  # chunk of 1 already compiled by chunked()
     assert run.run_chunk.jitted._cache_size() == 1
     assert run.init.jitted._cache_size() == 1
-    if name != "gwo":  # GWO has no hyper-parameters; for the others the values matter
+    if name == "cmaes":  # sigma0 sets the initial distribution: the values matter there
+        half = jax.tree.map(lambda v: v * 0.5, s.default_params)
+        a, _ = run.run_chunk(run.init(jax.random.key(5), LOWER, UPPER, s.default_params),
+                             s.default_params, 1)
+        b, _ = run.run_chunk(run.init(jax.random.key(5), LOWER, UPPER, half), half, 1)
+        assert not np.array_equal(population_of(a.state), population_of(b.state))
+    elif name not in NO_PARAMS:  # the update reads the values
         carry = run.init(jax.random.key(5), LOWER, UPPER, s.default_params)
         carry, _ = run.run_chunk(carry, s.default_params, 1)
         carry2, _ = run.run_chunk(carry, s.default_params, 1)
@@ -222,10 +230,14 @@ def test_vmap_over_seeds_equals_separate_runs(name):
     batch = minimize(conformance_fitness, (LOWER, UPPER), name, P, G, seed=seeds, **STATIC[name])
     assert batch.best_solution.shape == (3, D) and batch.history.shape == (3, G)
     np.testing.assert_array_equal(batch.num_evaluations, [P * G] * 3)
+    # CMA-ES: the batched kernels round differently in float32 (a few ulp in C), which its
+    # eigendecomposition amplifies to ~1e-5 relative after 12 generations; in float64 the
+    # batched and single runs agree to 1e-9 (tests/test_reference_optimizers.py).
+    rtol = 1e-4 if name == "cmaes" else 1e-6
     for i, s in enumerate(seeds):
         single = minimize(conformance_fitness, (LOWER, UPPER), name, P, G, seed=s, **STATIC[name])
-        np.testing.assert_allclose(batch.history[i], single.history, rtol=1e-6, atol=1e-7)
-        np.testing.assert_allclose(batch.best_solution[i], single.best_solution, rtol=1e-6)
+        np.testing.assert_allclose(batch.history[i], single.history, rtol=rtol, atol=1e-7)
+        np.testing.assert_allclose(batch.best_solution[i], single.best_solution, rtol=rtol)
     # the same runs from explicit keys, typed and raw
     keys = jnp.stack([jax.random.key(s) for s in seeds])
     by_key = minimize(conformance_fitness, (LOWER, UPPER), name, P, G, key=keys, **STATIC[name])
@@ -413,6 +425,17 @@ TOLERANCE = {
     # elephant of each clan to beta * centre, i.e. towards the origin): assert what it does.
     "eho": {3: dict(sphere=1.5, rosenbrock=60.0, rastrigin=20.0, ackley=5.0),
             10: dict(sphere=100.0, rosenbrock=1.5e5, rastrigin=200.0, ackley=11.0)},
+    # Reference optimisers (MODEL.md §17). Measured medians (seeds 100-104): random search
+    # 0.45 / 6.6 / 8.9 / 2.9 (D = 3) and 48 / 2.4e4 / 126 / 8.7 (D = 10), asserted at 2x;
+    # DE 6.3e-6 / 0.041 / 1.9 / 3.6e-3 and 1.5 / 330 / 60 / 2.9; CMA-ES 2.3e-13 (float32
+    # resolution) / 2.8e-7 / 4e-5 (but 0.995 on a seed stuck one ring out) / 0 and 4e-3 / 12.5 /
+    # 41 / 0.13 (P = 80 is 6x Hansen's default for D = 10, hence few generations).
+    "random": {3: dict(sphere=1.0, rosenbrock=15.0, rastrigin=18.0, ackley=6.0),
+               10: dict(sphere=100.0, rosenbrock=5e4, rastrigin=250.0, ackley=17.0)},
+    "de": {3: dict(sphere=1e-4, rosenbrock=0.4, rastrigin=6.0, ackley=0.05),
+           10: dict(sphere=6.0, rosenbrock=2000.0, rastrigin=120.0, ackley=6.0)},
+    "cmaes": {3: dict(sphere=1e-10, rosenbrock=1e-5, rastrigin=2.0, ackley=1e-3),
+              10: dict(sphere=0.04, rosenbrock=60.0, rastrigin=80.0, ackley=1.0)},
 }
 
 
@@ -450,7 +473,7 @@ def test_convergence_on_shifted_problems(name, dims):
         tol = TOLERANCE[name][dims][problem]
         assert np.median(best) <= tol, (name, problem, dims, best, tol)
         assert np.median(best) < np.median(first), (name, problem, dims)  # real progress
-        if name != "eho":  # the others beat random search at equal budget
+        if name not in ("eho", "random"):  # the others beat random search at equal budget
             assert np.median(best) < np.median(rand), (name, problem, dims, best, rand)
 
 
@@ -488,7 +511,7 @@ BOUNDS = (np.zeros(3), np.ones(3))
         (dict(bounds=(np.zeros(3), np.ones(2))), ValueError, "same shape"),
         (dict(bounds=np.zeros(3)), ValueError, "pair"),
         (dict(bounds=(np.zeros(3), ["a", "b", "c"])), TypeError, "numeric"),
-        (dict(algorithm="cmaes"), ValueError, "available"),
+        (dict(algorithm="nelder-mead"), ValueError, "available"),
         (dict(algorithm="pso", gamma=1.0), ValueError, r"\['w', 'c1', 'c2', 'vmax_fraction'\]"),
         (dict(algorithm="ieho", alpha=0.5), ValueError, r"\['gamma', 'beta', 'r0'\]"),
         (dict(algorithm="eho", alpha="big"), TypeError, "alpha"),
@@ -496,6 +519,10 @@ BOUNDS = (np.zeros(3), np.ones(3))
         (dict(algorithm="eho", beta=np.ones(2)), ValueError, "scalar"),
         (dict(algorithm="pso", population_size=1), ValueError, "population_size"),
         (dict(algorithm="gwo", population_size=3), ValueError, "population_size must be >= 4"),
+        (dict(algorithm="de", population_size=3), ValueError, "population_size must be >= 4"),
+        (dict(algorithm="de", gamma=1.0), ValueError, r"\['F', 'CR'\]"),
+        (dict(algorithm="cmaes", sigma0="big"), TypeError, "sigma0"),
+        (dict(algorithm="random", w=0.5), ValueError, "none"),
         (dict(algorithm="pso", population_size=10.0), TypeError, "population_size"),
         (dict(num_generations=0), ValueError, "num_generations"),
         (dict(algorithm="ieho", center_mode="centre"), ValueError, "center_mode"),
@@ -520,7 +547,7 @@ def test_bad_input_raises(kwargs, error, match):
 
 def test_bad_input_lower_level():
     with pytest.raises(ValueError, match="unknown algorithm"):
-        get_optimizer("de", 10, 2)
+        get_optimizer("cma-es", 10, 2)
     with pytest.raises(ValueError, match="valid options"):
         get_optimizer("pso", 10, 2, num_clans=2)
     with pytest.raises(ValueError, match="divisible"):

@@ -16,18 +16,25 @@ import numpy as np
 from ieho_jax.util.checks import jsonable
 
 from .base import DEFAULT_POPULATION_SIZE, Strategy, check_int, replace_params
+from .cmaes import make_cmaes
+from .de import make_de
 from .eho import make_eho
 from .gwo import make_gwo
 from .ieho import make_ieho
 from .pso import make_pso
+from .random_search import make_random_search
 
 # name -> factory(population_size, num_dims, **static_options) -> Strategy.
-# EHO with Wang's own settings is ``get_optimizer("eho", ..., preset="wang")``.
+# EHO with Wang's own settings is ``get_optimizer("eho", ..., preset="wang")``. The last three
+# are reference optimisers from outside the paper (MODEL.md §17), baselines for the four.
 OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
     "ieho": make_ieho,
     "eho": make_eho,
     "pso": make_pso,
     "gwo": make_gwo,
+    "random": make_random_search,
+    "de": make_de,
+    "cmaes": make_cmaes,
 }
 
 
