@@ -2,6 +2,8 @@
 
 Every function maps ``(P, D) -> (P,)``. ``shifted_optimum`` puts the optimum neither at the
 origin nor at the centre of the box, so an optimiser biased towards either is caught.
+``bbob(function_id, dimension, instance)`` gives COCO's 24 noiseless BBOB functions (module
+``bbob``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .bbob import bbob  # noqa: F401  (re-exported: problems.bbob)
 
 DEFAULT_BOUNDS = (-5.0, 10.0)  # per dimension; centre 2.5, origin at one third of the width
 
