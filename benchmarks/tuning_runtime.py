@@ -19,7 +19,16 @@ hyper-parameters, IEHO and EHO with Table 3's 50 clans):
 * ``paper``: stsm gains, eq. 28;
 * ``realistic``: stsm gains, noise + 20 N·m limit + 1e-3·effort (a fresh noise sequence per
   generation, so the best-so-far is the best noisy evaluation: the target is noisy too);
-* ``cascade``: stsm gains plus the kinematic k_x, k_y on the realistic objective.
+* ``cascade``: stsm gains plus the kinematic k_x, k_y on the realistic objective;
+* ``realistic_clean``, ``cascade_clean``: the same without the measurement noise (torque limit
+  and effort weight kept): deterministic fitness.
+
+On the noisy tasks every algorithm run with seed s sees the same noise sequence (generation g's
+noise key comes from the seed, not from the algorithm), so a best-so-far history dips where a
+generation's noise draw was lucky, at the same generation for every algorithm: their runtimes
+measure that luck more than the search. The table therefore also gives each winner's fitness
+re-evaluated at eval_dt on the one fixed evaluation noise sequence ("re-evaluated"), and the
+``_clean`` tasks give runtimes that measure the search.
 
 Each (task, algorithm) is one resumable compare batch (all seeds in one compiled call)
 written to ``--out/<task>/``. ``--reuse DIR`` reads finished records of the same task from a
@@ -44,11 +53,17 @@ from ieho_jax.report.files import open_compare_dir, save_records
 from ieho_jax.tuning import prepare_compare, run_compare
 from ieho_jax.util.files import atomic_write_json, atomic_write_text, save_figure
 
+CASCADE = ("k1", "lam", "k2", "k_x", "k_y")
 TASKS = {
     "paper": dict(objective="paper"),
     "realistic": dict(objective="realistic"),
-    "cascade": dict(objective="realistic", tuned=("k1", "lam", "k2", "k_x", "k_y")),
+    "cascade": dict(objective="realistic", tuned=CASCADE),
+    # the realistic objective without its measurement noise: deterministic, so a best-so-far
+    # history measures the search, not the luck of one generation's noise draw
+    "realistic_clean": dict(objective="realistic", noise=(0.0, 0.0)),
+    "cascade_clean": dict(objective="realistic", noise=(0.0, 0.0), tuned=CASCADE),
 }
+DEFAULT_TASKS = ("paper", "realistic", "cascade", "realistic_clean", "cascade_clean")
 PRECISIONS = (1e-4, 1e-3, 1e-2)  # relative distance to the best fitness found by any run
 ELEPHANTS = ("ieho", "eho")
 
@@ -124,6 +139,7 @@ def analyse(records_by_alg: dict, population_size: int, num_generations: int) ->
                 "median_success_runtime": float(np.median(rt[ok])) if ok.any() else None,
                 "ert": float(total / ok.sum()) if ok.any() else None,
                 "median_final": float(np.median([r["best_fitness"] for r in rs])),
+                "reevaluated": [float(r["metrics"]["scenario1"]["fitness"]) for r in rs],
             }
         out["targets"][f"{precision:g}"] = {"target": target, "algorithms": per}
     return out
@@ -138,9 +154,9 @@ def table(results: dict, args) -> str:
              "runs; ERT: all evaluations spent / successes (COCO's aRT).", ""]
     for task, res in results.items():
         lines += [f"## {task} (best fitness found {res['best']:.7g})", "",
-                  "| algorithm | median final | " + " | ".join(
+                  "| algorithm | median final | re-evaluated median [IQR] | " + " | ".join(
                       f"success / median / ERT @ {p}" for p in res["targets"]) + " |",
-                  "|---|---|" + "---|" * len(res["targets"])]
+                  "|---|---|---|" + "---|" * len(res["targets"])]
         algs = next(iter(res["targets"].values()))["algorithms"]
         for a in algs:
             cells = []
@@ -150,7 +166,9 @@ def table(results: dict, args) -> str:
                     f"{c['median_success_runtime']:.0f}"
                 ert = "–" if c["ert"] is None else f"{c['ert']:.0f}"
                 cells.append(f"{c['success']:.0%} / {med} / {ert}")
-            lines.append(f"| {a} | {algs[a]['median_final']:.7g} | " + " | ".join(cells) + " |")
+            q = np.percentile(algs[a]["reevaluated"], [50, 25, 75])
+            lines.append(f"| {a} | {algs[a]['median_final']:.7g} | {q[0]:.6g} [{q[1]:.6g}, "
+                         f"{q[2]:.6g}] | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -183,7 +201,7 @@ def figure(results: dict, args):
 def parse(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="benchmarks/out/tuning_runtime")
-    p.add_argument("--tasks", default=",".join(TASKS))
+    p.add_argument("--tasks", default=",".join(DEFAULT_TASKS))
     p.add_argument("--algorithms", default=",".join(sorted(OPTIMIZERS)))
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--population-size", type=int, default=400)

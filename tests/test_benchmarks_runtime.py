@@ -19,7 +19,8 @@ def test_runtimes_count_evaluations_until_the_target():
                {"history": [0.5, 0.5, 0.5, 0.5]}]
     rt = tuning_runtime.runtimes(records, 1.0, population_size=10)
     np.testing.assert_array_equal(rt, [30.0, np.inf, 10.0])
-    res = tuning_runtime.analyse({"a": [dict(r, best_fitness=min(r["history"]))
+    metrics = {"scenario1": {"fitness": 1.0}}
+    res = tuning_runtime.analyse({"a": [dict(r, best_fitness=min(r["history"]), metrics=metrics)
                                         for r in records]}, 10, 4)
     cell = res["targets"]["0.0001"]["algorithms"]["a"]
     assert res["best"] == 0.5 and cell["success"] == 1 / 3

@@ -45,3 +45,15 @@ def test_readme_user_controller_tunes_as_written():
         assert again.best_gains == result.best_gains
     finally:
         ieho_jax.CONTROLLERS.pop("pd", None)
+
+
+def test_readme_controllers_block_runs():
+    blocks = re.findall(r"```python\n(.*?)```", _readme(), re.S)
+    (block,) = [b for b in blocks if 'controller="pid"' in b]
+    import ieho_jax
+
+    namespace = {"ieho_jax": ieho_jax}
+    exec(compile(block, "README.md", "exec"), namespace)
+    assert namespace["r"].tuned == ("c", "K", "phi", "k_x", "k_y")
+    assert 0.1 <= namespace["r"].best_gains[3] <= 3.0  # the k_x bounds as written
+    assert not bool(namespace["m"].diverged)

@@ -22,12 +22,11 @@ written (atomically) at the top:
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping, Sequence
 
 from ieho_jax.report.files import CONFIG_FILE, open_compare_dir, save_records
-from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description
+from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description, smallest_p
 from ieho_jax.tuning import study as _study
 from ieho_jax.util.checks import differences, jsonable
 from ieho_jax.util.files import atomic_write_json, atomic_write_text, ensure_out_dir, save_figure
@@ -151,9 +150,9 @@ def study_ranksum_table(summary: Mapping, setup) -> tuple[str, str]:
              _g(t["median_a"]), _g(t["median_b"]), _g(t["U"]), _g(t["p_value"])]
             for t in tests if t["quantity"] in keys]
     md = ("# Rank-sum tests between controllers at the same algorithm\n\n"
-          f"Two-sided Mann-Whitney U tests over {s} seeds per controller (lower is better); "
-          f"with {s} seeds each the smallest attainable p is "
-          f"{_g(2 / math.comb(2 * s, s))}. ISE per scenario, the tuning and held-out "
+          f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
+          f"controller (lower is better); with {s} seeds each, complete separation gives "
+          f"p = {_g(smallest_p(s))}. ISE per scenario, the tuning and held-out "
           "fitness and the held-out chattering here; study_ranksum.csv has every quantity."
           "\n\n" + _md(header, rows))
     csv_text = _csv([[t["algorithm"], t["quantity"], t["a"], t["b"], t["median_a"],

@@ -196,6 +196,14 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
     return "".join(parts), csv_text
 
 
+def smallest_p(s: int) -> float:
+    """The p-value of two completely separated samples of size s (scipy's own method: exact
+    for small samples, the normal approximation for larger ones)."""
+    from scipy.stats import mannwhitneyu
+
+    return float(mannwhitneyu(range(s), range(s, 2 * s), alternative="two-sided").pvalue)
+
+
 def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
     """(Markdown, CSV) of the two-sided Mann-Whitney U (rank-sum) tests."""
     tests = summary["ranksum"]
@@ -209,8 +217,8 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
         f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
         "algorithm: lower is better for every quantity; p is the probability of a rank "
         "separation at least this large if both algorithms' results came from the same "
-        f"distribution. With {s} seeds each, the smallest attainable p is "
-        f"{_g(2 / math.comb(2 * s, s))}. {_run_description(config)}.\n\n" + _md(header, rows)
+        f"distribution. With {s} seeds each, complete separation gives p = "
+        f"{_g(smallest_p(s))}. {_run_description(config)}.\n\n" + _md(header, rows)
     )
     csv_text = _csv(
         [[t["quantity"], t["reference"], t["other"], t["reference_median"], t["other_median"],
