@@ -203,10 +203,14 @@ def pareto_figure(points: Mapping[str, tuple], title: str) -> Figure:
                 best = ise[j]
         ax.plot(effort[front], ise[front], color=f"C{i}", linewidth=1.5, marker="o",
                 label=f"{name} front")
-        if notes is not None:
+        if notes is not None:  # label each group of points (e.g. one ρ) once, where it starts
+            shown = set()
             for j in front:
-                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=7, color=f"C{i}",
-                            xytext=(3, 3), textcoords="offset points")
+                if notes[j] in shown:
+                    continue
+                shown.add(notes[j])
+                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=8, color=f"C{i}",
+                            xytext=(4, 4), textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("effort ∫(τR² + τL²) dt (N² m² s)")
