@@ -34,7 +34,8 @@ def minimize(
     Args:
       fitness_fn: ``(P, D) -> (P,)``, jax-traceable; NaN/inf fitness is treated as +inf.
       bounds: ``(lower, upper)``, each of shape ``(D,)``, finite, ``lower < upper``.
-      algorithm: "ieho" (default), "eho", "pso", "gwo", a registered name or a strategy
+      algorithm: "ieho" (default), "eho", "pso", "gwo", the reference optimisers "cmaes",
+        "de", "random", a registered name or a strategy
         factory ``(population_size, num_dims, *, num_generations, ...) -> Strategy``; or a
         gradient optimiser: an optax
         name ("adam", "sgd", "adamw", ...) or an ``optax.GradientTransformation``, which needs
@@ -48,7 +49,8 @@ def minimize(
       key: optional PRNG key(s) used instead of ``seed``: a typed key ``()`` / raw ``(2,)``
         for one run, ``(S,)`` / ``(S, 2)`` for S runs.
       **hyperparams: numeric hyper-parameters of the algorithm (IEHO: gamma, beta, r0;
-        EHO: alpha, beta; PSO: w, c1, c2, vmax_fraction; GWO: none) — traced, so new values do
+        EHO: alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0,
+        bound_penalty; GWO and random: none) — traced, so new values do
         not recompile — and static options of its factory (e.g. ``num_clans``, ``elitism``,
         ``clan_layout``, ``center_mode``, ``r0_mode``, ``alpha_schedule``, ``plus_one``,
         ``preset="wang"`` for EHO).

@@ -129,11 +129,12 @@ def tune(
     """Tune a controller's parameters with one optimiser run (MODEL.md §9-§12, §15).
 
     Args:
-      algorithm: "ieho" (default), "eho", "pso", "gwo", a registered name or a strategy
-        factory; gradient tuning through the smooth surrogate: "adam" or any optax optimiser
-        name (or an ``optax.GradientTransformation``), population_size = starts,
-        num_generations = steps; "ieho+adam" (the hybrid), options learning_rate, space,
-        hybrid_fraction, refine_top_k, grad_cost.
+      algorithm: "ieho" (default), "eho", "pso", "gwo", the reference optimisers "cmaes",
+        "de", "random", a registered name or a strategy factory; gradient tuning through
+        the smooth surrogate: "adam" or any optax optimiser name (or an
+        ``optax.GradientTransformation``), population_size = starts, num_generations =
+        steps; "ieho+adam" (the hybrid), options learning_rate, space, hybrid_fraction,
+        refine_top_k, grad_cost.
       scenario: tuning scenario ("scenario1", the circle, by default), a name or a Scenario.
       objective: "paper" (ISE_x + ISE_y, eq. 28, the default), "realistic" (MODEL.md §10),
         "robust" (the realistic fitness over an ensemble of noise/disturbance realisations),
@@ -146,7 +147,8 @@ def tune(
       task: a Task (or task config dict) to tune; the other arguments override it.
       eval_dt: step of the final re-evaluation of the best point, s (1e-3).
       hyperparams: the algorithm's numeric hyper-parameters (IEHO: gamma, beta, r0; EHO:
-        alpha, beta; PSO: w, c1, c2, vmax_fraction; GWO: none; defaults Table 3) and static
+        alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0, bound_penalty;
+        GWO and random: none; defaults Table 3 and MODEL.md §17) and static
         options (num_clans, elitism, clan_layout, ...); they may also be given as keywords.
       progress: None/False (silent), True (a tqdm bar on stderr) or a callable
         ``progress(done_generations, num_generations, best_fitness)`` called between chunks.
