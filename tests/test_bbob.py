@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from precision import x64
 
 from ieho_jax.optimizers.bbob import (
     FUNCTION_GROUPS,
@@ -55,10 +56,6 @@ NEAR_OPTIMUM = 5  # x_opt and 4 points within 1e-3 of it come first in every pop
 
 # (I, N, D) populations, (function_id, BBOBData with leading I) -> (I, N)
 evaluate_instances = jax.jit(jax.vmap(bbob_switch_fitness, in_axes=(0, (None, 0))))
-
-
-def x64():
-    return jax.enable_x64(True)
 
 
 def stacked(function_id: int, dimension: int, dtype) -> BBOBData:

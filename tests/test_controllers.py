@@ -35,12 +35,11 @@ metrics by > 1e-2 relative.
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 import pytest
 from numpy_controllers import simulate_controller_numpy
 from numpy_model import DHAOUADI, METRIC_NAMES, SCENARIOS, simulate_numpy
+from precision import x64
 
 jax = pytest.importorskip("jax")
 
@@ -62,18 +61,6 @@ RTOL64 = 1e-8
 ATOL64 = 1e-12
 
 MISMATCH = {"m_c": 1.2, "I_c": 0.8, "b": 1.02}
-
-
-@contextlib.contextmanager
-def x64():
-    """float64 in JAX, for the duration of the block only."""
-    if hasattr(jax, "enable_x64"):
-        ctx = jax.enable_x64(True)
-    else:  # older JAX
-        from jax.experimental import enable_x64 as ctx_factory
-        ctx = ctx_factory()
-    with ctx:
-        yield
 
 
 _ORACLE_CACHE = {}

@@ -34,12 +34,12 @@ Hence:
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
 import pytest
 from numpy_model import METRIC_NAMES, SCENARIOS, simulate_numpy
+from precision import x64
 
 jax = pytest.importorskip("jax")
 
@@ -64,18 +64,6 @@ RTOL64 = 1e-8
 ATOL64 = 1e-11
 RTOL64_CHAOTIC = 2e-4
 ATOL64_CHAOTIC = 1e-8
-
-
-@contextlib.contextmanager
-def x64():
-    """float64 in JAX, for the duration of the block only."""
-    if hasattr(jax, "enable_x64"):
-        ctx = jax.enable_x64(True)
-    else:  # older JAX
-        from jax.experimental import enable_x64 as ctx_factory
-        ctx = ctx_factory()
-    with ctx:
-        yield
 
 
 _ORACLE_CACHE = {}

@@ -231,27 +231,22 @@ def _risks():
     return list(RISKS)
 
 
-def _bound_arg(text: str) -> tuple[str, tuple[float, float]]:
-    name, sep, values = text.partition("=")
-    name = name.strip()
-    parts = values.split(",")
-    try:
-        if not sep or not name or len(parts) != 2:
-            raise ValueError
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=LO,HI, got {text!r}") from None
-    return name, (lo, hi)
+def _named_numbers(metavar: str, count: int) -> Callable[[str], tuple]:
+    """An argparse type for ``NAME=V`` (count 1: a float) or ``NAME=V1,V2`` (a pair)."""
 
+    def parse(text: str) -> tuple:
+        name, sep, values = text.partition("=")
+        name = name.strip()
+        parts = values.split(",")
+        try:
+            if not sep or not name or len(parts) != count:
+                raise ValueError
+            numbers = tuple(float(v) for v in parts)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {metavar}, got {text!r}") from None
+        return name, numbers[0] if count == 1 else numbers
 
-def _factor_arg(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        if not sep or not name.strip():
-            raise ValueError
-        return name.strip(), float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=FACTOR, got {text!r}") from None
+    return parse
 
 
 def _sim_const(name: str) -> Callable[[], float]:
@@ -270,7 +265,7 @@ TASK_FLAGS: tuple[TaskFlag, ...] = (
     TaskFlag("controller", "--controller", str, lambda: _defaults().controller.name,
              _controller_help, extra={"choices": _controller_names}),
     TaskFlag("tuned", "--tune", names, None, _tune_help, extra={"metavar": "NAMES"}),
-    TaskFlag("bounds", "--bounds", _bound_arg, None, _bounds_help,
+    TaskFlag("bounds", "--bounds", _named_numbers("NAME=LO,HI", 2), None, _bounds_help,
              extra={"action": "append", "metavar": "NAME=LO,HI"}),
     TaskFlag("dt", "--dt", number, _sim_const("DEFAULT_DT"),
              "explicit-Euler step in seconds (default {dt:g})"),
@@ -282,7 +277,7 @@ TASK_FLAGS: tuple[TaskFlag, ...] = (
     TaskFlag("disturbance", "--no-disturbance", None, True, _disturbance_help,
              extra={"action": "store_false"}),
     TaskFlag("tau_max", "--tau-max", number, None, _tau_max_help),
-    TaskFlag("mismatch", "--mismatch", _factor_arg, None,
+    TaskFlag("mismatch", "--mismatch", _named_numbers("NAME=FACTOR", 1), None,
              "plant parameter times a factor the controller does not know, e.g. m_c=1.2 "
              "(repeatable; the controller keeps the nominal g1, g2)",
              extra={"action": "append", "metavar": "NAME=FACTOR"}),
@@ -366,24 +361,15 @@ def task_kwargs(args: argparse.Namespace) -> dict:
         if not hasattr(args, f.name):
             continue
         value = getattr(args, f.name)
-        if f.name == "bounds":
+        if (f.extra or {}).get("action") == "append":  # NAME=... pairs: a dict
             if not value:
                 continue
-            bounds: dict = {}
-            for name, pair in value:
-                if name in bounds:
-                    raise CLIError(f"--bounds {name} given twice")
-                bounds[name] = pair
-            value = bounds
-        elif f.name == "mismatch":
-            if not value:
-                continue
-            factors: dict = {}
-            for name, factor in value:
-                if name in factors:
-                    raise CLIError(f"--mismatch {name} given twice")
-                factors[name] = factor
-            value = factors
+            named: dict = {}
+            for name, v in value:
+                if name in named:
+                    raise CLIError(f"{f.flag} {name} given twice")
+                named[name] = v
+            value = named
         elif isinstance(value, list):
             value = tuple(value)
         if value is None or value == _value(f.default):

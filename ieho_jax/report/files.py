@@ -56,6 +56,29 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+def read_config(path: str) -> dict:
+    """A stored config.json as a dict; a one-line ValueError naming the file otherwise."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            old = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read {path}: {_one_line(exc)}") from None
+    if not isinstance(old, dict):
+        raise ValueError(f"cannot read {path}: not a JSON object")
+    return old
+
+
+def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> None:
+    """ValueError naming what differs when a directory's stored config is not ``config``."""
+    if old != config:
+        diff = differences(old, config)
+        raise ValueError(
+            f"{out!r} holds a {what} with another configuration (differs in "
+            f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
+            "or delete it"
+        )
+
+
 def open_compare_dir(out: str, config: Mapping,
                      upgrade: Callable[[Mapping], Mapping] | None = None) -> list[dict]:
     """Prepare a compare output directory; return the finished records found there.
@@ -72,13 +95,7 @@ def open_compare_dir(out: str, config: Mapping,
     config_path = os.path.join(out, CONFIG_FILE)
     config = _normalise(config)
     if os.path.exists(config_path):
-        try:
-            with open(config_path, encoding="utf-8") as f:
-                old = json.load(f)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read {config_path}: {_one_line(exc)}") from None
-        if not isinstance(old, dict):
-            raise ValueError(f"cannot read {config_path}: not a JSON object")
+        old = read_config(config_path)
         if "format" not in old and callable(upgrade):
             try:
                 old = _normalise(upgrade(old))
@@ -86,13 +103,7 @@ def open_compare_dir(out: str, config: Mapping,
                 raise ValueError(
                     f"cannot read the earlier-format {config_path}: {_one_line(exc)}"
                 ) from None
-        if old != config:
-            diff = differences(old, config)
-            raise ValueError(
-                f"{out!r} holds a comparison with another configuration (differs in "
-                f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
-                "or delete it"
-            )
+        check_same_config(out, old, config, "comparison")
     else:
         if os.path.isdir(records_dir) and os.listdir(records_dir):
             raise ValueError(f"{records_dir!r} holds records but {config_path!r} is missing")

@@ -21,23 +21,24 @@ written (atomically) at the top:
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping, Sequence
 
-from ieho_jax.report.files import CONFIG_FILE, open_compare_dir, save_records
+from ieho_jax.report.files import (
+    CONFIG_FILE,
+    _normalise,
+    check_same_config,
+    open_compare_dir,
+    read_config,
+    save_records,
+)
 from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description, smallest_p
 from ieho_jax.tuning import study as _study
-from ieho_jax.util.checks import differences, jsonable
 from ieho_jax.util.files import atomic_write_json, atomic_write_text, ensure_out_dir, save_figure
 from ieho_jax.util.paper import display_name
 
 # The quantities of the Markdown rank-sum table (the CSV has every one).
 KEY_QUANTITIES = ("tuning/fitness", "heldout/fitness", "heldout/chattering")
-
-
-def _normalise(obj):
-    return json.loads(json.dumps(jsonable(obj)))
 
 
 def open_study_dir(out: str, setup) -> dict:
@@ -46,20 +47,11 @@ def open_study_dir(out: str, setup) -> dict:
     path = os.path.join(out, CONFIG_FILE)
     config = _normalise(setup.config)
     if os.path.exists(path):
-        try:
-            with open(path, encoding="utf-8") as f:
-                old = json.load(f)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read {path}: {' '.join(str(exc).split())}") from None
-        if not isinstance(old, dict) or old.get("format") != _study.FORMAT:
+        old = read_config(path)
+        if old.get("format") != _study.FORMAT:
             raise ValueError(f"{out!r} holds something other than a controller study "
                              f"({path}): use another --out")
-        if old != config:
-            diff = differences(old, config)
-            raise ValueError(
-                f"{out!r} holds a study with another configuration (differs in "
-                f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
-                "or delete it")
+        check_same_config(out, old, config, "study")
     else:
         atomic_write_json(path, config)
     return {c: open_compare_dir(os.path.join(out, c), cmp.config)

@@ -17,10 +17,22 @@ def representative_seed(records: Sequence[Mapping]) -> int:
     return int(ordered[(len(ordered) - 1) // 2]["seed"])
 
 
-def _quartiles(values) -> dict:
+def quartiles(values) -> dict:
+    """{median, q25, q75} of a sample."""
     v = np.asarray(values, dtype=float)
     q25, med, q75 = np.percentile(v, [25, 50, 75])
     return {"median": float(med), "q25": float(q25), "q75": float(q75)}
+
+
+def ranksum(a, b) -> tuple[float, float]:
+    """(U, p) of the two-sided Mann-Whitney U test of samples a and b; when every value of
+    both is the same, (n_a n_b / 2, 1): no evidence either way (scipy would return NaN)."""
+    from scipy.stats import mannwhitneyu
+
+    if np.allclose(a, a[0]) and np.allclose(b, a[0]):
+        return len(a) * len(b) / 2.0, 1.0
+    res = mannwhitneyu(a, b, alternative="two-sided")
+    return float(res.statistic), float(res.pvalue)
 
 
 def _metric(record: Mapping, scenario: str, name: str) -> float:
@@ -46,8 +58,6 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
     against every other algorithm on the tuning fitness and on ISE_x+ISE_y, IAE_x+IAE_y
     per scenario.
     """
-    from scipy.stats import mannwhitneyu
-
     if names is None:
         names = next((r["tuned"] for r in records if r.get("tuned")), GAIN_NAMES)
     by_alg = {a: [r for r in records if r["algorithm"] == a] for a in algorithms}
@@ -59,11 +69,11 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
             continue
         g = np.asarray([r["best_gains"] for r in rs], dtype=float)
         gains[a] = {
-            name: {"ours": float(rep_rec[a]["best_gains"][i]), **_quartiles(g[:, i])}
+            name: {"ours": float(rep_rec[a]["best_gains"][i]), **quartiles(g[:, i])}
             for i, name in enumerate(names)
         }
         f = [r["best_fitness"] for r in rs]
-        gains[a]["fitness"] = {"ours": float(rep_rec[a]["best_fitness"]), **_quartiles(f)}
+        gains[a]["fitness"] = {"ours": float(rep_rec[a]["best_fitness"]), **quartiles(f)}
     per_scenario = {}
     for sc in scenarios:
         per_scenario[sc] = {}
@@ -72,7 +82,7 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
                 continue
             per_scenario[sc][a] = {
                 name: {"ours": _metric(rep_rec[a], sc, name),
-                       **_quartiles([_metric(r, sc, name) for r in rs])}
+                       **quartiles([_metric(r, sc, name) for r in rs])}
                 for name in TABLE5_METRICS
             }
     tests = []
@@ -91,11 +101,7 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
                 if a == reference or not rs:
                     continue
                 other = values(rs)
-                if np.allclose(ref, ref[0]) and np.allclose(other, ref[0]):
-                    u, p = len(ref) * len(other) / 2.0, 1.0  # all equal: no evidence either way
-                else:
-                    res = mannwhitneyu(ref, other, alternative="two-sided")
-                    u, p = float(res.statistic), float(res.pvalue)
+                u, p = ranksum(ref, other)
                 tests.append({
                     "quantity": label,
                     "reference": reference,

@@ -33,7 +33,7 @@ from ieho_jax.sim.api import evaluate_ensemble, simulate
 from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
-from ieho_jax.tuning.stats import representative_seed
+from ieho_jax.tuning.stats import quartiles, ranksum, representative_seed
 
 FORMAT = "ieho_jax.study/1"
 DEFAULT_CONTROLLERS = ("stsm", "smc", "pid")
@@ -234,9 +234,7 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
 
 
 def _quartiles(values) -> dict:
-    v = np.asarray(values, dtype=float)
-    q25, med, q75 = np.percentile(v, [25, 50, 75])
-    return {"median": float(med), "q25": float(q25), "q75": float(q75), "n": int(v.size)}
+    return {**quartiles(values), "n": len(values)}
 
 
 def study_value(record: Mapping, evaluation: str, metric: str) -> float:
@@ -263,8 +261,6 @@ def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequen
     {name: quartiles}}}, "ranksum": [{algorithm, quantity, a, b, median_a, median_b, U,
     p_value}, ...]}``.
     """
-    from scipy.stats import mannwhitneyu
-
     qs = quantities(eval_scenarios)
     cells: dict = {}
     reps: dict = {}
@@ -287,11 +283,7 @@ def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequen
         for a, b in itertools.combinations([c for c in controllers if c in values], 2):
             for q in qs:
                 va, vb = values[a][q], values[b][q]
-                if np.allclose(va + vb, va[0]):
-                    u, p = len(va) * len(vb) / 2.0, 1.0  # all equal: no evidence either way
-                else:
-                    res = mannwhitneyu(va, vb, alternative="two-sided")
-                    u, p = float(res.statistic), float(res.pvalue)
+                u, p = ranksum(va, vb)
                 tests.append({"algorithm": algorithm, "quantity": f"{q[0]}/{q[1]}", "a": a,
                               "b": b, "median_a": float(np.median(va)),
                               "median_b": float(np.median(vb)), "n_a": len(va),
