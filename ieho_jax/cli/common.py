@@ -72,6 +72,18 @@ def add_budget_flags(parser: argparse.ArgumentParser) -> None:
                         help=f"P (default {DEFAULT_POPULATION_SIZE})")
     parser.add_argument("--num-generations", type=int, default=DEFAULT_NUM_GENERATIONS,
                         help=f"G (default {DEFAULT_NUM_GENERATIONS})")
+    add_backend_flag(parser)
+
+
+def add_backend_flag(parser: argparse.ArgumentParser) -> None:
+    """--backend: how rollouts run (the lax.scan or the Pallas kernel)."""
+    from ieho_jax.sim.kernel import BACKENDS, DEFAULT_BACKEND
+
+    parser.add_argument("--backend", type=str.lower, choices=BACKENDS, default=DEFAULT_BACKEND,
+                        help="rollouts by xla (one lax.scan over time steps), pallas (the whole "
+                             "time loop in one Pallas kernel; off a GPU in interpret mode, "
+                             f"slow) or auto: pallas on a GPU, xla elsewhere (default "
+                             f"{DEFAULT_BACKEND})")
 
 
 def _finite(value: float) -> bool:

@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         hyperparams = {a: {"num_clans": args.num_clans} for a in algorithms if a in ELEPHANTS}
     options = task_kwargs(args)
     tuning_scenario = options.pop("scenario", None)
+    options["backend"] = args.backend
     if args.controllers is not None:
         if "controller" in options:
             raise CLIError("give either --controller or --controllers, not both")

@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     setup = prepare_sweep(
         args.out, [a.lower() for a in args.algorithms], grid, args.scenarios, args.seeds,
         population_size=args.population_size, num_generations=args.num_generations,
-        part=args.part, **task_options,
+        part=args.part, backend=args.backend, **task_options,
     )
     log = sys.stderr if args.json else sys.stdout
     ran = []

@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
             args.algorithm, population_size=args.population_size,
             num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
             progress=bar, checkpoint=args.checkpoint, checkpoint_every=args.checkpoint_every,
-            **options,
+            backend=args.backend, **options,
         )
     finally:
         if bar is not None:

@@ -12,6 +12,8 @@ their many consumers use them: XLA:CPU would otherwise re-compute shared transce
 
 from __future__ import annotations
 
+import contextlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -27,7 +29,9 @@ def sincos(x):
     """(sin x, cos x) elementwise; one shared range reduction in float32."""
     if x.dtype != jnp.float32:
         return jnp.sin(x), jnp.cos(x)
-    k = jnp.round(x * _TWO_OVER_PI)
+    # floor(· + 1/2) rounds to the nearest quadrant (ties go up, which is as valid a reduction
+    # as ties away from zero) with primitives every backend lowers, the Pallas kernel included.
+    k = jnp.floor(x * _TWO_OVER_PI + 0.5)
     r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3  # r in [-π/4, π/4]
     r2 = r * r
     sin_r = r + r * r2 * (-1.6666654611e-1 + r2 * (8.3321608736e-3 + r2 * -1.9515295891e-4))
@@ -43,7 +47,22 @@ def sincos(x):
     return s, c
 
 
+_PLAIN = [False]
+
+
+@contextlib.contextmanager
+def plain():
+    """While active (at trace time), :func:`materialise` returns its inputs unchanged."""
+    _PLAIN.append(True)
+    try:
+        yield
+    finally:
+        _PLAIN.pop()
+
+
 def materialise(*arrays):
     """Compute ``arrays`` (same shape) once, in one fused kernel, before their consumers."""
+    if _PLAIN[-1]:
+        return arrays
     stacked = jax.lax.optimization_barrier(jnp.stack(arrays))
     return tuple(stacked[i] for i in range(len(arrays)))

@@ -1,6 +1,7 @@
 """The simulation: the composed rollout, ensembles, objectives, tasks and evaluate/simulate."""
 
 from ieho_jax.sim.api import evaluate, evaluate_ensemble, simulate
+from ieho_jax.sim.kernel import BACKENDS, pallas_rollout, resolve_backend
 from ieho_jax.sim.objectives import (
     OBJECTIVES,
     Objective,
@@ -12,6 +13,7 @@ from ieho_jax.sim.rollout import METRIC_NAMES, Metrics, Model, RolloutParams, Tr
 from ieho_jax.sim.task import Task, from_config, make_task
 
 __all__ = [
+    "BACKENDS",
     "METRIC_NAMES",
     "Metrics",
     "Model",
@@ -25,7 +27,9 @@ __all__ = [
     "from_config",
     "get_objective",
     "make_task",
+    "pallas_rollout",
     "register_objective",
+    "resolve_backend",
     "robust_objective",
     "rollout",
     "simulate",

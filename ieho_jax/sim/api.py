@@ -14,8 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.sharding import pad_population, population_mesh, population_sharding
+from ieho_jax.sharding import AXIS, pad_population, population_mesh, population_sharding
 from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, pallas_rollout, resolve_backend
 from ieho_jax.sim.rollout import Metrics, Trajectory, rollout
 from ieho_jax.sim.task import check_values, make_task
 from ieho_jax.util.checks import float_dtype, resolve_key
@@ -28,11 +29,24 @@ def trace_count(name: str = "evaluate") -> int:
     return _TRACES[name]
 
 
-@partial(jax.jit, static_argnames=("model", "num_steps", "noisy"))
-def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True):
-    """The compiled metrics-only rollout (one program per model, P, N and noise path)."""
+@partial(jax.jit, static_argnames=("model", "num_steps", "noisy", "backend", "mesh"))
+def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True, backend="xla",
+                 mesh=None):
+    """The compiled metrics-only rollout (one program per model, P, N, noise path and
+    backend). backend "pallas" with a multi-device ``mesh`` runs the kernel on each device's
+    slice of the population (``shard_map``)."""
     _TRACES["evaluate"] += 1
-    return rollout(values, p, model, num_steps, noise_key, noisy=noisy)[0]
+    if backend != "pallas":
+        return rollout(values, p, model, num_steps, noise_key, noisy=noisy)[0]
+
+    def kernel(v, prm, k):
+        return pallas_rollout(v, prm, model, num_steps, k, noisy=noisy)
+
+    if mesh is None:
+        return kernel(values, p, noise_key)
+    spec, whole = jax.sharding.PartitionSpec(AXIS), jax.sharding.PartitionSpec()
+    return jax.shard_map(kernel, mesh=mesh, in_specs=(spec, whole, whole), out_specs=spec,
+                         check_vma=False)(values, p, noise_key)
 
 
 @partial(jax.jit, static_argnames=("model", "num_steps", "every", "noisy"))
@@ -57,7 +71,7 @@ def _values(values, options: dict):
 
 
 def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, devices=None,
-             **options) -> Metrics:
+             backend: str = DEFAULT_BACKEND, **options) -> Metrics:
     """Closed-loop metrics of a batch of parameter vectors (MODEL.md §6, §9).
 
     Args:
@@ -72,6 +86,10 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
         key, same noise (one sequence shared by the whole population, MODEL.md §10).
       devices: where the population runs: None (all local devices, the population split over
         them), an int n (the first n) or a list of devices.
+      backend: "xla" (the ``lax.scan`` over time steps), "pallas" (the whole time loop in one
+        Pallas kernel, :mod:`ieho_jax.sim.kernel`; off a GPU it runs in interpret mode: slow,
+        for checking) or "auto" (default: pallas on a GPU, xla elsewhere). Both give the same
+        metrics to float32 rounding.
       **options: any :func:`~ieho_jax.sim.task.make_task` option: ``controller`` (name or
         Controller), ``tuned``, ``T`` (63 s), ``robot``, ``kinematic``, ``disturbance``,
         ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise`` (σ_u m/s, σ_ω
@@ -84,6 +102,7 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
       rollout. Only the metrics leave the device.
     """
     values = _values(values, options)
+    backend = resolve_backend(backend)
     t = make_task(task, scenario=scenario, dt=dt, **options)
     arr = check_values(values, t)
     noise_key = resolve_key(key, required=t.noisy)
@@ -96,7 +115,8 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
     else:
         batch = pad_population(batch, mesh.size)
         batch = jax.device_put(batch.astype(float_dtype()), population_sharding(mesh, 2))
-    m = evaluate_jit(batch, p, noise_key, model=t.model, num_steps=t.num_steps(), noisy=t.noisy)
+    m = evaluate_jit(batch, p, noise_key, model=t.model, num_steps=t.num_steps(), noisy=t.noisy,
+                     backend=backend, mesh=mesh if backend == "pallas" else None)
     if arr.ndim == 1:
         return jax.tree.map(lambda a: a[0], m)
     if batch.shape[0] != size:

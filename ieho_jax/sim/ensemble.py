@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.physics.disturbance import DisturbanceParams
+from ieho_jax.sim.kernel import rollout_metrics
 from ieho_jax.sim.rollout import METRIC_NAMES, Model, RolloutParams, rollout
 
 DISTURBANCE_RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
@@ -236,14 +237,20 @@ def cvar(values, alpha: float):
 
 
 def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int,
-                     real: Realisations, record: bool = False):
+                     real: Realisations, record: bool = False, backend: str = "xla"):
     """Metrics of every (realisation, candidate): leaves (K, P); with ``chattering`` if record.
 
-    Returns (Metrics, chattering (K, P) or None).
+    Returns (Metrics, chattering (K, P) or None). backend: "xla" or "pallas" (metrics only:
+    the kernel, ``vmap``-ed over the realisations, records no trajectory).
     """
 
     def one(noise_key, dist, factors):
         p = params._replace(disturbance=dist, mismatch=perturb(params.mismatch, factors))
+        if backend != "xla":
+            if record:
+                raise ValueError(f"backend={backend!r} records no trajectories")
+            return rollout_metrics(values, p, model, num_steps, noise_key,
+                                   backend=backend), None
         m, ys = rollout(values, p, model, num_steps, noise_key, record=record)
         if not record:
             return m, None
@@ -255,10 +262,11 @@ def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int
 
 
 def ensemble_fitness(key, values, params: RolloutParams, model: Model, num_steps: int, *,
-                     num: int, ranges: tuple, risk: str, cvar_alpha: float):
+                     num: int, ranges: tuple, risk: str, cvar_alpha: float,
+                     backend: str = "xla"):
     """Robust fitness (P,): the ``risk`` aggregate of f over ``num`` realisations from key."""
     real = draw_realisations(key, num, params.disturbance, ranges)
-    m, _ = ensemble_rollout(values, params, model, num_steps, real)
+    m, _ = ensemble_rollout(values, params, model, num_steps, real, backend=backend)
     return aggregate(m.fitness, risk, cvar_alpha)
 
 

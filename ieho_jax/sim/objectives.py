@@ -33,6 +33,7 @@ from functools import lru_cache, partial
 from typing import Any, Callable, Mapping, NamedTuple
 
 from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.kernel import rollout_metrics
 from ieho_jax.sim.rollout import Model, RolloutParams, rollout
 from ieho_jax.util.registry import Registry
 
@@ -58,8 +59,16 @@ class Objective(NamedTuple):
 
 
 def single_rollout_fitness(key, values, params: RolloutParams, model: Model, num_steps: int,
-                           *, smooth: bool = False, noisy: bool = True):
-    """One rollout per candidate with the noise drawn from ``key``; its fitness, (P,)."""
+                           *, smooth: bool = False, noisy: bool = True, backend: str = "xla"):
+    """One rollout per candidate with the noise drawn from ``key``; its fitness, (P,).
+
+    backend: "xla" (the scan) or "pallas" (the kernel of :mod:`ieho_jax.sim.kernel`, which
+    has no smooth surrogate)."""
+    if backend != "xla":
+        if smooth:
+            raise ValueError(f"backend={backend!r} has no smooth surrogate: use backend='xla'")
+        return rollout_metrics(values, params, model, num_steps, key, noisy=noisy,
+                               backend=backend).fitness
     return rollout(values, params, model, num_steps, key, smooth=smooth, noisy=noisy)[0].fitness
 
 
@@ -86,12 +95,13 @@ ROBUST_SETTINGS = ("ensemble", "risk", "cvar_alpha", "ranges", "heldout", "uncer
 
 
 def _robust_fitness(key, values, params, model, num_steps, *, smooth=False, noisy=True,
-                    num, ranges, risk, cvar_alpha):
+                    backend="xla", num, ranges, risk, cvar_alpha):
     del noisy
     if smooth:
         raise ValueError("the robust objective has no smooth surrogate")
     return _ens.ensemble_fitness(key, values, params, model, num_steps, num=num,
-                                 ranges=ranges, risk=risk, cvar_alpha=cvar_alpha)
+                                 ranges=ranges, risk=risk, cvar_alpha=cvar_alpha,
+                                 backend=backend)
 
 
 @lru_cache(maxsize=None)

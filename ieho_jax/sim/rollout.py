@@ -151,13 +151,21 @@ class _Acc(NamedTuple):
     max_tau: jax.Array
 
 
+def value_columns(values) -> tuple:
+    """The decision values as D columns shaped (P,): from a (P, D) array, or already a tuple
+    of columns (the Pallas kernel loads each column separately)."""
+    if isinstance(values, (tuple, list)):
+        return tuple(values)
+    return tuple(values[:, i] for i in range(values.shape[1]))
+
+
 def split_values(values, model: Model, params: RolloutParams):
     """Decision values (P, D) -> (controller gains tuple, KinematicParams) for the step.
 
     Tuned names take their column of ``values`` (shaped (P,)); the others keep their scalar
     values from ``params`` (MODEL.md §15).
     """
-    columns = {name: values[:, i] for i, name in enumerate(model.tuned)}
+    columns = dict(zip(model.tuned, value_columns(values)))
     gains = tuple(columns.get(g.name, params.gains[j])
                   for j, g in enumerate(model.controller.gains))
     kinematic = params.kinematic._replace(
@@ -191,7 +199,7 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
 
 def initial_carry(values, model: Model, p: RolloutParams, ref0):
     """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0."""
-    num = values.shape[0]
+    num = value_columns(values)[0].shape[0]
     dtype = p.dt.dtype
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
     plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
@@ -214,7 +222,38 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
 
     smooth=True asks the controller for its differentiable surrogate (for gradients; the STSM
     law replaces sign(S) by tanh(S / eps) and sqrt(|S|) by (S^2 + eps^2)^(1/4)).
-    Returns ``step(carry, xs) -> (carry, ys)`` for ``lax.scan`` (ys: (8, P) or None).
+    Returns ``step(carry, xs) -> (carry, ys)`` for ``lax.scan`` (ys: (8, P) or None): the
+    carry is :func:`initial_carry`'s three stacked arrays. The maths is :func:`make_step_core`.
+    """
+    core = make_step_core(values, model, p, record=record, smooth=smooth, noisy=noisy)
+
+    def step(carry, xs):
+        state = (_Plant(*carry[0]), tuple(carry[1]), _Acc(*carry[2]))
+        (plant, ctrl, acc), ys = core(state, xs)
+        return (jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)), ys
+
+    return step
+
+
+def unstack_carry(carry) -> tuple:
+    """:func:`initial_carry`'s stacked arrays -> the state tuple :func:`make_step_core` steps."""
+    return _Plant(*carry[0]), tuple(carry[1]), _Acc(*carry[2])
+
+
+def stack_state(state) -> tuple:
+    """The inverse of :func:`unstack_carry` (for :func:`finalise`)."""
+    return tuple(jnp.stack(part) for part in state)
+
+
+def make_step_core(values, model: Model, p: RolloutParams, *, record: bool = False,
+                   smooth: bool = False, noisy: bool = True):
+    """The step on the unstacked state, ``core(state, xs) -> (state, ys)``.
+
+    state: (plant (x, y, ψ, u, ω), controller (u_ref, ω_ref at the previous step, then the
+    controller's state leaves), accumulators), each entry shaped (P,); xs: one step's row of
+    :func:`reference_table` (scalars). Everything is elementwise over candidates, so the same
+    core runs in :func:`rollout`'s scan and inside the Pallas kernel
+    (:mod:`ieho_jax.sim.kernel`).
     """
     plant_model, controller = model.plant, model.controller
     gains, kp = split_values(values, model, p)
@@ -226,14 +265,14 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
     ctx = ControllerContext(dt=dt, g1=dr.g1, g2=dr.g2, inv_g1=1.0 / dr.g1, inv_g2=1.0 / dr.g2,
                             tau_max=p.tau_max, params=p.controller, smooth_eps=p.smooth_eps,
                             smooth=smooth)
-    state_tree = jax.tree.structure(controller.init((values.shape[0],), dt.dtype))
+    num = value_columns(values)[0].shape[0]
+    state_tree = jax.tree.structure(controller.init((num,), dt.dtype))
     tau_max = p.tau_max
 
-    def step(carry, xs):
-        plant = _Plant(*carry[0])
-        prev_u_ref, prev_w_ref = carry[1][0], carry[1][1]
-        ctrl_state = jax.tree.unflatten(state_tree, list(carry[1][2:]))
-        acc = _Acc(*carry[2])
+    def core(state, xs):
+        plant, ctrl, acc = state
+        prev_u_ref, prev_w_ref = ctrl[0], ctrl[1]
+        ctrl_state = jax.tree.unflatten(state_tree, list(ctrl[2:]))
         if noisy:
             x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
             u_meas, w_meas = plant.u + n_u, plant.w + n_w
@@ -281,14 +320,14 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
             acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
             jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
         )
-        out = (jnp.stack(new_plant), jnp.stack([u_ref, w_ref, *next_leaves]), jnp.stack(new_acc))
+        out = (_Plant(*new_plant), (u_ref, w_ref, *next_leaves), new_acc)
         ys = None
         if record:
             ys = jnp.stack([plant.x, plant.y, plant.psi, plant.u, plant.w, tau_r, tau_l,
                             jnp.sqrt(dist_sq)])
         return out, ys
 
-    return step
+    return core
 
 
 def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
@@ -317,7 +356,7 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
 
 
 def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None,
-            record: bool = False, smooth: bool = False, noisy: bool = True):
+            record: bool = False, smooth: bool = False, noisy: bool = True, unroll: int = 1):
     """Pure rollout of a population. values: (P, D), D = len(model.tuned).
 
     Returns (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the
@@ -327,6 +366,8 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
       through the whole scan; the exact law otherwise.
     noisy: False compiles the rollout without the measurement-noise path (faster; the
       result equals a noisy rollout with p.noise_sigma = 0 exactly).
+    unroll: steps per iteration of the scan (``lax.scan(..., unroll=...)``; the same maths,
+      measured on GPU by benchmarks/gpu.py).
     """
     if noise_key is None:
         noise_key = jax.random.key(0)
@@ -334,5 +375,5 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
     ref0 = tuple(a[0] for a in xs[:4])
     carry = initial_carry(values, model, p, ref0)
     step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy)
-    carry, ys = jax.lax.scan(step, carry, xs)
+    carry, ys = jax.lax.scan(step, carry, xs, unroll=unroll)
     return finalise(carry, model, num_steps, p), ys

@@ -20,6 +20,7 @@ from ieho_jax.optimizers.registry import algorithm_name, get_factory
 from ieho_jax.physics.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.api import simulate
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import (
     OPTION_NAMES,
     Task,
@@ -101,10 +102,12 @@ def prepare_compare(
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     devices=None,
     task=None,
+    backend: str = DEFAULT_BACKEND,
     **task_opts,
 ) -> CompareSetup:
     """Check every input of :func:`compare` (nothing compiles) and return its setup."""
     algorithms = check_algorithms(algorithms)
+    backend = resolve_backend(backend)
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for compare; task "
@@ -131,7 +134,7 @@ def prepare_compare(
         raise ValueError(f"hyper-parameters given for algorithm(s) not compared: {stray}")
     plans = {
         name: engine.plan_strategy(a, the_task, population_size, num_generations,
-                                   hyperparams.get(name), devices)
+                                   hyperparams.get(name), devices, backend)
         for a, name in zip(algorithms, names)
     }
     first = next(iter(plans.values()))
@@ -198,7 +201,8 @@ def run_compare(
         best_fitness = np.asarray(state.best_fitness, dtype=float)
         per_scenario = {}
         for sc in setup.eval_scenarios:
-            rows, c = engine.evaluate_values(winners, setup.task.replace(scenario=sc))
+            rows, c = engine.evaluate_values(winners, setup.task.replace(scenario=sc),
+                                             backend=plan.backend)
             per_scenario[sc] = rows
             compile_s += c
         batch = []
@@ -216,6 +220,7 @@ def run_compare(
                 "batch_compile_time_s": compile_s,
                 "batch_seeds": list(missing),
                 "num_devices": num_devices(plan.mesh),
+                "backend": plan.backend,
             }
             batch.append(record)
             finished[(algorithm, seed)] = record
@@ -246,8 +251,9 @@ def compare(
       progress, on_batch: see :func:`run_compare`.
       **kwargs: tuning_scenario ("scenario1"), objective ("paper"), population_size,
         num_generations, dt, eval_dt, bounds, hyperparams ({algorithm: {name: value}}),
-        devices, task, and the task options of :func:`tune` (controller, tuned, T, robot,
-        ... except start).
+        devices, backend ("auto", "xla" or "pallas", as in :func:`tune`; an
+        execution choice, not part of the config), task, and the task options of
+        :func:`tune` (controller, tuned, T, robot, ... except start).
 
     Returns:
       Tidy records, one dict per (algorithm, seed): ``algorithm, seed, tuned, best_gains,

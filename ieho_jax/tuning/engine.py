@@ -24,6 +24,12 @@ divide is padded inside the fitness by repeating its last candidate; the padded 
 fitness is dropped before the optimiser sees it, so P and the results do not depend on the
 device count (up to float rounding).
 
+Backends: a plan's ``backend`` ("xla": the scan of :func:`~ieho_jax.sim.rollout.rollout`;
+"pallas": the kernel of :mod:`ieho_jax.sim.kernel`) goes to the objective's fitness as
+``backend=``; with several devices the kernel runs on each device's slice (``shard_map``).
+It selects a compiled program but is not part of a run's config: both backends compute the
+same fitness to float32 rounding.
+
 Nothing here prints, reads or writes files (the report layer and the CLI do).
 """
 
@@ -43,8 +49,9 @@ from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
-from ieho_jax.sharding import constrain_population, num_devices, population_mesh
-from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams, rollout
+from ieho_jax.sharding import AXIS, constrain_population, num_devices, population_mesh
+from ieho_jax.sim.kernel import rollout_metrics
+from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
 from ieho_jax.sim.task import Task
 from ieho_jax.util.checks import check_int
 
@@ -91,6 +98,7 @@ class Plan(NamedTuple):
     mesh: Any
     chunks: tuple
     space: str = "log"  # gradient runs: latent coordinates
+    backend: str = "xla"  # rollouts: "xla" (the scan) or "pallas" (the kernel), resolved
 
     @property
     def noisy(self) -> bool:
@@ -99,13 +107,17 @@ class Plan(NamedTuple):
 
 
 def plan_strategy(algorithm, task: Task, population_size: int, num_generations: int,
-                  hyperparams=None, devices=None) -> Plan:
-    """The plan of a metaheuristic run (name or factory) on ``task``; nothing compiles."""
+                  hyperparams=None, devices=None, backend: str = "xla") -> Plan:
+    """The plan of a metaheuristic run (name or factory) on ``task``; nothing compiles.
+
+    backend: the resolved rollout backend, "xla" or "pallas"
+    (:func:`~ieho_jax.sim.kernel.resolve_backend` turns "auto" into one of them)."""
     name, strategy, hyper, record = build_strategy(algorithm, population_size, task.num_dims,
                                                    num_generations, hyperparams)
     return Plan(name, "strategy", strategy, None, hyper, record, task,
                 strategy.population_size, strategy.num_generations, task.num_steps(),
-                task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations))
+                task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations),
+                backend=_resolved(backend))
 
 
 def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
@@ -167,14 +179,28 @@ def _accepted_keywords(fn) -> frozenset:
     except (TypeError, ValueError):  # pragma: no cover - builtins
         return frozenset()
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return frozenset({"smooth", "noisy"})
-    return frozenset(p.name for p in params) & {"smooth", "noisy"}
+        return frozenset({"smooth", "noisy", "backend"})
+    return frozenset(p.name for p in params) & {"smooth", "noisy", "backend"}
 
 
-def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True) -> Callable:
-    """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective."""
+def _resolved(backend: str) -> str:
+    if backend not in ("xla", "pallas"):
+        raise ValueError(f"backend must be resolved to 'xla' or 'pallas' here, got {backend!r}")
+    return backend
+
+
+def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True,
+                      backend: str = "xla") -> Callable:
+    """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective.
+
+    backend "pallas" needs an objective whose fitness takes ``backend=...`` (the built-in
+    ones do); a user's objective without it is refused in one line."""
     obj, model = task.objective, task.model
     accepted = _accepted_keywords(obj.fitness)
+    if _resolved(backend) != "xla":
+        if "backend" not in accepted:
+            raise ValueError(f"objective {obj.name!r} does not support backend={backend!r} "
+                             "(its fitness takes no backend=... argument): use backend='xla'")
     if smooth and "smooth" not in accepted:
         raise ValueError(f"objective {obj.name!r} has no smooth surrogate (its fitness takes "
                          "no smooth=... argument)")
@@ -183,6 +209,8 @@ def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True) -
         kwargs["smooth"] = True
     if not noisy and "noisy" in accepted:
         kwargs["noisy"] = False
+    if backend != "xla":
+        kwargs["backend"] = backend
 
     def fitness(key, values, params, num_steps):
         return obj.fitness(key, values, params, model, num_steps, **kwargs)
@@ -196,13 +224,30 @@ def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
     pad = (-size) % num_devices(plan.mesh)
     mesh, num_steps = plan.mesh, plan.num_steps
     # Without noise the rollout compiles without its noise path (about 20 % faster).
-    objective = objective_fitness(plan.task, smooth=smooth, noisy=plan.noisy)
+    objective = objective_fitness(plan.task, smooth=smooth, noisy=plan.noisy,
+                                  backend=plan.backend)
+    if plan.backend == "pallas" and mesh is not None:
+        objective = per_shard(objective, mesh)
 
     def fitness(key, population, params):
         if pad:
             population = jnp.concatenate([population, jnp.repeat(population[-1:], pad, axis=0)])
         population = constrain_population(population, mesh)
         return objective(key, population, params, num_steps)[:size]
+
+    return fitness
+
+
+def per_shard(objective: Callable, mesh) -> Callable:
+    """``objective`` run on each device's slice of the population (``jax.shard_map``): a
+    Pallas kernel is one custom call that XLA cannot split over devices by itself."""
+    spec = jax.sharding.PartitionSpec(AXIS)
+    whole = jax.sharding.PartitionSpec()
+
+    def fitness(key, population, params, num_steps):
+        local = jax.shard_map(lambda k, pop, prm: objective(k, pop, prm, num_steps), mesh=mesh,
+                              in_specs=(whole, spec, whole), out_specs=spec, check_vma=False)
+        return local(key, population, params)
 
     return fitness
 
@@ -215,7 +260,7 @@ def _run_name(plan: Plan, batched: bool) -> tuple:
         ident = (plan.tx, plan.space)
     return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
             plan.num_generations, task.model, task.objective.name, task.objective.fitness,
-            plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched)
+            plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched, plan.backend)
 
 
 def build_run(plan: Plan, batched: bool):
@@ -294,8 +339,11 @@ def _padded(values: np.ndarray, dtype) -> jax.Array:
                        dtype)
 
 
-def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
+def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
+                    backend: str = "xla"):
     """Metrics dicts of values (n, D) on the task at ``dt`` (default eval_dt).
+
+    backend: the resolved rollout backend ("xla" or "pallas").
 
     Returns (list of n dicts, compile seconds). One compiled program serves every small
     batch (padded to a multiple of EVAL_BATCH by repeating the last row).
@@ -305,9 +353,10 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
     params = task.params(dt)
     model = task.model
     g = _padded(np.asarray(values, float), params.dt.dtype)
+    backend = _resolved(backend)
     fn, compile_s = compiled(
-        ("metrics", model, num_steps),
-        lambda g, p, k: rollout(g, p, model, num_steps, k)[0],
+        ("metrics", model, num_steps, backend),
+        lambda g, p, k: rollout_metrics(g, p, model, num_steps, k, backend=backend),
         g, params, eval_key(),
     )
     m = fn(g, params, eval_key())

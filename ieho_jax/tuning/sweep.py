@@ -37,6 +37,7 @@ from ieho_jax.optimizers.registry import (
     static_option_names,
 )
 from ieho_jax.sharding import num_devices
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import OPTION_NAMES, from_config, make_task, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import check_algorithms, check_scenarios, check_seeds
@@ -216,6 +217,7 @@ def prepare_sweep(
     devices=None,
     part: tuple[int, int] | None = None,
     task=None,
+    backend: str = DEFAULT_BACKEND,
     **task_opts,
 ) -> SweepSetup:
     """Check every input of :func:`sweep` and that ``out`` is writable; nothing compiles.
@@ -228,6 +230,7 @@ def prepare_sweep(
         raise TypeError(f"out must be a file path, got {out!r}")
     out = os.fspath(out)
     algorithms = check_algorithms(algorithms)
+    backend = resolve_backend(backend)
     scenarios = check_scenarios(scenarios)
     if len(set(scenarios)) != len(scenarios):
         raise ValueError(f"scenarios must not repeat, got {list(scenarios)}")
@@ -262,7 +265,7 @@ def prepare_sweep(
             hp = {**fixed.get(name, {}), **point}
             for sc in scenarios:
                 plan = engine.plan_strategy(a, the_task.replace(scenario=sc), population_size,
-                                            num_generations, hp, devices)
+                                            num_generations, hp, devices, backend)
                 configs, ids = {}, {}
                 for s in seeds:
                     configs[s] = tune_config(plan, s)
@@ -324,7 +327,7 @@ def run_sweep(
                 close()
             winners = np.asarray(state.best_solution, dtype=float)
             best_fitness = np.asarray(state.best_fitness, dtype=float)
-            rows, c = engine.evaluate_values(winners, task.plan.task)
+            rows, c = engine.evaluate_values(winners, task.plan.task, backend=task.plan.backend)
             compile_s += c
             batch = []
             for i, s in enumerate(missing):
@@ -347,6 +350,7 @@ def run_sweep(
                     "batch_compile_time_s": compile_s,
                     "batch_seeds": list(missing),
                     "num_devices": num_devices(task.plan.mesh),
+                    "backend": task.plan.backend,
                     "finished_at": time.time(),
                     "config": config,
                 }
@@ -389,7 +393,8 @@ def sweep(
       seeds: a count N (seeds 0..N-1) or a list of ints.
       progress, on_batch: see :func:`run_sweep`.
       **kwargs: objective, population_size, num_generations, dt, eval_dt, bounds,
-        hyperparams ({algorithm: {name: value}} held fixed), devices, part (see
+        hyperparams ({algorithm: {name: value}} held fixed), devices, backend ("auto",
+        "xla" or "pallas", as in :func:`~ieho_jax.tuning.tune.tune`), part (see
         :func:`prepare_sweep`), task, and the task options of :func:`ieho_jax.tune`
         (controller, tuned, T, robot, ...).
 

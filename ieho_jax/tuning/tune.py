@@ -26,6 +26,7 @@ from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import engine
@@ -67,6 +68,7 @@ class TuneResult:
     robust_metrics: dict | None = None
     controller: str = "stsm"
     tuned: tuple = ("k1", "lam", "k2")
+    backend: str = "xla"  # the rollout backend that ran the generations ("xla" or "pallas")
 
     @property
     def best_values(self) -> dict:
@@ -124,6 +126,7 @@ def tune(
     devices=None,
     checkpoint=None,
     checkpoint_every: int | None = None,
+    backend: str = DEFAULT_BACKEND,
     **options,
 ) -> TuneResult:
     """Tune a controller's parameters with one optimiser run (MODEL.md §9-§12, §15).
@@ -158,6 +161,11 @@ def tune(
         result is bitwise identical to an uninterrupted run (same seed, same devices).
       checkpoint_every: save at the first chunk boundary >= this many generations after the
         last save (None: every chunk); the finished run is always saved.
+      backend: rollouts by "xla" (one ``lax.scan`` over time steps), "pallas" (the whole
+        time loop in one Pallas kernel, :mod:`ieho_jax.sim.kernel`; off a GPU it runs in
+        interpret mode, slow) or "auto" (default: pallas on a GPU, xla elsewhere and for
+        gradient algorithms, which need the scan). An execution choice: it is not part of
+        ``config``, and the result records it in ``backend``.
       **options: :func:`~ieho_jax.sim.task.make_task` options — ``controller`` (name or
         Controller), ``tuned`` (names, MODEL.md §15), ``T``, ``robot``, ``kinematic``,
         ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise``,
@@ -178,13 +186,14 @@ def tune(
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
     seed = check_seed(seed)
+    backend = resolve_backend(backend, needs_gradients=_grad.is_gradient_algorithm(algorithm))
     if _grad.is_gradient_algorithm(algorithm):
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")
         return _tune_gradient(algorithm, the_task, population_size, num_generations, seed, hp,
                               progress, t0)
     plan = engine.plan_strategy(algorithm, the_task, population_size, num_generations, hp,
-                                devices)
+                                devices, backend)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
     callback, close = progress_callback(progress, f"{plan.algorithm} {the_task.scenario.name}")
     try:
@@ -201,7 +210,7 @@ def tune(
 def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evaluations,
             devices, config) -> TuneResult:
     task = plan.task
-    (metrics,), eval_compile_s = engine.evaluate_values(best[None], task)
+    (metrics,), eval_compile_s = engine.evaluate_values(best[None], task, backend=plan.backend)
     robust = task.objective.robust
     robust_metrics = robust_report(best, task) if robust is not None else None
     return TuneResult(
@@ -222,6 +231,7 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         robust_metrics=robust_metrics,
         controller=task.controller.name,
         tuned=tuple(task.tuned),
+        backend=plan.backend,
     )
 
 
