@@ -269,3 +269,19 @@ def test_kernel_lowers_for_cuda():
                           timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "lowered" in proc.stdout
+
+
+def test_kernel_equals_scan_in_float64():
+    # In float64 the rounding differences vanish: the same maths to ~1e-14, even where the
+    # float32 effort of a chattering STSM differs by 2e-3 (EHO's gains on the fixed point).
+    from precision import x64
+
+    with x64(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        for scenario in ("fixed_point", "scenario2"):
+            task = make_task(scenario=scenario, T=T, dt=DT, objective="realistic")
+            xla, kernel = _both(GAINS, task)
+            assert np.asarray(kernel["fitness"]).dtype == np.float64
+            for name in INTEGRALS + ("effort", "max_torque") + SMALL:
+                np.testing.assert_allclose(kernel[name], xla[name], rtol=1e-10, atol=1e-13,
+                                           err_msg=name)
