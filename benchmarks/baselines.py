@@ -1,4 +1,5 @@
-"""Baselines for the throughput benchmark: the same model (MODEL.md §3-§9) without JAX.
+"""Baselines for the throughput benchmark: the same model (docs/model.md#discretisation) without
+JAX.
 
 * :func:`numpy_rollout` — vectorised NumPy over the population, Python loop over time, written
   with the same care as the JAX version: reference, disturbance and peak mask tabulated once,
@@ -26,7 +27,7 @@ def _constants():
     return {k: float(v) for k, v in dr._asdict().items()}, kp
 
 
-_REFERENCES = {  # MODEL.md §7 in NumPy float64, so the baselines never call JAX
+_REFERENCES = {  # docs/model.md#scenarios in NumPy float64, so the baselines never call JAX
     "fixed_point": lambda t: (np.full_like(t, 2.0), np.full_like(t, 2.0), 0 * t, 0 * t),
     "scenario1": lambda t: (
         np.cos(0.1 * t), np.sin(0.1 * t), -0.1 * np.sin(0.1 * t), 0.1 * np.cos(0.1 * t)

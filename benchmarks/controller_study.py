@@ -7,12 +7,12 @@
 Every part is one ``ieho-jax compare --controllers ...`` run (resumable: rerun the same
 command to continue after an interruption), written to its own directory under ``--out``:
 
-* ``<objective>/`` for each of ``--objectives`` (paper, realistic, robust): every controller
-  tuned by every algorithm over ``--seeds`` seeds on scenario 1 (the paper budget P = 400,
-  G = 60 by default); every winner evaluated at dt = 1e-3 s on the fixed point and both
-  scenarios (ISE, IAE, peak error after 15 s, effort, chattering, peak torque) and on the
-  fixed held-out robust ensemble (noise, random disturbance pulses and model uncertainty,
-  MODEL.md §16); median [IQR] over seeds and rank-sum tests between controllers;
+* ``<objective>/`` for each of ``--objectives`` (paper, realistic, robust): every controller tuned
+  by every algorithm over ``--seeds`` seeds on scenario 1 (the paper budget P = 400, G = 60 by
+  default); every winner evaluated at dt = 1e-3 s on the fixed point and both scenarios (ISE, IAE,
+  peak error after 15 s, effort, chattering, peak torque) and on the fixed held-out robust ensemble
+  (noise, random disturbance pulses and model uncertainty, docs/model.md#model-uncertainty); median
+  [IQR] over seeds and rank-sum tests between controllers;
 * ``cascade/``: each controller's gains plus k_x, k_y tuned on the realistic objective;
 * ``pareto_rho<ρ>/``: the realistic objective with other effort weights ρ (``--rhos``; the
   realistic run is ρ = 1e-3), for ``--pareto-algorithms``.

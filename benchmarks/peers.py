@@ -2,10 +2,10 @@
 
 Problems:
 
-* ``stsm``: the paper's tuning problem, fitness ISE_x + ISE_y (eq. 28) of a ``scenario1``
-  rollout at dt = 5e-3 s over the box k1, λ ∈ [0.01, 30], k2 ∈ [0, 1] (MODEL.md §11), with a
-  shorter horizon than the paper's 63 s by default (``--T``) to keep mealpy's per-candidate
-  runs affordable;
+* ``stsm``: the paper's tuning problem, fitness ISE_x + ISE_y (eq. 28) of a ``scenario1`` rollout at
+  dt = 5e-3 s over the box k1, λ ∈ [0.01, 30], k2 ∈ [0, 1] (docs/model.md#search-space), with a
+  shorter horizon than the paper's 63 s by default (``--T``) to keep mealpy's per-candidate runs
+  affordable;
 * the shifted benchmark functions of ``ieho_jax.optimizers.problems`` (sphere, rosenbrock,
   rastrigin, ackley; minimum 0 away from the origin and the centre) in 3 and 10 dimensions.
 
@@ -76,7 +76,7 @@ TABLE3_PSO = {"w": 0.9, "c1": 0.9, "c2": 1.4}
 TABLE3_EHO = {"alpha": 0.25, "beta": 0.4}
 VMAX_FRACTION = 0.2
 
-# What each peer does differently from ieho_jax (MODEL.md §12), read in the sources of
+# What each peer does differently from ieho_jax (docs/model.md#optimisers), read in the sources of
 # mealpy 3.0.3, pyswarms 1.3.0 and evosax 0.3.2 (paths relative to site-packages).
 DIFFERENCES = {
     "mealpy": [

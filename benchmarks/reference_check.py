@@ -8,19 +8,19 @@
 Rosenbrock and Rastrigin in the box [-5, 10]^D (optimum ``problems.shifted_optimum``), the
 same P and G for both sides of a pair, one budget ``P * G <= budget_per_dim * D``:
 
-* cmaes: ``P = 4 + ⌊3 ln D⌋`` (Hansen's default λ), ``G = ⌊budget / P⌋``. pycma runs the
-  normalised problem ``y -> f(lower + y (upper - lower))`` on ``[0, 1]^D`` from the box centre
-  with ``sigma0 = 0.3``, ``popsize = P``, ``BoundaryHandler = BoundPenalty`` (it evaluates the
-  repaired, in-box point and adds a penalty in the squared repair distance for the ranking only:
-  MODEL.md §17's scheme; BoundTransform would instead map smoothly into the box),
-  ``CMA_active = False`` (pycma's default active CMA adds negative weights; §17 is the
-  positive-weight (μ/μ_w, λ) algorithm), every termination criterion off and exactly G
-  ask/tell iterations, and ``typical_x = 0.5`` (a translation of pycma's internal coordinates,
-  ``geno = y - 0.5``, nothing else): pycma 4.6's ``BoundPenalty.__call__`` takes the
+* cmaes: ``P = 4 + ⌊3 ln D⌋`` (Hansen's default λ), ``G = ⌊budget / P⌋``. pycma runs the normalised
+  problem ``y -> f(lower + y (upper - lower))`` on ``[0, 1]^D`` from the box centre with ``sigma0 =
+  0.3``, ``popsize = P``, ``BoundaryHandler = BoundPenalty`` (it evaluates the repaired, in-box
+  point and adds a penalty in the squared repair distance for the ranking only:
+  the scheme of docs/model.md#cma-es; BoundTransform would instead map smoothly into the
+  box), ``CMA_active = False`` (pycma's default active CMA adds negative weights;
+  docs/model.md#cma-es is the positive-weight (μ/μ_w, λ) algorithm), every termination criterion off
+  and exactly G ask/tell iterations, and ``typical_x = 0.5`` (a translation of pycma's internal
+  coordinates, ``geno = y - 0.5``, nothing else): pycma 4.6's ``BoundPenalty.__call__`` takes the
   unrepaired point from its archive only when the genotype map is not the identity; with the
-  identity it measures the repair distance of the already repaired points it was told, i.e.
-  zero, and the search runs without any penalty (``cma.fmin2`` itself then stalls on the
-  10-D shifted sphere at f = 7.9 with one coordinate of the mean at y = -0.63).
+  identity it measures the repair distance of the already repaired points it was told, i.e. zero,
+  and the search runs without any penalty (``cma.fmin2`` itself then stalls on the 10-D shifted
+  sphere at f = 7.9 with one coordinate of the mean at y = -0.63).
 * de: ``P = 10 D`` (Storn & Price's rule of thumb), ``G = ⌊budget / P⌋``. scipy runs
   ``strategy="rand1bin"``, ``mutation=0.5`` (one float: no dithering), ``recombination=0.9``,
   ``popsize=10`` (scipy's popsize is a multiplier of D: total population 10 D = P),

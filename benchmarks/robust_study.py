@@ -4,16 +4,16 @@
     python benchmarks/robust_study.py --full          # P = 400, G = 60, K = 16, 64 held-out
     python benchmarks/robust_study.py --population-size 80 --num-generations 20 --ensemble 8
 
-Tunes the gains three times with one optimiser (same seed): on the paper objective (eq. 28,
-no noise, unlimited torque), the realistic one (MODEL.md §10: noise, |τ| <= 20 N·m,
-1e-3·effort) and the robust one (the realistic fitness averaged over K noise + disturbance
-realisations per generation). Every gain set (plus the paper's Table 4 IEHO gains) is then
-evaluated at ``--eval-dt`` on one fixed held-out ensemble (``ieho_jax.sim.ensemble.heldout_key``,
-never used for tuning) under realistic conditions: measurement noise, the 20 N·m limit and
-disturbance pulses with random amplitudes and onsets. Reports tracking error (ISE_x + ISE_y),
-effort, chattering (total variation of both wheel torques), peak torque and the realistic
-fitness (mean, worst, CVaR) as a Markdown table, and a PNG figure. Writes
-``robust_study.md``, ``robust_study.json`` and ``robust_study.png`` to ``--out``.
+Tunes the gains three times with one optimiser (same seed): on the paper objective (eq. 28, no
+noise, unlimited torque), the realistic one (docs/model.md#realistic-objective: noise, |τ| <= 20
+N·m, 1e-3·effort) and the robust one (the realistic fitness averaged over K noise + disturbance
+realisations per generation). Every gain set (plus the paper's Table 4 IEHO gains) is then evaluated
+at ``--eval-dt`` on one fixed held-out ensemble (``ieho_jax.sim.ensemble.heldout_key``, never used
+for tuning) under realistic conditions: measurement noise, the 20 N·m limit and disturbance pulses
+with random amplitudes and onsets. Reports tracking error (ISE_x + ISE_y), effort, chattering (total
+variation of both wheel torques), peak torque and the realistic fitness (mean, worst, CVaR) as a
+Markdown table, and a PNG figure. Writes ``robust_study.md``, ``robust_study.json`` and
+``robust_study.png`` to ``--out``.
 """
 
 from __future__ import annotations

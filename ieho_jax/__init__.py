@@ -2,14 +2,16 @@
 
 Public API (re-exports only):
 
-* :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout (MODEL.md §6, §9);
+* :func:`evaluate`, :func:`simulate` — the batched closed-loop rollout
+  (docs/model.md#discretisation);
 * :func:`make_task`, :class:`Task` — the model (plant, controller, scenario, objective), the
   simulation settings and the tuned parameters as one validated value;
 * :class:`Controller`, :class:`Gain`, :class:`Scenario`, :class:`Objective` and their
   registries (``register_controller``, ``register_scenario``, ``register_objective``,
   ``register_optimizer``): a user's own values are accepted wherever a name is;
-* :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO (MODEL.md §12);
-* :func:`tune`, :func:`compare`, :class:`TuneResult` — whole tuning runs (MODEL.md §9-§13);
+* :func:`minimize`, :func:`get_optimizer`, ``OPTIMIZERS`` — IEHO, EHO, PSO, GWO
+  (docs/model.md#optimisers);
+* :func:`tune`, :func:`compare`, :class:`TuneResult` — whole tuning runs (docs/model.md#optimisers);
 * :func:`sweep` — algorithms × grids × scenarios × seeds, streamed to a JSON-lines file;
 * :func:`use_cpu_cores` — one XLA host device per CPU core (call before JAX starts).
 """

@@ -1,4 +1,4 @@
-"""Independent float64 NumPy oracle for the dynamic controllers of MODEL.md sections 14-16.
+"""Independent float64 NumPy oracle for the dynamic controllers of docs/model.md#controllers.
 
 Written from the model text only (not from ieho_jax's controller or rollout code), so that
 agreement between the two is evidence that both implement the contract.  It generalises

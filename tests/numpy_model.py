@@ -1,12 +1,13 @@
-"""Independent float64 NumPy reference implementation (test oracle) of MODEL.md sections 1-9.
+"""Independent float64 NumPy reference implementation (test oracle) of the model reference
+docs/model.md, from its state to its metrics.
 
-Written from the text of MODEL.md only (not from ieho_jax's rollout code), so that agreement
-between the two is evidence that both implement the contract.
+Written from the text of the model reference only (not from ieho_jax's rollout code), so that
+agreement between the two is evidence that both implement the contract.
 
-Vectorised over a population of gain vectors (arrays of shape (P,)), plain Python loop over
-time, in the exact step order of MODEL.md section 6 (explicit Euler, fixed step).
+Vectorised over a population of gain vectors (arrays of shape (P,)), plain Python loop over time, in
+the exact step order of docs/model.md#discretisation (explicit Euler, fixed step).
 
-Conventions fixed by the lead (consistent with MODEL.md):
+Conventions fixed by the lead (consistent with docs/model.md):
   * N = round(T/dt) steps, t_n = n*dt, n = 0..N-1.
   * A disturbance pulse is active when ``start - dt/2 <= t_n < end - dt/2`` (identical to
     ``start <= t < end`` on the exact grid, but immune to rounding of n*dt).
@@ -27,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 # ----------------------------------------------------------------------------------------------
-# Parameters (MODEL.md sections 2, 4, 8)
+# Parameters (docs/model.md#robot-parameters, #kinematic-law, #disturbance)
 # ----------------------------------------------------------------------------------------------
 
 DHAOUADI = dict(

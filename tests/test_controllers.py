@@ -1,4 +1,4 @@
-"""The dynamic controllers of MODEL.md sections 14-16 (smc, pid, tuned kinematic constants, model
+"""The dynamic controllers of docs/model.md#controllers (smc, pid, tuned kinematic constants, model
 mismatch) against the independent float64 NumPy oracle in tests/numpy_controllers.py.
 
 What is checked:

@@ -425,11 +425,11 @@ TOLERANCE = {
     # elephant of each clan to beta * centre, i.e. towards the origin): assert what it does.
     "eho": {3: dict(sphere=1.5, rosenbrock=60.0, rastrigin=20.0, ackley=5.0),
             10: dict(sphere=100.0, rosenbrock=1.5e5, rastrigin=200.0, ackley=11.0)},
-    # Reference optimisers (MODEL.md §17). Measured medians (seeds 100-104): random search
-    # 0.45 / 6.6 / 8.9 / 2.9 (D = 3) and 48 / 2.4e4 / 126 / 8.7 (D = 10), asserted at 2x;
-    # DE 6.3e-6 / 0.041 / 1.9 / 3.6e-3 and 1.5 / 330 / 60 / 2.9; CMA-ES 2.3e-13 (float32
-    # resolution) / 2.8e-7 / 4e-5 (but 0.995 on a seed stuck one ring out) / 0 and 4e-3 / 12.5 /
-    # 41 / 0.13 (P = 80 is 6x Hansen's default for D = 10, hence few generations).
+    # Reference optimisers (docs/model.md#reference-optimisers). Measured medians (seeds 100-104):
+    # random search 0.45 / 6.6 / 8.9 / 2.9 (D = 3) and 48 / 2.4e4 / 126 / 8.7 (D = 10), asserted at
+    # 2x; DE 6.3e-6 / 0.041 / 1.9 / 3.6e-3 and 1.5 / 330 / 60 / 2.9; CMA-ES 2.3e-13 (float32
+    # resolution) / 2.8e-7 / 4e-5 (but 0.995 on a seed stuck one ring out) / 0 and 4e-3 / 12.5 / 41
+    # / 0.13 (P = 80 is 6x Hansen's default for D = 10, hence few generations).
     "random": {3: dict(sphere=1.0, rosenbrock=15.0, rastrigin=18.0, ackley=6.0),
                10: dict(sphere=100.0, rosenbrock=5e4, rastrigin=250.0, ackley=17.0)},
     "de": {3: dict(sphere=1e-4, rosenbrock=0.4, rastrigin=6.0, ackley=0.05),

@@ -1,6 +1,6 @@
 """ieho_jax (JAX) against the independent float64 NumPy oracle in tests/numpy_model.py.
 
-Every metric of MODEL.md section 9 is compared, on all three scenarios, for Table 4's gain sets
+Every metric of docs/model.md#metrics is compared, on all three scenarios, for Table 4's gain sets
 and two others, in float32 (the JAX default) and in float64 (x64 enabled only inside a context
 manager, so it does not leak into other test modules).
 

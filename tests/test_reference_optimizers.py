@@ -1,4 +1,5 @@
-"""The reference optimisers (MODEL.md §17): random search, DE/rand/1/bin, CMA-ES.
+"""The reference optimisers (docs/model.md#reference-optimisers): random search, DE/rand/1/bin,
+CMA-ES.
 
 Each update is recomputed in NumPy (float64) from the same draws; the CMA-ES checks run under
 x64 so they can be tight. The conformance suite (bounds, monotone best, determinism, chunking,

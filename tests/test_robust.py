@@ -1,4 +1,5 @@
-"""Issue 7: realistic and robust tuning (MODEL.md §10): noise, saturation, ensembles, risk."""
+"""Issue 7: realistic and robust tuning (docs/model.md#realistic-objective): noise, saturation,
+ensembles, risk."""
 
 import json
 
@@ -97,7 +98,8 @@ def test_ensemble_mean_equals_single_evaluations():
     for i in range(k):
         noise_key, dist, mismatch = ens.realisation(real, i)
         assert 0.5 <= dist["u_start"] <= 2.0 and dist["u_end"] == pytest.approx(dist["u_start"] + 2)
-        # model uncertainty (MODEL.md §16, on by default): factors in the default ranges
+        # model uncertainty (docs/model.md#model-uncertainty, on by default): factors in the default
+        # ranges
         assert 0.8 <= mismatch["m_c"] <= 1.2 and 0.8 <= mismatch["I_c"] <= 1.2
         assert 0.98 <= mismatch["b"] <= 1.02 and mismatch["m_c"] != 1.0
         singles.append(np.asarray(evaluate(GAINS, **SHORT, **REALISTIC, key=noise_key,
@@ -159,7 +161,7 @@ def test_robust_options_only_for_robust():
 
 
 def test_realistic_lambda_sweep_has_interior_minimum():
-    """k1 = 5, k2 = 0.05: noise + effort penalty give an interior optimum in lambda (§10)."""
+    """k1 = 5, k2 = 0.05: noise + effort penalty give an interior optimum in lambda."""
     lams = np.linspace(0.5, 30.0, 12)
     g = np.stack([np.full_like(lams, 5.0), lams, np.full_like(lams, 0.05)], axis=1)
     f = np.asarray(evaluate(g, dt=5e-3, **REALISTIC, key=1).fitness)

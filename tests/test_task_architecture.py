@@ -71,7 +71,7 @@ ELLIPSE = ieho_jax.Scenario("test_ellipse", _ellipse, (0.6, 0.1, 0.5), "an ellip
 
 
 def numpy_pd(values, dt, T, tau_max=None, disturbance=True, k_x=0.6):
-    """NumPy float64 closed loop of MODEL.md §2-§8 with the PD law above on the ellipse."""
+    """NumPy float64 closed loop (docs/model.md#discretisation), PD law above, on the ellipse."""
     values = np.atleast_2d(values)
     kp, kd = values[:, 0], values[:, 1]
     rp = robot_params()
@@ -331,8 +331,8 @@ def test_tune_config_of_the_earlier_version_reruns(name):
     assert "task" not in old["config"]  # really the flat format of 0.1.0
     config = dict(old["config"])
     if config.get("objective") == "robust":
-        # 0.1.0 had no model uncertainty (MODEL.md §16): as keywords, the flat config now
-        # means today's default (uncertainty on), so the old run needs it switched off.
+        # 0.1.0 had no model uncertainty (docs/model.md#model-uncertainty): as keywords, the flat
+        # config now means today's default (uncertainty on), so the old run needs it switched off.
         # (Read as a config, by make_task / from_config, it is switched off automatically.)
         config["uncertainty"] = False
         assert not make_task(old["config"]).objective.settings.get("uncertainty", False)

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from ieho_jax.cli import compare, simulate, sweep, tune
 from ieho_jax.cli.common import CLIError, hyperparameter_flags
 
-# Commands register themselves here: name -> function adding its sub-parser.
+#: The commands by name (they register themselves here): name -> function adding its sub-parser.
 COMMANDS: dict[str, Callable] = {
     "simulate": simulate.add,
     "tune": tune.add,
@@ -29,6 +29,7 @@ COMMANDS: dict[str, Callable] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ieho-jax`` argument parser with every command's sub-parser (the CLI reference)."""
     parser = argparse.ArgumentParser(
         prog="ieho-jax",
         description="JAX-vectorised tuning of trajectory-tracking controllers (default: "
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``ieho-jax`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
     # One XLA host device per CPU core, before JAX starts: populations are split over them.
     from ieho_jax.sharding import use_cpu_cores
 

@@ -26,8 +26,8 @@ def add(sub) -> None:
         "simulate",
         help="run one closed-loop simulation and print its metrics",
         description="Simulate the robot under the chosen controller (default: STSM) with the "
-        "given values of the tuned parameters and print the MODEL.md §9 metrics (ISE, IAE, "
-        "fitness = ISE_x + ISE_y, peak error after 15 s, control effort, max torque, final "
+        "given values of the tuned parameters and print the metrics of docs/model.md#metrics (ISE, "
+        "IAE, fitness = ISE_x + ISE_y, peak error after 15 s, control effort, max torque, final "
         "error, divergence flag).",
     ))
     p.add_argument(

@@ -26,8 +26,9 @@ import numpy as np
 
 from ieho_jax.util.checks import check_choice, check_int, float_dtype
 
-# The paper's budget (Table 3), the default of every optimiser, tune, compare, sweep and the CLI.
+#: P of the paper's Table 3, the default of every optimiser and entry point.
 DEFAULT_POPULATION_SIZE = 400
+#: G of the paper's Table 3, the default of every optimiser and entry point.
 DEFAULT_NUM_GENERATIONS = 60
 
 __all__ = [

@@ -47,10 +47,14 @@ import numpy as np
 
 from ieho_jax.util.checks import check_int, float_dtype
 
+#: The number of noiseless BBOB functions (f1-f24).
 NUM_FUNCTIONS = 24
-MAX_PEAKS = 101  # Gallagher's peaks in BBOBData (f22's 21 peaks padded with zero-height ones)
-LOWER, UPPER = -5.0, 5.0  # COCO's region of interest, [-5, 5]^D
+#: Gallagher peaks held by BBOBData (f22's 21 padded with zero-height ones).
+MAX_PEAKS = 101
+#: COCO's region of interest [LOWER, UPPER]^D = [-5, 5]^D.
+LOWER, UPPER = -5.0, 5.0
 
+#: Function id -> COCO's name of the function.
 NAMES: dict[int, str] = {
     1: "sphere",
     2: "separable ellipsoid",
@@ -78,7 +82,7 @@ NAMES: dict[int, str] = {
     24: "Lunacek bi-Rastrigin",
 }
 
-# COCO's five function groups (as its postprocessing aggregates them).
+#: COCO's five function groups (as its postprocessing aggregates them).
 GROUPS: dict[str, tuple[int, ...]] = {
     "separable": (1, 2, 3, 4, 5),
     "moderate": (6, 7, 8, 9),
@@ -86,6 +90,7 @@ GROUPS: dict[str, tuple[int, ...]] = {
     "multi-modal": (15, 16, 17, 18, 19),
     "weakly-structured": (20, 21, 22, 23, 24),
 }
+#: Group name -> its title in tables.
 GROUP_TITLES: dict[str, str] = {
     "separable": "separable",
     "moderate": "low or moderate conditioning",
@@ -93,6 +98,7 @@ GROUP_TITLES: dict[str, str] = {
     "multi-modal": "multi-modal, adequate global structure",
     "weakly-structured": "multi-modal, weak global structure",
 }
+#: Function id -> the name of its group.
 FUNCTION_GROUPS: dict[int, str] = {f: g for g, fs in GROUPS.items() for f in fs}
 
 __all__ = [

@@ -1,4 +1,4 @@
-"""Differential evolution, DE/rand/1/bin (Storn & Price 1997; MODEL.md §17).
+"""Differential evolution, DE/rand/1/bin (Storn & Price 1997; docs/model.md#de).
 
 One update (the ``t``-th, ``t >= 1``), for every target vector ``x_i`` of the population::
 

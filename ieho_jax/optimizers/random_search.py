@@ -1,4 +1,4 @@
-"""Random search: the baseline every other optimiser must beat (MODEL.md §17).
+"""Random search: the baseline every other optimiser must beat (docs/model.md#random-search).
 
 Every generation asks for ``P`` new points drawn uniformly in the box, independently of
 everything evaluated before; the only memory is the best-so-far. Generation 0 asks for the

@@ -24,9 +24,11 @@ from .ieho import make_ieho
 from .pso import make_pso
 from .random_search import make_random_search
 
-# name -> factory(population_size, num_dims, **static_options) -> Strategy.
-# EHO with Wang's own settings is ``get_optimizer("eho", ..., preset="wang")``. The last three
-# are reference optimisers from outside the paper (MODEL.md §17), baselines for the four.
+# name -> factory(population_size, num_dims, **static_options) -> Strategy. EHO with Wang's own
+# settings is ``get_optimizer("eho", ..., preset="wang")``. The last three are reference optimisers
+# from outside the paper (docs/model.md#reference-optimisers), baselines for the four.
+#: The optimisers by name: name -> factory (ieho, eho, pso, gwo, random, de, cmaes and any
+#: registered with :func:`register_optimizer`); see docs/model.md#optimisers.
 OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
     "ieho": make_ieho,
     "eho": make_eho,

@@ -1,27 +1,27 @@
-"""Dynamic controllers as values (MODEL.md §5, §14), and a registry by name.
+"""Dynamic controllers as values (docs/model.md#controllers), and a registry by name.
 
-A :class:`Controller` replaces step 4 of MODEL.md §6. It declares its gains (names in tuning
-order, default bounds, units, a default value used when a gain is not tuned), its own state
-(``init``) and constants (``default_params``, traced), and a pure law::
+A :class:`Controller` replaces step 4 of docs/model.md#discretisation. It declares its gains (names
+in tuning order, default bounds, units, a default value used when a gain is not tuned), its own
+state (``init``) and constants (``default_params``, traced), and a pure law::
 
     law(gains, inp, state, ctx) -> (U1, U2, next_state)
 
-``gains`` is a tuple of arrays in the declared order (each shaped like the population, or a
-scalar when the gain is not tuned); ``inp`` a :class:`ControllerInput` (what MODEL.md §14
-says a controller sees: e_v, e_ω, u̇_ref, ω̇_ref); ``state`` the controller's state from
-``init``; ``ctx`` a :class:`ControllerContext` (dt, the nominal g1, g2, the torque limit, the
-controller's constants, the smooth-surrogate switch). U1 = τR + τL and U2 = τR − τL in N·m;
-the rollout turns them into wheel torques and applies the torque limit. ``next_state`` is the
-state after the Euler update of MODEL.md §6.6 (integrals updated with this step's values).
+``gains`` is a tuple of arrays in the declared order (each shaped like the population, or a scalar
+when the gain is not tuned); ``inp`` a :class:`ControllerInput` (what docs/model.md#controllers says
+a controller sees: e_v, e_ω, u̇_ref, ω̇_ref); ``state`` the controller's state from ``init``;
+``ctx`` a :class:`ControllerContext` (dt, the nominal g1, g2, the torque limit, the controller's
+constants, the smooth-surrogate switch). U1 = τR + τL and U2 = τR − τL in N·m; the rollout turns
+them into wheel torques and applies the torque limit. ``next_state`` is the state after the Euler
+update of docs/model.md#euler-update (integrals updated with this step's values).
 
 Every function must be elementwise over candidates (no reductions across the population,
 nothing that only works under ``vmap``), so the same law runs in a scan or inside a kernel.
 
-Built-in (MODEL.md §14): ``stsm``, the super-twisting sliding-mode controller of §5 (the
-paper's); ``smc``, first-order sliding mode with a boundary layer (gains c, K, φ); ``pid``, a
-velocity-loop PID with feed-forward and conditional-integration anti-windup (Kp, Ki, Kd).
-``register_controller`` adds a user's controller, which is then available by name everywhere
-(``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``--controller``).
+Built-in (docs/model.md#controllers): ``stsm``, the super-twisting sliding-mode controller of
+docs/model.md#stsm-controller (the paper's); ``smc``, first-order sliding mode with a boundary layer
+(gains c, K, φ); ``pid``, a velocity-loop PID with feed-forward and conditional-integration
+anti-windup (Kp, Ki, Kd). ``register_controller`` adds a user's controller, which is then available
+by name everywhere (``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``--controller``).
 """
 
 from __future__ import annotations
@@ -61,7 +61,10 @@ class Gain(NamedTuple):
 
 
 class ControllerInput(NamedTuple):
-    """What a controller sees at step n (MODEL.md §14), each shaped like the population."""
+    """What a controller sees at step n, each shaped like the population.
+
+    See docs/model.md#controllers.
+    """
 
     e_v: jax.Array  # m/s, u_ref − u (measured u)
     e_w: jax.Array  # rad/s, ω_ref − ω (measured ω)
@@ -88,7 +91,7 @@ class Controller(NamedTuple):
 
     name: str
     gains: tuple  # (Gain, ...) in tuning order
-    init: Callable  # (shape, dtype) -> state (a pytree of arrays of that shape, all 0 for §14)
+    init: Callable  # (shape, dtype) -> state (a pytree of arrays of that shape, all 0)
     law: Callable  # (gains, inp, state, ctx) -> (U1, U2, next_state)
     default_params: Any = ()  # NamedTuple of traced constants (e.g. STSM's k2 sign)
     description: str = ""
@@ -100,7 +103,10 @@ class Controller(NamedTuple):
 
 
 def zeros_init(state_type) -> Callable:
-    """An ``init`` for a NamedTuple state whose fields all start at 0 (MODEL.md §14)."""
+    """An ``init`` for a NamedTuple state whose fields all start at 0.
+
+    See docs/model.md#controllers.
+    """
 
     def init(shape, dtype):
         return state_type(*(jnp.zeros(shape, dtype) for _ in state_type._fields))
@@ -108,8 +114,8 @@ def zeros_init(state_type) -> Callable:
     return init
 
 
-# ----------------------------------------------------------------------------------------
-# STSM (MODEL.md §5, eqs. 12-22)
+# ---------------------------------------------------------------------------------------- STSM
+# (docs/model.md#stsm-controller, eqs. 12-22)
 
 
 class STSMState(NamedTuple):
@@ -122,7 +128,7 @@ class STSMState(NamedTuple):
 
 
 class STSMParams(NamedTuple):
-    k2_sign: float = 1.0  # +1: eq. 22 as derived (MODEL.md §5); -1: the printed −k2
+    k2_sign: float = 1.0  # +1: eq. 22 as derived; -1: as printed (docs/model.md#stsm-controller)
 
 
 def super_twist(surface):
@@ -147,7 +153,10 @@ def _sign_and_twist(ctx: ControllerContext):
 
 
 def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerContext):
-    """Eqs. 12 and 22 (+k2 as derived; ``k2_sign = -1`` for the printed sign), MODEL.md §5."""
+    """Eqs. 12 and 22 (+k2 as derived; ``k2_sign = -1`` for the printed sign).
+
+    See docs/model.md#stsm-controller.
+    """
     k1, lam, k2 = gains
     k2 = k2 * ctx.params.k2_sign
     sign, twist = _sign_and_twist(ctx)
@@ -157,7 +166,7 @@ def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerConte
     u2 = (inp.w_ref_dot + k1 * inp.e_w + lam * twist(s2) + k2 * state.int_sign_s2) * ctx.inv_g2
     u1, u2, s1, s2 = materialise(u1, u2, s1, s2)  # each computed once (see fastmath)
     dt = ctx.dt
-    next_state = STSMState(  # MODEL.md §6.6: ∫e += e dt, ∫sign(S) += sign(S) dt
+    next_state = STSMState(  # docs/model.md#euler-update: ∫e += e dt, ∫sign(S) += sign(S) dt
         state.int_e_v + inp.e_v * dt,
         state.int_e_w + inp.e_w * dt,
         state.int_sign_s1 + sign(s1) * dt,
@@ -166,6 +175,8 @@ def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerConte
     return u1, u2, next_state
 
 
+#: The paper's super-twisting sliding-mode controller, gains (k1, lam, k2)
+#: (docs/model.md#stsm-controller).
 STSM = Controller(
     name="stsm",
     gains=(
@@ -178,7 +189,8 @@ STSM = Controller(
     init=zeros_init(STSMState),
     law=stsm_law,
     default_params=STSMParams(),
-    description="super-twisting sliding-mode controller (MODEL.md §5, the paper's)",
+    description="super-twisting sliding-mode controller, the paper's "
+    "(docs/model.md#stsm-controller)",
 )
 
 
@@ -187,8 +199,8 @@ def wheel_torques(u1, u2):
     return 0.5 * (u1 + u2), 0.5 * (u1 - u2)
 
 
-# ----------------------------------------------------------------------------------------
-# SMC: first-order sliding mode with a boundary layer (MODEL.md §14)
+# ---------------------------------------------------------------------------------------- SMC:
+# first-order sliding mode with a boundary layer (docs/model.md#smc-controller)
 
 
 class SMCState(NamedTuple):
@@ -204,7 +216,7 @@ def saturation(z):
 
 
 def smc_law(gains, inp: ControllerInput, state: SMCState, ctx: ControllerContext):
-    """S = e + c∫e dt; U = (ref_dot + c e + K sat(S/φ)) / g (MODEL.md §14).
+    """S = e + c∫e dt; U = (ref_dot + c e + K sat(S/φ)) / g (docs/model.md#smc-controller).
 
     With u̇ ≈ g1 U1 this makes Ṡ = −K sat(S/φ): sign(S) outside the layer |S| ≤ φ, a linear
     law of slope K/φ inside it (φ → 0 gives the discontinuous sign(S)). ``sat`` is continuous,
@@ -230,12 +242,14 @@ SMC = Controller(
     ),
     init=zeros_init(SMCState),
     law=smc_law,
-    description="first-order sliding mode with a boundary layer sat(S/φ) (MODEL.md §14)",
+    description="first-order sliding mode with a boundary layer sat(S/φ) "
+    "(docs/model.md#smc-controller)",
 )
 
 
-# ----------------------------------------------------------------------------------------
-# PID: velocity-loop PID with feed-forward and conditional-integration anti-windup (§14)
+# ---------------------------------------------------------------------------------------- PID:
+# velocity-loop PID with feed-forward and conditional-integration anti-windup
+# (docs/model.md#pid-controller)
 
 
 class PIDState(NamedTuple):
@@ -249,7 +263,8 @@ class PIDState(NamedTuple):
 
 
 def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext):
-    """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference (MODEL.md §14).
+    """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference
+    (docs/model.md#pid-controller).
 
     Anti-windup (conditional integration): when a torque limit is set and either wheel's
     torque (τR, τL) = ((U1 + U2)/2, (U1 − U2)/2) exceeds it at this step, neither integral is
@@ -284,7 +299,7 @@ PID = Controller(
     init=zeros_init(PIDState),
     law=pid_law,
     description="velocity-loop PID with feed-forward and conditional-integration anti-windup "
-    "(MODEL.md §14)",
+    "(docs/model.md#pid-controller)",
 )
 
 
@@ -320,6 +335,8 @@ def check_controller(controller: Controller) -> Controller:
     return controller
 
 
+#: The controllers by name (``stsm``, ``smc``, ``pid`` and any registered with
+#: :func:`register_controller`); see docs/model.md#controllers.
 CONTROLLERS: Registry[Controller] = Registry("controller", Controller, check_controller,
                                              [STSM, SMC, PID])
 register_controller = CONTROLLERS.register

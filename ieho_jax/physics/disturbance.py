@@ -1,4 +1,4 @@
-"""Matched acceleration-level disturbance pulses (MODEL.md §8)."""
+"""Matched acceleration-level disturbance pulses (docs/model.md#disturbance)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ class DisturbanceParams(NamedTuple):
     w_end: float = 42.0  # s
 
 
+#: Both pulse amplitudes zero: no disturbance (``disturbance=False``).
 NO_DISTURBANCE = DisturbanceParams(u_amp=0.0, w_amp=0.0)
 
 
@@ -38,7 +39,7 @@ def pulses(t, dist: DisturbanceParams, dt):
 
 
 def resolve_disturbance(disturbance) -> DisturbanceParams:
-    """True (MODEL.md §8) | False (none) | DisturbanceParams | dict -> validated params."""
+    """True (docs/model.md#disturbance) | False (none) | DisturbanceParams | dict -> params."""
     if disturbance is True:
         return DisturbanceParams()
     if disturbance is False:

@@ -1,9 +1,9 @@
 """Cheap elementwise maths for the rollout's hot loop.
 
-XLA:CPU evaluates `sin` and `cos` in float32 at several nanoseconds per element, more than the
-rest of a robot step together. :func:`sincos` computes both from one range reduction with
-short minimax polynomials (Cephes coefficients), accurate to about 1 ulp for |x| < 8000 rad.
-In float64 (``jax_enable_x64``) it defers to ``jnp.sin``/``jnp.cos``: x64 is for accuracy.
+XLA:CPU evaluates `sin` and `cos` in float32 at several nanoseconds per element, more than the rest
+of a robot step together. :func:`sincos` computes both from one range reduction with short minimax
+polynomials (Cephes coefficients), accurate to about 1 ulp for ``|x| < 8000`` rad. In float64
+(``jax_enable_x64``) it defers to ``jnp.sin``/``jnp.cos``: x64 is for accuracy.
 
 :func:`materialise` computes several shared intermediates once, in one fused kernel, before
 their many consumers use them: XLA:CPU would otherwise re-compute shared transcendentals

@@ -1,11 +1,11 @@
-"""The plant: the differential-drive robot of MODEL.md §2-§3 (pure functions and values).
+"""The plant: the differential-drive robot of docs/model.md#plant (pure functions and values).
 
 A :class:`Plant` is a value: its state names, its parameters (a NamedTuple of numbers, traced
 in the rollout), ``derive`` (the constants the dynamics and a controller use, computed once
 per rollout) and ``derivatives`` (the right-hand side). :data:`ROBOT` is the paper's robot.
 
-The rollout's outer loop (the kinematic law, MODEL.md §4) reads the state as
-``(x, y, psi, u, omega)``; a plant for it keeps that layout.
+The rollout's outer loop (the kinematic law, docs/model.md#kinematic-law) reads the state as ``(x,
+y, psi, u, omega)``; a plant for it keeps that layout.
 """
 
 from __future__ import annotations
@@ -18,7 +18,10 @@ from ieho_jax.util.checks import check_finite_fields, merge_params
 
 
 class RobotParams(NamedTuple):
-    """Physical constants of the differential-drive robot (MODEL.md §2), SI units."""
+    """Physical constants of the differential-drive robot, SI units.
+
+    See docs/model.md#robot-parameters.
+    """
 
     m_c: float = 16.0  # kg, platform mass
     m_w: float = 0.25  # kg, mass of each wheel
@@ -30,6 +33,7 @@ class RobotParams(NamedTuple):
     b: float = 0.095  # m, wheel radius
 
 
+#: Robot parameter presets by name; ``"dhaouadi"`` is the default (docs/model.md#robot-parameters).
 PRESETS: dict[str, RobotParams] = {"dhaouadi": RobotParams()}
 
 
@@ -48,7 +52,7 @@ class DerivedRobot(NamedTuple):
 
 
 def derive(p: RobotParams) -> DerivedRobot:
-    """MODEL.md §2: m, I, M11, M22, g1, g2 from the physical constants."""
+    """docs/model.md#robot-parameters: m, I, M11, M22, g1, g2 from the physical constants."""
     d = 2.0 * p.L
     m = p.m_c + 2.0 * p.m_w
     inertia = p.I_c + p.m_c * p.d_c**2 + 2.0 * p.m_w * p.L**2 + 2.0 * p.I_m
@@ -70,7 +74,7 @@ def derive(p: RobotParams) -> DerivedRobot:
 
 
 def plant_derivatives(state, tau_r, tau_l, d_u, d_w, a, cos_psi, sin_psi, dr: DerivedRobot):
-    """Eqs. 8, 10, 11 (corrected, MODEL.md §3): time derivatives of (x, y, psi, u, omega).
+    """Eqs. 8, 10, 11 (corrected, docs/model.md#plant): time derivatives of (x, y, psi, u, omega).
 
     state: (x, y, psi, u, omega), arrays of one shape (the population); tau_r, tau_l: wheel
     torques, N m; d_u, d_w: matched acceleration disturbances, m/s^2 and rad/s^2; a:
@@ -115,6 +119,7 @@ class Plant(NamedTuple):
     description: str = ""
 
 
+#: The paper's differential-drive robot as a :class:`Plant` (docs/model.md#plant).
 ROBOT = Plant(
     name="differential_drive",
     state_names=("x", "y", "psi", "u", "omega"),

@@ -1,4 +1,5 @@
-"""Reference trajectories and start states (MODEL.md §7) as values, and a registry by name.
+"""Reference trajectories and start states (docs/model.md#scenarios) as values, and a registry by
+name.
 
 A :class:`Scenario` is a reference ``t -> (x_d, y_d, ẋ_d, ẏ_d)`` (pure, elementwise in t) and
 the robot's start pose (at rest). ``register_scenario`` adds a user's scenario, which is then
@@ -76,6 +77,8 @@ def check_scenario(scenario: Scenario) -> Scenario:
     return scenario
 
 
+#: The scenarios by name (``fixed_point``, ``scenario1``, ``scenario2`` and any registered
+#: with :func:`register_scenario`); see docs/model.md#scenarios.
 SCENARIOS: Registry[Scenario] = Registry("scenario", Scenario, check_scenario, _BUILT_IN)
 register_scenario = SCENARIOS.register
 get_scenario = SCENARIOS.resolve

@@ -39,7 +39,9 @@ from ieho_jax.util.files import (
 )
 from ieho_jax.util.paper import display_name
 
+#: Sub-directory of a compare output directory holding one JSON record per finished run.
 RECORDS_DIR = "records"
+#: File of a compare output directory holding its configuration (checked on resume).
 CONFIG_FILE = "config.json"
 
 

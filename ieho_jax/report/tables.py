@@ -146,7 +146,8 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
         paper_note = (
             " Paper: Oultiligh et al., Table 4 (their simulation settings are not fully "
             "published, so the numbers cannot match exactly; on this model the paper "
-            "objective keeps improving towards the upper bounds of k1 and λ, MODEL.md §9)."
+            "objective keeps improving towards the upper bounds of k1 and λ, "
+            "docs/model.md#paper-objective)."
         )
     else:
         title = f"tuned parameters ({', '.join(_label(q) for q in tuned)}) found by each algorithm"

@@ -1,16 +1,16 @@
-"""Ensembles of noise, disturbance and model realisations (MODEL.md §10, §16; robust objective).
+"""Ensembles of noise, disturbance and model realisations (docs/model.md#robust-objective).
 
-A *realisation* is one measurement-noise key, one disturbance (pulse amplitudes and onset
-times drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance,
-2 s by default) and, with model uncertainty on (the default), one plant mismatch: m_c and I_c
-scaled by factors drawn in [0.8, 1.2] (payload), b by [0.98, 1.02] (tyre wear). The controller
-keeps the nominal g1, g2: only the plant's dynamics see the perturbed values (MODEL.md §16).
-With uncertainty off the factor ranges are (1, 1): every factor is exactly 1.
+A *realisation* is one measurement-noise key, one disturbance (pulse amplitudes and onset times
+drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance, 2 s by default)
+and, with model uncertainty on (the default), one plant mismatch: m_c and I_c scaled by factors
+drawn in [0.8, 1.2] (payload), b by [0.98, 1.02] (tyre wear). The controller keeps the nominal g1,
+g2: only the plant's dynamics see the perturbed values (docs/model.md#model-uncertainty). With
+uncertainty off the factor ranges are (1, 1): every factor is exactly 1.
 
-An ensemble of K realisations is a :class:`Realisations` whose leaves carry a leading (K,)
-axis; :func:`ensemble_rollout` ``jax.vmap``s :func:`ieho_jax.sim.rollout.rollout` over that
-axis, so K realisations x P candidates run as one compiled call, every candidate seeing the
-same K realisations (common random numbers).
+An ensemble of K realisations is a :class:`Realisations` whose leaves carry a leading (K,) axis;
+:func:`ensemble_rollout` maps :func:`ieho_jax.sim.rollout.rollout` (``jax.vmap``) over that axis, so
+K realisations x P candidates run as one compiled call, every candidate seeing the same K
+realisations (common random numbers).
 
 Keys:
 
@@ -23,7 +23,7 @@ is a cost) and ``"cvar"`` (mean of the worst ``cvar_alpha`` fraction, fractional
 boundary sample, Rockafellar-Uryasev; ``cvar_alpha=1`` is the mean).
 
 Chattering (reported, never tuned) is the total variation of both wheel torques over the run,
-sum_n |τR[n+1] − τR[n]| + |τL[n+1] − τL[n]| (N·m).
+``sum_n |τR[n+1] − τR[n]| + |τL[n+1] − τL[n]|`` (N·m).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from ieho_jax.physics.disturbance import DisturbanceParams
 from ieho_jax.sim.rollout import METRIC_NAMES, Model, RolloutParams, rollout
 
 DISTURBANCE_RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
-MODEL_RANGE_NAMES = ("m_c", "I_c", "b")  # plant parameters scaled by a drawn factor (§16)
+MODEL_RANGE_NAMES = ("m_c", "I_c", "b")  # plant parameters scaled by a drawn factor
 RANGE_NAMES = DISTURBANCE_RANGE_NAMES + MODEL_RANGE_NAMES
 DEFAULT_RANGES = {
     "u_amp": (2.0, 5.0),  # m/s^2
@@ -49,7 +49,7 @@ DEFAULT_RANGES = {
     "u_start": (15.0, 25.0),  # s
     "w_start": (35.0, 45.0),  # s
 }
-DEFAULT_MODEL_RANGES = {  # factors of the nominal values (MODEL.md §16)
+DEFAULT_MODEL_RANGES = {  # factors of the nominal values (docs/model.md#model-uncertainty)
     "m_c": (0.8, 1.2),  # payload
     "I_c": (0.8, 1.2),
     "b": (0.98, 1.02),  # tyre wear
@@ -102,8 +102,8 @@ def check_uncertainty(uncertainty) -> bool:
 def check_ranges(ranges, uncertainty: bool = True) -> tuple:
     """None | {name: (lo, hi)} -> hashable ((name, lo, hi), ...) in RANGE_NAMES order.
 
-    uncertainty: model uncertainty on (factor ranges default to MODEL.md §16's) or off
-    (factor ranges (1, 1); giving another factor range is then an error).
+    uncertainty: model uncertainty on (factor ranges default to docs/model.md#model-uncertainty) or
+    off (factor ranges (1, 1); giving another factor range is then an error).
     """
     uncertainty = check_uncertainty(uncertainty)
     merged = {**DEFAULT_RANGES, **(DEFAULT_MODEL_RANGES if uncertainty else NO_MODEL_RANGES)}

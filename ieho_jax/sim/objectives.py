@@ -1,9 +1,8 @@
-"""Tuning objectives as values (MODEL.md §9, §10), and a registry by name.
+"""Tuning objectives as values (docs/model.md#metrics), and a registry by name.
 
-An :class:`Objective` is the simulation settings it implies by default (``options``: noise,
-tau_max, rho), its own settings (``settings``; the robust objective's ensemble size, risk, CVaR
-fraction, ranges and held-out count live here, not in ``tune``'s signature) and one pure
-fitness function
+An :class:`Objective` is the simulation settings it implies by default (``options``: noise, tau_max,
+rho), its own settings (``settings``; the robust objective's ensemble size, risk, CVaR fraction,
+ranges and held-out count live here, not in ``tune``'s signature) and one pure fitness function::
 
     fitness(key, values (P, D), params: RolloutParams, model: Model, num_steps: int,
             *, smooth=False, noisy=True) -> (P,)
@@ -15,14 +14,15 @@ random numbers). ``params`` are traced, so new robot or option values never reco
 noise-free objective compile without the noise path.
 
 * ``"paper"`` — eq. 28, f = ISE_x + ISE_y, no noise, no torque limit.
-* ``"realistic"`` — MODEL.md §10: Gaussian noise (0.01 m/s, 0.02 rad/s) on the u, ω fed to
-  the controller, |τ| ≤ 20 N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise each generation.
-* ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR)
-  over an ensemble of K noise, disturbance AND plant-mismatch realisations (MODEL.md §16;
-  ``uncertainty=False`` drops the mismatch) (:mod:`ieho_jax.sim.ensemble`):
-  the generation key draws K realisations, the same for every candidate, and ``jax.vmap``
-  runs K x P rollouts in one compiled call. :func:`robust_objective` builds (and caches)
-  one per (K, risk, cvar_alpha, ranges, heldout, uncertainty).
+* ``"realistic"`` — docs/model.md#realistic-objective: Gaussian noise (0.01 m/s, 0.02 rad/s) on the
+  u, ω fed to
+  the controller, ``|τ| ≤ 20`` N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise each generation.
+* ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR) over an
+  ensemble of K noise, disturbance AND plant-mismatch realisations (docs/model.md#robust-objective;
+  ``uncertainty=False`` drops the mismatch) (:mod:`ieho_jax.sim.ensemble`): the generation key draws
+  K realisations, the same for every candidate, and ``jax.vmap`` runs K x P rollouts in one compiled
+  call. :func:`robust_objective` builds (and caches) one per (K, risk, cvar_alpha, ranges, heldout,
+  uncertainty).
 
 ``register_objective`` adds a user's objective, available by name everywhere.
 """
@@ -76,7 +76,7 @@ _BUILT_IN = [
     Objective(
         "realistic",
         "ISE_x + ISE_y + 1e-3 * effort with noise (0.01 m/s, 0.02 rad/s) on u, omega and "
-        "|tau| <= 20 N m (MODEL.md §10)",
+        "a 20 N m torque limit (docs/model.md#realistic-objective)",
         REALISTIC_OPTIONS,
         single_rollout_fitness,
     ),
@@ -102,7 +102,7 @@ def _robust(ensemble: int, risk: str, cvar_alpha: float, ranges: tuple,
     uncertain = _ens.has_uncertainty(ranges)
     what = "noise, disturbance and model" if uncertain else "noise and disturbance"
     desc = (f"{risk}{f'(alpha={cvar_alpha:g})' if risk == 'cvar' else ''} of the realistic "
-            f"fitness over K={ensemble} {what} realisations (MODEL.md §10, §16)")
+            f"fitness over K={ensemble} {what} realisations (docs/model.md#robust-objective)")
     settings = {"ensemble": ensemble, "risk": risk, "cvar_alpha": cvar_alpha,
                 "ranges": _ens.ranges_dict(ranges), "heldout": heldout}
     if uncertain:  # written only when on: a config without it (0.2.0 and older) has it off
@@ -116,12 +116,12 @@ def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
                      heldout: int = _ens.DEFAULT_HELDOUT, uncertainty: bool = True) -> Objective:
     """The robust objective for K = ``ensemble`` realisations; checked before compiling.
 
-    The same settings return the same Objective (and fitness function): compiled runs are
-    reused. ranges: {u_amp, w_amp, u_start, w_start: (lo, hi)} and, with model uncertainty,
-    the factor ranges {m_c, I_c, b: (lo, hi)}; defaults ``ensemble.DEFAULT_RANGES`` and
+    The same settings return the same Objective (and fitness function): compiled runs are reused.
+    ranges: {u_amp, w_amp, u_start, w_start: (lo, hi)} and, with model uncertainty, the factor
+    ranges {m_c, I_c, b: (lo, hi)}; defaults ``ensemble.DEFAULT_RANGES`` and
     ``ensemble.DEFAULT_MODEL_RANGES``; heldout: size of the fixed held-out report ensemble;
-    uncertainty: perturb the plant too (MODEL.md §16, on by default; the controller keeps its
-    nominal g1, g2).
+    uncertainty: perturb the plant too (docs/model.md#model-uncertainty, on by default; the
+    controller keeps its nominal g1, g2).
     """
     k = _ens.check_ensemble(ensemble)
     risk, alpha = _ens.check_risk(risk, cvar_alpha)
@@ -142,6 +142,8 @@ def check_objective(objective: Objective) -> Objective:
     return objective
 
 
+#: The objectives by name (``paper``, ``realistic``, ``robust`` and any registered with
+#: :func:`register_objective`); see docs/model.md#metrics.
 OBJECTIVES: Registry[Objective] = Registry("objective", Objective, check_objective,
                                            _BUILT_IN + [robust_objective()])
 register_objective = OBJECTIVES.register

@@ -1,9 +1,9 @@
-"""The batched closed-loop rollout (MODEL.md §6), composed from the model's values.
+"""The batched closed-loop rollout (docs/model.md#discretisation), composed from the model's values.
 
-One explicit-Euler step composes, in MODEL.md §6's order,
+One explicit-Euler step composes, in the order of docs/model.md#discretisation,
 
-    reference (scenario) → kinematic law (§4) → controller law (§5, §14) → torque limit
-    → plant derivatives (§3) with the disturbance (§8) → Euler update (§6.6)
+    reference (scenario) → kinematic law → controller law → torque limit → plant derivatives with
+    the disturbance → Euler update
 
 from a static :class:`Model` (plant, controller, scenario, tuned parameter names) and traced
 :class:`RolloutParams` (every number: new values never recompile). :func:`rollout` scans the
@@ -43,6 +43,7 @@ from ieho_jax.physics.kinematic import KinematicParams, body_references, velocit
 from ieho_jax.physics.robot import Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario
 
+#: The names of the metrics of every evaluation, in order (docs/model.md#metrics).
 METRIC_NAMES = (
     "ise_x",
     "ise_y",
@@ -54,13 +55,13 @@ METRIC_NAMES = (
     "max_torque",
     "final_error",
 )
-PEAK_FROM_S = 15.0  # s; peak distance error is tracked from here on (MODEL.md §9)
+PEAK_FROM_S = 15.0  # s; peak distance error is tracked from here on (docs/model.md#metrics)
 RECORDED = ("x", "y", "psi", "u", "omega", "tau_r", "tau_l", "distance_error")
 
 
 @chex.dataclass(frozen=True)
 class Metrics:
-    """MODEL.md §9 metrics, each shaped () for one candidate or (P,) for a population.
+    """The metrics (docs/model.md#metrics), each shaped () for one candidate or (P,) for P.
 
     Behaves as a mapping too: ``m["fitness"]``, ``dict(m)``. Diverged rollouts carry the
     finite ``penalty`` in every float metric and ``diverged=True``.
@@ -122,14 +123,15 @@ class RolloutParams(NamedTuple):
     start: jax.Array  # (3,) x, y, psi at rest
     penalty: jax.Array  # fitness of a diverged rollout
     noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
-    rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort (MODEL.md §10)
+    rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort
     smooth_eps: jax.Array  # width of the smooth surrogate (used only by smooth rollouts)
-    mismatch: Any  # factors of the plant's true parameters (robot's type; 1: nominal), §16
+    mismatch: Any  # factors of the plant's true parameters (robot's type; 1: nominal)
 
 
 def true_robot(p: RolloutParams):
-    """The plant's true parameters: the nominal ones times the mismatch factors (MODEL.md
-    §16). The controller keeps the nominal g1, g2 derived from ``p.robot``."""
+    """The plant's true parameters: the nominal ones times the mismatch factors
+    (docs/model.md#model-uncertainty). The controller keeps the nominal g1, g2 derived from
+    ``p.robot``."""
     return type(p.robot)(*(v * f for v, f in zip(p.robot, p.mismatch)))
 
 
@@ -154,8 +156,8 @@ class _Acc(NamedTuple):
 def split_values(values, model: Model, params: RolloutParams):
     """Decision values (P, D) -> (controller gains tuple, KinematicParams) for the step.
 
-    Tuned names take their column of ``values`` (shaped (P,)); the others keep their scalar
-    values from ``params`` (MODEL.md §15).
+    Tuned names take their column of ``values`` (shaped (P,)); the others keep their scalar values
+    from ``params`` (docs/model.md#tuned-parameters).
     """
     columns = {name: values[:, i] for i, name in enumerate(model.tuned)}
     gains = tuple(columns.get(g.name, params.gains[j])
@@ -169,7 +171,8 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
     """Per-step inputs shared by every candidate: reference, disturbance, peak mask, noise.
 
     The measurement noise is one sequence per rollout, the same for every candidate of the
-    population (common random numbers, MODEL.md §10); sigma = 0 gives exact zeros.
+    population (common random numbers, docs/model.md#realistic-objective); sigma = 0 gives exact
+    zeros.
     """
     t = jnp.arange(num_steps, dtype=p.dt.dtype) * p.dt
     x_d, y_d, x_d_dot, y_d_dot = model.scenario.reference(t)
@@ -195,8 +198,9 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0):
     dtype = p.dt.dtype
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
     plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
-    # The backward differences of u_ref, ω_ref are 0 at the first step (MODEL.md §5): start
-    # the "previous" references at the first step's own references.
+    # The backward differences of u_ref, ω_ref are 0 at the first step
+    # (docs/model.md#stsm-controller): start the "previous" references at the first step's own
+    # references.
     x_d, y_d, x_d_dot, y_d_dot = ref0
     _, kp = split_values(values, model, p)
     c, s = jnp.cos(plant.psi), jnp.sin(plant.psi)
@@ -210,7 +214,8 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0):
 
 def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
               smooth: bool = False, noisy: bool = True):
-    """One explicit-Euler step in the exact order of MODEL.md §6, for the population ``values``.
+    """One explicit-Euler step in the exact order of docs/model.md#discretisation, for the
+    population ``values``.
 
     smooth=True asks the controller for its differentiable surrogate (for gradients; the STSM
     law replaces sign(S) by tanh(S / eps) and sqrt(|S|) by (S^2 + eps^2)^(1/4)).
@@ -219,7 +224,7 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
     plant_model, controller = model.plant, model.controller
     gains, kp = split_values(values, model, p)
     dr = plant_model.derive(p.robot)  # nominal: what the controller knows
-    dr_true = plant_model.derive(true_robot(p))  # what the plant does (MODEL.md §16)
+    dr_true = plant_model.derive(true_robot(p))  # the true plant (docs/model.md#model-uncertainty)
     dt = p.dt
     # Scalar reciprocals once per rollout: XLA keeps x / c as a (slow) vector division.
     inv_dt = 1.0 / dt
@@ -292,7 +297,10 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
 
 
 def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
-    """Metrics from the final carry; diverged rollouts get the finite penalty (MODEL.md §9)."""
+    """Metrics from the final carry; diverged rollouts get the finite penalty.
+
+    See docs/model.md#metrics.
+    """
     plant, acc = _Plant(*carry[0]), _Acc(*carry[2])
     t_end = num_steps * p.dt
     x_d, y_d, _, _ = model.scenario.reference(t_end)
@@ -318,15 +326,23 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
 
 def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None,
             record: bool = False, smooth: bool = False, noisy: bool = True):
-    """Pure rollout of a population. values: (P, D), D = len(model.tuned).
+    """Pure rollout of a population.
 
-    Returns (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the
-    distance error at the start of each step.
-    noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
-    smooth: use the controller's differentiable surrogate (width p.smooth_eps), for jax.grad
-      through the whole scan; the exact law otherwise.
-    noisy: False compiles the rollout without the measurement-noise path (faster; the
-      result equals a noisy rollout with p.noise_sigma = 0 exactly).
+    Args:
+      values: (P, D) decision values, D = len(model.tuned).
+      p: every number of the rollout (traced).
+      model: the static structure (plant, controller, scenario, tuned names).
+      num_steps: N, the number of time steps.
+      noise_key: PRNG key of the measurement noise (used only where p.noise_sigma > 0).
+      record: also return the time series.
+      smooth: use the controller's differentiable surrogate (width p.smooth_eps), for jax.grad
+        through the whole scan; the exact law otherwise.
+      noisy: False compiles the rollout without the measurement-noise path (faster; the
+        result equals a noisy rollout with p.noise_sigma = 0 exactly).
+
+    Returns:
+      (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the distance error
+      at the start of each step.
     """
     if noise_key is None:
         noise_key = jax.random.key(0)

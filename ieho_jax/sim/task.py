@@ -8,8 +8,8 @@ A :class:`Task` holds
 * the simulation settings: dt (tuning step), T (horizon), eval_dt (step of reported metrics),
   robot and kinematic constants, disturbance, torque limit, measurement noise, effort weight,
   start pose, divergence penalty, smooth-surrogate width, the controller's constants;
-* the tuple of **tuned** parameter names (MODEL.md §15: the controller's gains by default;
-  kinematic constants k_x, k_y, l_x, l_y may be added) with their bounds, and the values of
+* the tuple of **tuned** parameter names (docs/model.md#tuned-parameters: the controller's gains by
+  default; kinematic constants k_x, k_y, l_x, l_y may be added) with their bounds, and the values of
   the parameters that are not tuned.
 
 :func:`make_task` is the one validator: every public entry point (``evaluate``, ``simulate``,
@@ -37,10 +37,10 @@ from ieho_jax.sim.rollout import Model, RolloutParams
 from ieho_jax.util.checks import check_real, float_dtype, jsonable
 
 # Every default of the simulation, defined once.
-DEFAULT_DT = 5e-3  # s, tuning step (MODEL.md §6)
+DEFAULT_DT = 5e-3  # s, tuning step (docs/model.md#discretisation)
 DEFAULT_T = 63.0  # s, horizon
 EVAL_DT = 1e-3  # s, step of reported metrics, tables and figures
-DEFAULT_PENALTY = 1e6  # fitness of a diverged rollout (MODEL.md §9)
+DEFAULT_PENALTY = 1e6  # fitness of a diverged rollout (docs/model.md#metrics)
 DEFAULT_SMOOTH_EPS = 1e-2  # width of the smooth surrogate of the STSM law
 FORMAT = "ieho_jax.task/1"
 
@@ -373,8 +373,8 @@ def make_task(task=None, **options) -> Task:
       objective: a registered name ("paper", the default) or an Objective; the robust
         objective's settings ``ensemble, risk, cvar_alpha, ranges, heldout`` may be given here
         too (they configure the objective).
-      tuned: names of the tuned parameters (default: the controller's gains); MODEL.md §15
-        allows k_x, k_y, l_x, l_y besides.
+      tuned: names of the tuned parameters (default: the controller's gains);
+        docs/model.md#tuned-parameters allows k_x, k_y, l_x, l_y besides.
       bounds: None (defaults), {name: (lower, upper)} overrides, or (lower (D,), upper (D,)).
       gains: {gain name: value} used where a controller gain is not tuned.
       controller_params: {name: value} of the controller's constants (stsm: k2_sign);
@@ -382,7 +382,8 @@ def make_task(task=None, **options) -> Task:
       dt, T, eval_dt: tuning step, horizon and reporting step, s (5e-3, 63, 1e-3).
       robot: None (preset "dhaouadi"), a preset name, a RobotParams or a dict of overrides.
       kinematic: None, a KinematicParams or a dict of overrides (a, k_x, k_y, l_x, l_y).
-      disturbance: True (MODEL.md §8 pulses), False (none), a DisturbanceParams or a dict.
+      disturbance: True (the pulses of docs/model.md#disturbance), False (none), a
+        DisturbanceParams or a dict.
       tau_max, noise, rho: torque limit N·m, (σ_u m/s, σ_ω rad/s), effort weight; None takes
         the objective's value (paper: none, none, 0; realistic: 20, (0.01, 0.02), 1e-3).
       start: (x, y, ψ) replacing the scenario's start pose; None: the scenario's own.
@@ -390,7 +391,8 @@ def make_task(task=None, **options) -> Task:
       smooth_eps: width of the smooth surrogate used by gradient tuning (1e-2).
       mismatch: {plant parameter: factor}: the plant's true parameters are the nominal ones
         (``robot``) times these factors, while the controller keeps the nominal g1, g2
-        (MODEL.md §16; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller does not know).
+        (docs/model.md#model-uncertainty; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller
+        does not know).
 
     Every option given as None is taken as not given (the base task's value, else the
     default); only ``start=None`` is a value (the scenario's own start pose).

@@ -9,9 +9,9 @@ kinematic constants: the *cascade*), then evaluates every winner the same way:
   conditions (the objective's noise and torque limit): ISE = ISE_x + ISE_y, IAE = IAE_x +
   IAE_y, peak distance error after 15 s, effort, chattering (total variation of both wheel
   torques, N·m) and peak torque;
-* on the fixed held-out robust ensemble (:func:`~ieho_jax.sim.ensemble.heldout_key`) on the
-  tuning scenario, under the realistic conditions (noise, 20 N·m limit, ρ = 1e-3) with random
-  disturbance pulses AND model uncertainty (MODEL.md §16): every metric's mean over the
+* on the fixed held-out robust ensemble (:func:`~ieho_jax.sim.ensemble.heldout_key`) on the tuning
+  scenario, under the realistic conditions (noise, 20 N·m limit, ρ = 1e-3) with random disturbance
+  pulses AND model uncertainty (docs/model.md#model-uncertainty): every metric's mean over the
   realisations, and the per-realisation fitness (for box plots).
 
 :func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller) and two-sided

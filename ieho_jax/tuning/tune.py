@@ -40,12 +40,12 @@ INFORMATIONAL_KEYS = ("gradient",)
 class TuneResult:
     """Outcome of :func:`tune`.
 
-    ``best_gains`` holds one value per tuned parameter, in ``tuned`` order (for the default
-    STSM task (k1, λ, k2)). ``metrics`` are the MODEL.md §9 metrics of ``best_gains``
-    re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning scenario with the
-    objective's options. ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent
-    compiling (0 when every program came from the cache); ``run_time_s`` the generations
-    alone. ``config`` holds every argument needed to rerun: ``tune(**result.config)``.
+    ``best_gains`` holds one value per tuned parameter, in ``tuned`` order (for the default STSM
+    task (k1, λ, k2)). ``metrics`` are the metrics (docs/model.md#metrics) of ``best_gains``
+    re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning scenario with the objective's
+    options. ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent compiling (0 when
+    every program came from the cache); ``run_time_s`` the generations alone. ``config`` holds every
+    argument needed to rerun: ``tune(**result.config)``.
     """
 
     algorithm: str
@@ -70,7 +70,7 @@ class TuneResult:
 
     @property
     def best_values(self) -> dict:
-        """{tuned name: value} of the best point."""
+        """The best point as a dict ``{tuned name: value}``."""
         return dict(zip(self.tuned, self.best_gains))
 
     def to_dict(self) -> dict:
@@ -126,7 +126,7 @@ def tune(
     checkpoint_every: int | None = None,
     **options,
 ) -> TuneResult:
-    """Tune a controller's parameters with one optimiser run (MODEL.md §9-§12, §15).
+    """Tune a controller's parameters with one optimiser run (docs/model.md#optimisers).
 
     Args:
       algorithm: "ieho" (default), "eho", "pso", "gwo", the reference optimisers "cmaes",
@@ -136,19 +136,19 @@ def tune(
         steps; "ieho+adam" (the hybrid), options learning_rate, space, hybrid_fraction,
         refine_top_k, grad_cost.
       scenario: tuning scenario ("scenario1", the circle, by default), a name or a Scenario.
-      objective: "paper" (ISE_x + ISE_y, eq. 28, the default), "realistic" (MODEL.md §10),
-        "robust" (the realistic fitness over an ensemble of noise/disturbance realisations),
-        a registered name or an Objective.
+      objective: "paper" (ISE_x + ISE_y, eq. 28, the default), "realistic"
+        (docs/model.md#realistic-objective), "robust" (the realistic fitness over an ensemble of
+        noise/disturbance realisations), a registered name or an Objective.
       population_size: P (Table 3: 400); num_generations: G (60). Cost: P·G rollouts.
       seed: int seed of the run (initial population, updates, per-generation noise keys).
       dt: tuning Euler step, s (5e-3).
-      bounds: None (the defaults of MODEL.md §11 / §15), {name: (lower, upper)} overrides, or
-        (lower (D,), upper (D,)) in ``tuned`` order.
+      bounds: None (the defaults of docs/model.md#search-space), {name: (lower, upper)}
+        overrides, or (lower (D,), upper (D,)) in ``tuned`` order.
       task: a Task (or task config dict) to tune; the other arguments override it.
       eval_dt: step of the final re-evaluation of the best point, s (1e-3).
       hyperparams: the algorithm's numeric hyper-parameters (IEHO: gamma, beta, r0; EHO:
-        alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0, bound_penalty;
-        GWO and random: none; defaults Table 3 and MODEL.md §17) and static
+        alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0, bound_penalty; GWO
+        and random: none; defaults Table 3 and docs/model.md#reference-optimisers) and static
         options (num_clans, elitism, clan_layout, ...); they may also be given as keywords.
       progress: None/False (silent), True (a tqdm bar on stderr) or a callable
         ``progress(done_generations, num_generations, best_fitness)`` called between chunks.
@@ -159,10 +159,10 @@ def tune(
       checkpoint_every: save at the first chunk boundary >= this many generations after the
         last save (None: every chunk); the finished run is always saved.
       **options: :func:`~ieho_jax.sim.task.make_task` options — ``controller`` (name or
-        Controller), ``tuned`` (names, MODEL.md §15), ``T``, ``robot``, ``kinematic``,
-        ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``, ``noise``,
-        ``rho`` (noise, tau_max and rho left as None take the objective's values), the robust
-        objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``, ``heldout`` — and
+        Controller), ``tuned`` (names, docs/model.md#tuned-parameters), ``T``, ``robot``,
+        ``kinematic``, ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``,
+        ``noise``, ``rho`` (noise, tau_max and rho left as None take the objective's values), the
+        robust objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``, ``heldout`` — and
         hyper-parameters of the algorithm (any other name).
 
     Returns:

@@ -1,4 +1,5 @@
-"""The paper's published numbers (Oultiligh et al., Tables 3-5; MODEL.md §13), for tables.
+"""The paper's published numbers (Oultiligh et al., Tables 3-5; docs/model.md#paper-results), for
+tables.
 
 Plain Python data, nothing computed. Algorithm keys are the registry names ("ieho", "eho",
 "gwo", "pso"); gains are ``(k1, lam, k2)`` in the order used everywhere in the project.
