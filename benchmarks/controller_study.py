@@ -11,7 +11,7 @@ command to continue after an interruption), written to its own directory under `
   by every algorithm over ``--seeds`` seeds on scenario 1 (the paper budget P = 400, G = 60 by
   default); every winner evaluated at dt = 1e-3 s on the fixed point and both scenarios (ISE, IAE,
   peak error after 15 s, effort, chattering, peak torque) and on the fixed held-out robust ensemble
-  (noise, random disturbance pulses and model uncertainty, docs/model.md#model-uncertainty); median
+  (noise, random disturbance pulses and model uncertainty, docs/model.md#model_uncertainty); median
   [IQR] over seeds and rank-sum tests between controllers;
 * ``cascade/``: each controller's gains plus k_x, k_y tuned on the realistic objective;
 * ``pareto_rho<ρ>/``: the realistic objective with other effort weights ρ (``--rhos``; the

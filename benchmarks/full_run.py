@@ -40,7 +40,7 @@ import sys
 import time
 
 ALGORITHMS = ("ieho", "eho", "pso", "gwo")
-LOWER = (0.01, 0.01, 0.0)  # k1, lambda, k2 (docs/model.md#search-space)
+LOWER = (0.01, 0.01, 0.0)  # k1, lambda, k2 (docs/model.md#search_space)
 UPPER = (30.0, 30.0, 1.0)
 SCENARIO = "scenario1"
 

@@ -3,7 +3,7 @@
 Problems:
 
 * ``stsm``: the paper's tuning problem, fitness ISE_x + ISE_y (eq. 28) of a ``scenario1`` rollout at
-  dt = 5e-3 s over the box k1, λ ∈ [0.01, 30], k2 ∈ [0, 1] (docs/model.md#search-space), with a
+  dt = 5e-3 s over the box k1, λ ∈ [0.01, 30], k2 ∈ [0, 1] (docs/model.md#search_space), with a
   shorter horizon than the paper's 63 s by default (``--T``) to keep mealpy's per-candidate runs
   affordable;
 * the shifted benchmark functions of ``ieho_jax.optimizers.problems`` (sphere, rosenbrock,

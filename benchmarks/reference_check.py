@@ -12,9 +12,9 @@ same P and G for both sides of a pair, one budget ``P * G <= budget_per_dim * D`
   problem ``y -> f(lower + y (upper - lower))`` on ``[0, 1]^D`` from the box centre with ``sigma0 =
   0.3``, ``popsize = P``, ``BoundaryHandler = BoundPenalty`` (it evaluates the repaired, in-box
   point and adds a penalty in the squared repair distance for the ranking only:
-  the scheme of docs/model.md#cma-es; BoundTransform would instead map smoothly into the
+  the scheme of docs/model.md#cma_es; BoundTransform would instead map smoothly into the
   box), ``CMA_active = False`` (pycma's default active CMA adds negative weights;
-  docs/model.md#cma-es is the positive-weight (μ/μ_w, λ) algorithm), every termination criterion off
+  docs/model.md#cma_es is the positive-weight (μ/μ_w, λ) algorithm), every termination criterion off
   and exactly G ask/tell iterations, and ``typical_x = 0.5`` (a translation of pycma's internal
   coordinates, ``geno = y - 0.5``, nothing else): pycma 4.6's ``BoundPenalty.__call__`` takes the
   unrepaired point from its archive only when the genotype map is not the identity; with the

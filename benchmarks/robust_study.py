@@ -5,7 +5,7 @@
     python benchmarks/robust_study.py --population-size 80 --num-generations 20 --ensemble 8
 
 Tunes the gains three times with one optimiser (same seed): on the paper objective (eq. 28, no
-noise, unlimited torque), the realistic one (docs/model.md#realistic-objective: noise, |τ| <= 20
+noise, unlimited torque), the realistic one (docs/model.md#realistic_objective: noise, |τ| <= 20
 N·m, 1e-3·effort) and the robust one (the realistic fitness averaged over K noise + disturbance
 realisations per generation). Every gain set (plus the paper's Table 4 IEHO gains) is then evaluated
 at ``--eval-dt`` on one fixed held-out ensemble (``ieho_jax.sim.ensemble.heldout_key``, never used

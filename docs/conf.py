@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(DOCS / "_ext"))
 
 import apigen  # noqa: E402
+from sphinx.util import logging  # noqa: E402
 
 import ieho_jax  # noqa: E402
 
@@ -77,7 +78,7 @@ suppress_warnings = ["myst.header"]
 
 
 def _notebook_for_docs(path: Path) -> str:
-    """A notebook's JSON with each ``docs/model.md#anchor`` of its Markdown cells made a link
+    """A notebook's JSON with each ``docs/model.md#<anchor>`` of its Markdown cells made a link
     to that section (so a citation of a missing section fails the -W build)."""
     nb = json.loads(path.read_text(encoding="utf-8"))
     for cell in nb.get("cells", []):
@@ -115,6 +116,7 @@ def _canonical_targets() -> dict[int, str]:
 
 
 _TARGETS: dict[int, str] = {}
+logger = logging.getLogger("ieho_jax.docs")
 
 
 def _lookup(path: str):
@@ -186,11 +188,13 @@ def _resolve_alias(app, env, node, contnode):
 
 
 def _link_model_citations(app, what, name, obj, options, lines):
-    """docs/model.md#anchor in a docstring -> a link to that section of the model reference."""
+    """docs/model.md#<anchor> in a docstring -> a link to that section of the model reference."""
     lines[:] = [apigen.link_model_citations(line) for line in lines]
 
 
 def _generate(app) -> None:
+    for name in apigen.undocumented():  # -W turns each into a failed build
+        logger.warning("public name %s has no docstring (or #: doc comment)", name)
     apigen.write(DOCS)
     _copy_notebooks()
     _TARGETS.update(_canonical_targets())

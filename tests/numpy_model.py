@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 # ----------------------------------------------------------------------------------------------
-# Parameters (docs/model.md#robot-parameters, #kinematic-law, #disturbance)
+# Parameters (docs/model.md#robot_parameters, #kinematic_law, #disturbance)
 # ----------------------------------------------------------------------------------------------
 
 DHAOUADI = dict(

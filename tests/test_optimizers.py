@@ -425,7 +425,7 @@ TOLERANCE = {
     # elephant of each clan to beta * centre, i.e. towards the origin): assert what it does.
     "eho": {3: dict(sphere=1.5, rosenbrock=60.0, rastrigin=20.0, ackley=5.0),
             10: dict(sphere=100.0, rosenbrock=1.5e5, rastrigin=200.0, ackley=11.0)},
-    # Reference optimisers (docs/model.md#reference-optimisers). Measured medians (seeds 100-104):
+    # Reference optimisers (docs/model.md#reference_optimisers). Measured medians (seeds 100-104):
     # random search 0.45 / 6.6 / 8.9 / 2.9 (D = 3) and 48 / 2.4e4 / 126 / 8.7 (D = 10), asserted at
     # 2x; DE 6.3e-6 / 0.041 / 1.9 / 3.6e-3 and 1.5 / 330 / 60 / 2.9; CMA-ES 2.3e-13 (float32
     # resolution) / 2.8e-7 / 4e-5 (but 0.995 on a seed stuck one ring out) / 0 and 4e-3 / 12.5 / 41

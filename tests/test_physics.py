@@ -155,7 +155,7 @@ def test_dt_convergence(evaluate):
     assert np.all(d5 > d2), (d5, d2)
     # explicit Euler is first order: (5-1)/(2-1) = 4 expected
     assert np.all((d5 / d2 > 2.5) & (d5 / d2 < 6.0)), d5 / d2
-    # docs/model.md#euler-update: ISE differs by about 0.15 % between dt = 5e-3 and 1e-3
+    # docs/model.md#euler_update: ISE differs by about 0.15 % between dt = 5e-3 and 1e-3
     assert np.all(d5 / f[1e-3] < 3e-3)
     # the reported-table resolution agrees with the oracle (value above)
     np.testing.assert_allclose(f[1e-3], ORACLE_FITNESS_DT1E3, rtol=1e-6)

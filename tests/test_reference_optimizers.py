@@ -1,4 +1,4 @@
-"""The reference optimisers (docs/model.md#reference-optimisers): random search, DE/rand/1/bin,
+"""The reference optimisers (docs/model.md#reference_optimisers): random search, DE/rand/1/bin,
 CMA-ES.
 
 Each update is recomputed in NumPy (float64) from the same draws; the CMA-ES checks run under

@@ -1,4 +1,4 @@
-"""Issue 7: realistic and robust tuning (docs/model.md#realistic-objective): noise, saturation,
+"""Issue 7: realistic and robust tuning (docs/model.md#realistic_objective): noise, saturation,
 ensembles, risk."""
 
 import json
@@ -98,7 +98,7 @@ def test_ensemble_mean_equals_single_evaluations():
     for i in range(k):
         noise_key, dist, mismatch = ens.realisation(real, i)
         assert 0.5 <= dist["u_start"] <= 2.0 and dist["u_end"] == pytest.approx(dist["u_start"] + 2)
-        # model uncertainty (docs/model.md#model-uncertainty, on by default): factors in the default
+        # model uncertainty (docs/model.md#model_uncertainty, on by default): factors in the default
         # ranges
         assert 0.8 <= mismatch["m_c"] <= 1.2 and 0.8 <= mismatch["I_c"] <= 1.2
         assert 0.98 <= mismatch["b"] <= 1.02 and mismatch["m_c"] != 1.0

@@ -331,7 +331,7 @@ def test_tune_config_of_the_earlier_version_reruns(name):
     assert "task" not in old["config"]  # really the flat format of 0.1.0
     config = dict(old["config"])
     if config.get("objective") == "robust":
-        # 0.1.0 had no model uncertainty (docs/model.md#model-uncertainty): as keywords, the flat
+        # 0.1.0 had no model uncertainty (docs/model.md#model_uncertainty): as keywords, the flat
         # config now means today's default (uncertainty on), so the old run needs it switched off.
         # (Read as a config, by make_task / from_config, it is switched off automatically.)
         config["uncertainty"] = False

@@ -15,6 +15,8 @@ string literal that follows its assignment in the module that defines it.
 
 from __future__ import annotations
 
+import ast
+import functools
 import importlib
 import inspect
 import pkgutil
@@ -80,23 +82,55 @@ def _kind(obj) -> str:
     return "data"
 
 
+@functools.lru_cache(maxsize=None)
+def attribute_docs(modname: str) -> dict[str, str]:
+    """Module-level ``name -> doc`` from ``#:`` comments (above or after an assignment) or a
+    string literal right after it (what autodoc reads; parsed here without Sphinx)."""
+    mod = importlib.import_module(modname)
+    try:
+        source = inspect.getsource(mod)
+    except (OSError, TypeError):
+        return {}
+    lines = source.splitlines()
+    body = ast.parse(source).body
+    docs: dict[str, str] = {}
+    for i, node in enumerate(body):
+        if isinstance(node, ast.Assign):
+            targets = [t for tgt in node.targets for t in
+                       (tgt.elts if isinstance(tgt, ast.Tuple) else [tgt])]
+        elif isinstance(node, ast.AnnAssign):
+            targets = [node.target]
+        else:
+            continue
+        names = [t.id for t in targets if isinstance(t, ast.Name)]
+        comment, n = [], node.lineno - 2
+        while n >= 0 and lines[n].strip().startswith("#:"):
+            comment.insert(0, lines[n].strip()[2:].strip())
+            n -= 1
+        trailing = lines[node.lineno - 1].split("#:", 1)
+        if not comment and len(trailing) == 2:
+            comment = [trailing[1].strip()]
+        nxt = body[i + 1] if i + 1 < len(body) else None
+        if (not comment and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            comment = [inspect.cleandoc(nxt.value.value)]
+        text = "\n".join(comment).strip()
+        if text:
+            for name in names:
+                docs[name] = text
+    return docs
+
+
 def data_doc(obj, name: str, modules: list[str]) -> str:
-    """The ``#:`` comment or docstring after the assignment that defines data ``obj``.
+    """The doc comment of the assignment that defines data ``obj`` in any module.
 
     The assignment of the same name is preferred (small ints and strings are shared objects).
     """
-    from sphinx.pycode import ModuleAnalyzer
-
     found = []
     for modname in modules:
         mod = importlib.import_module(modname)
-        try:
-            docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
-        except Exception:  # noqa: BLE001 - a module without source
-            continue
-        for (scope, attr), lines in docs.items():
-            text = "\n".join(lines).strip()
-            if scope == "" and text and getattr(mod, attr, None) is obj:
+        for attr, text in attribute_docs(modname).items():
+            if getattr(mod, attr, None) is obj:
                 found.append((attr != name, text))
     return min(found)[1] if found else ""
 
@@ -155,11 +189,11 @@ def _type_name(obj) -> str:
     return cls.__qualname__ if cls.__module__ == "builtins" else f"{cls.__module__}.{cls.__qualname__}"
 
 
-MODEL_CITATION = re.compile(r"docs/model\.md#([a-z0-9-]+)")
+MODEL_CITATION = re.compile(r"docs/model\.md#([a-z0-9_-]+)")
 
 
 def link_model_citations(text: str) -> str:
-    """``docs/model.md#anchor`` -> a reference to that section (a missing one fails -W)."""
+    """``docs/model.md#<anchor>`` -> a reference to that section (a missing one fails -W)."""
     return MODEL_CITATION.sub(lambda m: f":ref:`{m.group(0)} <{m.group(1)}>`", text)
 
 

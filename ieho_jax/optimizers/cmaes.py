@@ -1,5 +1,5 @@
 """CMA-ES, (μ/μ_w, λ) with the default strategy parameters of Hansen's tutorial
-(docs/model.md#cma-es).
+(docs/model.md#cma_es).
 
 Hansen, "The CMA Evolution Strategy: A Tutorial", arXiv:1604.00772 (2016), Appendix A and
 Table 1, with ``λ = P``, ``μ = ⌊λ/2⌋`` and the classic positive recombination weights only::
@@ -44,7 +44,7 @@ rounding-sized. Numerical safety: ``C`` is symmetrised after each update, the
 eigenvalues are floored at ``eps · λ_max`` before the square root, ``|Δ ln σ| <= 1`` per
 generation (as pycma) and ``σ`` is kept in ``[1e-20, 1e4]``.
 
-Bounds (the repair + penalty of docs/model.md#cma-es): the candidates asked for (and
+Bounds (the repair + penalty of docs/model.md#cma_es): the candidates asked for (and
 evaluated) are the repaired, in-box points ``x(clip(m + σ y_k, 0, 1))``; the best-so-far is
 therefore always an in-box point with its true fitness. For the update only, each sample's true
 fitness gets::

@@ -1,4 +1,4 @@
-"""Random search: the baseline every other optimiser must beat (docs/model.md#random-search).
+"""Random search: the baseline every other optimiser must beat (docs/model.md#random_search).
 
 Every generation asks for ``P`` new points drawn uniformly in the box, independently of
 everything evaluated before; the only memory is the best-so-far. Generation 0 asks for the

@@ -26,7 +26,7 @@ from .random_search import make_random_search
 
 # name -> factory(population_size, num_dims, **static_options) -> Strategy. EHO with Wang's own
 # settings is ``get_optimizer("eho", ..., preset="wang")``. The last three are reference optimisers
-# from outside the paper (docs/model.md#reference-optimisers), baselines for the four.
+# from outside the paper (docs/model.md#reference_optimisers), baselines for the four.
 #: The optimisers by name: name -> factory (ieho, eho, pso, gwo, random, de, cmaes and any
 #: registered with :func:`register_optimizer`); see docs/model.md#optimisers.
 OPTIMIZERS: dict[str, Callable[..., Strategy]] = {

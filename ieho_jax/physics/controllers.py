@@ -12,13 +12,13 @@ a controller sees: e_v, e_ω, u̇_ref, ω̇_ref); ``state`` the controller's sta
 ``ctx`` a :class:`ControllerContext` (dt, the nominal g1, g2, the torque limit, the controller's
 constants, the smooth-surrogate switch). U1 = τR + τL and U2 = τR − τL in N·m; the rollout turns
 them into wheel torques and applies the torque limit. ``next_state`` is the state after the Euler
-update of docs/model.md#euler-update (integrals updated with this step's values).
+update of docs/model.md#euler_update (integrals updated with this step's values).
 
 Every function must be elementwise over candidates (no reductions across the population,
 nothing that only works under ``vmap``), so the same law runs in a scan or inside a kernel.
 
 Built-in (docs/model.md#controllers): ``stsm``, the super-twisting sliding-mode controller of
-docs/model.md#stsm-controller (the paper's); ``smc``, first-order sliding mode with a boundary layer
+docs/model.md#stsm_controller (the paper's); ``smc``, first-order sliding mode with a boundary layer
 (gains c, K, φ); ``pid``, a velocity-loop PID with feed-forward and conditional-integration
 anti-windup (Kp, Ki, Kd). ``register_controller`` adds a user's controller, which is then available
 by name everywhere (``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``--controller``).
@@ -115,7 +115,7 @@ def zeros_init(state_type) -> Callable:
 
 
 # ---------------------------------------------------------------------------------------- STSM
-# (docs/model.md#stsm-controller, eqs. 12-22)
+# (docs/model.md#stsm_controller, eqs. 12-22)
 
 
 class STSMState(NamedTuple):
@@ -128,7 +128,7 @@ class STSMState(NamedTuple):
 
 
 class STSMParams(NamedTuple):
-    k2_sign: float = 1.0  # +1: eq. 22 as derived; -1: as printed (docs/model.md#stsm-controller)
+    k2_sign: float = 1.0  # +1: eq. 22 as derived; -1: as printed (docs/model.md#stsm_controller)
 
 
 def super_twist(surface):
@@ -155,7 +155,7 @@ def _sign_and_twist(ctx: ControllerContext):
 def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerContext):
     """Eqs. 12 and 22 (+k2 as derived; ``k2_sign = -1`` for the printed sign).
 
-    See docs/model.md#stsm-controller.
+    See docs/model.md#stsm_controller.
     """
     k1, lam, k2 = gains
     k2 = k2 * ctx.params.k2_sign
@@ -166,7 +166,7 @@ def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerConte
     u2 = (inp.w_ref_dot + k1 * inp.e_w + lam * twist(s2) + k2 * state.int_sign_s2) * ctx.inv_g2
     u1, u2, s1, s2 = materialise(u1, u2, s1, s2)  # each computed once (see fastmath)
     dt = ctx.dt
-    next_state = STSMState(  # docs/model.md#euler-update: ∫e += e dt, ∫sign(S) += sign(S) dt
+    next_state = STSMState(  # docs/model.md#euler_update: ∫e += e dt, ∫sign(S) += sign(S) dt
         state.int_e_v + inp.e_v * dt,
         state.int_e_w + inp.e_w * dt,
         state.int_sign_s1 + sign(s1) * dt,
@@ -176,7 +176,7 @@ def stsm_law(gains, inp: ControllerInput, state: STSMState, ctx: ControllerConte
 
 
 #: The paper's super-twisting sliding-mode controller, gains (k1, lam, k2)
-#: (docs/model.md#stsm-controller).
+#: (docs/model.md#stsm_controller).
 STSM = Controller(
     name="stsm",
     gains=(
@@ -190,7 +190,7 @@ STSM = Controller(
     law=stsm_law,
     default_params=STSMParams(),
     description="super-twisting sliding-mode controller, the paper's "
-    "(docs/model.md#stsm-controller)",
+    "(docs/model.md#stsm_controller)",
 )
 
 
@@ -200,7 +200,7 @@ def wheel_torques(u1, u2):
 
 
 # ---------------------------------------------------------------------------------------- SMC:
-# first-order sliding mode with a boundary layer (docs/model.md#smc-controller)
+# first-order sliding mode with a boundary layer (docs/model.md#smc_controller)
 
 
 class SMCState(NamedTuple):
@@ -216,7 +216,7 @@ def saturation(z):
 
 
 def smc_law(gains, inp: ControllerInput, state: SMCState, ctx: ControllerContext):
-    """S = e + c∫e dt; U = (ref_dot + c e + K sat(S/φ)) / g (docs/model.md#smc-controller).
+    """S = e + c∫e dt; U = (ref_dot + c e + K sat(S/φ)) / g (docs/model.md#smc_controller).
 
     With u̇ ≈ g1 U1 this makes Ṡ = −K sat(S/φ): sign(S) outside the layer |S| ≤ φ, a linear
     law of slope K/φ inside it (φ → 0 gives the discontinuous sign(S)). ``sat`` is continuous,
@@ -243,13 +243,13 @@ SMC = Controller(
     init=zeros_init(SMCState),
     law=smc_law,
     description="first-order sliding mode with a boundary layer sat(S/φ) "
-    "(docs/model.md#smc-controller)",
+    "(docs/model.md#smc_controller)",
 )
 
 
 # ---------------------------------------------------------------------------------------- PID:
 # velocity-loop PID with feed-forward and conditional-integration anti-windup
-# (docs/model.md#pid-controller)
+# (docs/model.md#pid_controller)
 
 
 class PIDState(NamedTuple):
@@ -264,7 +264,7 @@ class PIDState(NamedTuple):
 
 def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext):
     """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference
-    (docs/model.md#pid-controller).
+    (docs/model.md#pid_controller).
 
     Anti-windup (conditional integration): when a torque limit is set and either wheel's
     torque (τR, τL) = ((U1 + U2)/2, (U1 − U2)/2) exceeds it at this step, neither integral is
@@ -299,7 +299,7 @@ PID = Controller(
     init=zeros_init(PIDState),
     law=pid_law,
     description="velocity-loop PID with feed-forward and conditional-integration anti-windup "
-    "(docs/model.md#pid-controller)",
+    "(docs/model.md#pid_controller)",
 )
 
 

@@ -1,4 +1,4 @@
-"""The kinematic outer loop (eq. 9, docs/model.md#kinematic-law, Martins et al. 2008, 2×2 form)."""
+"""The kinematic outer loop (eq. 9, docs/model.md#kinematic_law, Martins et al. 2008, 2×2 form)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from ieho_jax.util.checks import check_finite_fields, merge_params
 
 
 class KinematicParams(NamedTuple):
-    """Kinematic controller constants (docs/model.md#kinematic-law)."""
+    """Kinematic controller constants (docs/model.md#kinematic_law)."""
 
     a: float = 0.15  # m, point of interest ahead of the axle midpoint
     k_x: float = 0.6  # 1/s
@@ -19,7 +19,7 @@ class KinematicParams(NamedTuple):
     l_y: float = 0.6  # m/s, saturation
 
 
-# docs/model.md#tuned-parameters: the kinematic constants a user may tune, with their default bounds
+# docs/model.md#tuned_parameters: the kinematic constants a user may tune, with their default bounds
 # and units (``a`` is geometry, not a gain).
 TUNABLE = {
     "k_x": (0.05, 5.0, "1/s"),

@@ -4,7 +4,7 @@ A :class:`Plant` is a value: its state names, its parameters (a NamedTuple of nu
 in the rollout), ``derive`` (the constants the dynamics and a controller use, computed once
 per rollout) and ``derivatives`` (the right-hand side). :data:`ROBOT` is the paper's robot.
 
-The rollout's outer loop (the kinematic law, docs/model.md#kinematic-law) reads the state as ``(x,
+The rollout's outer loop (the kinematic law, docs/model.md#kinematic_law) reads the state as ``(x,
 y, psi, u, omega)``; a plant for it keeps that layout.
 """
 
@@ -20,7 +20,7 @@ from ieho_jax.util.checks import check_finite_fields, merge_params
 class RobotParams(NamedTuple):
     """Physical constants of the differential-drive robot, SI units.
 
-    See docs/model.md#robot-parameters.
+    See docs/model.md#robot_parameters.
     """
 
     m_c: float = 16.0  # kg, platform mass
@@ -33,7 +33,7 @@ class RobotParams(NamedTuple):
     b: float = 0.095  # m, wheel radius
 
 
-#: Robot parameter presets by name; ``"dhaouadi"`` is the default (docs/model.md#robot-parameters).
+#: Robot parameter presets by name; ``"dhaouadi"`` is the default (docs/model.md#robot_parameters).
 PRESETS: dict[str, RobotParams] = {"dhaouadi": RobotParams()}
 
 
@@ -52,7 +52,7 @@ class DerivedRobot(NamedTuple):
 
 
 def derive(p: RobotParams) -> DerivedRobot:
-    """docs/model.md#robot-parameters: m, I, M11, M22, g1, g2 from the physical constants."""
+    """docs/model.md#robot_parameters: m, I, M11, M22, g1, g2 from the physical constants."""
     d = 2.0 * p.L
     m = p.m_c + 2.0 * p.m_w
     inertia = p.I_c + p.m_c * p.d_c**2 + 2.0 * p.m_w * p.L**2 + 2.0 * p.I_m

@@ -147,7 +147,7 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
             " Paper: Oultiligh et al., Table 4 (their simulation settings are not fully "
             "published, so the numbers cannot match exactly; on this model the paper "
             "objective keeps improving towards the upper bounds of k1 and λ, "
-            "docs/model.md#paper-objective)."
+            "docs/model.md#paper_objective)."
         )
     else:
         title = f"tuned parameters ({', '.join(_label(q) for q in tuned)}) found by each algorithm"

@@ -70,7 +70,7 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
       task: a Task (or task config dict) to evaluate; the other arguments override it.
       key: PRNG key (or int seed) of the measurement noise; required when noise is on. Same
         key, same noise (one sequence shared by the whole population,
-        docs/model.md#realistic-objective).
+        docs/model.md#realistic_objective).
       devices: where the population runs: None (all local devices, the population split over
         them), an int n (the first n) or a list of devices.
       **options: any :func:`~ieho_jax.sim.task.make_task` option: ``controller`` (name or
@@ -142,7 +142,7 @@ def evaluate_ensemble(values=None, scenario=None, dt=None, *,
     key: None (the fixed held-out ensemble, :func:`~ieho_jax.sim.ensemble.heldout_key`), an
       int seed or a key. dt defaults to the task's eval_dt (1e-3 s).
     ranges: {name: (lo, hi)} of the disturbance draws and (with ``uncertainty``, the
-      default) the plant factors m_c, I_c, b (docs/model.md#model-uncertainty; the controller keeps
+      default) the plant factors m_c, I_c, b (docs/model.md#model_uncertainty; the controller keeps
       the nominal g1, g2); ``uncertainty=False``: noise and disturbance only.
     options: make_task options (robot, disturbance (its widths), tau_max, noise, rho, ...);
       noise defaults to the objective's (off for "paper"), so pass the realistic noise for a

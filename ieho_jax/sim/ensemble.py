@@ -1,10 +1,10 @@
-"""Ensembles of noise, disturbance and model realisations (docs/model.md#robust-objective).
+"""Ensembles of noise, disturbance and model realisations (docs/model.md#robust_objective).
 
 A *realisation* is one measurement-noise key, one disturbance (pulse amplitudes and onset times
 drawn uniformly from ``ranges``; each pulse keeps the width of the base disturbance, 2 s by default)
 and, with model uncertainty on (the default), one plant mismatch: m_c and I_c scaled by factors
 drawn in [0.8, 1.2] (payload), b by [0.98, 1.02] (tyre wear). The controller keeps the nominal g1,
-g2: only the plant's dynamics see the perturbed values (docs/model.md#model-uncertainty). With
+g2: only the plant's dynamics see the perturbed values (docs/model.md#model_uncertainty). With
 uncertainty off the factor ranges are (1, 1): every factor is exactly 1.
 
 An ensemble of K realisations is a :class:`Realisations` whose leaves carry a leading (K,) axis;
@@ -49,7 +49,7 @@ DEFAULT_RANGES = {
     "u_start": (15.0, 25.0),  # s
     "w_start": (35.0, 45.0),  # s
 }
-DEFAULT_MODEL_RANGES = {  # factors of the nominal values (docs/model.md#model-uncertainty)
+DEFAULT_MODEL_RANGES = {  # factors of the nominal values (docs/model.md#model_uncertainty)
     "m_c": (0.8, 1.2),  # payload
     "I_c": (0.8, 1.2),
     "b": (0.98, 1.02),  # tyre wear
@@ -102,7 +102,7 @@ def check_uncertainty(uncertainty) -> bool:
 def check_ranges(ranges, uncertainty: bool = True) -> tuple:
     """None | {name: (lo, hi)} -> hashable ((name, lo, hi), ...) in RANGE_NAMES order.
 
-    uncertainty: model uncertainty on (factor ranges default to docs/model.md#model-uncertainty) or
+    uncertainty: model uncertainty on (factor ranges default to docs/model.md#model_uncertainty) or
     off (factor ranges (1, 1); giving another factor range is then an error).
     """
     uncertainty = check_uncertainty(uncertainty)

@@ -14,11 +14,11 @@ random numbers). ``params`` are traced, so new robot or option values never reco
 noise-free objective compile without the noise path.
 
 * ``"paper"`` — eq. 28, f = ISE_x + ISE_y, no noise, no torque limit.
-* ``"realistic"`` — docs/model.md#realistic-objective: Gaussian noise (0.01 m/s, 0.02 rad/s) on the
+* ``"realistic"`` — docs/model.md#realistic_objective: Gaussian noise (0.01 m/s, 0.02 rad/s) on the
   u, ω fed to
   the controller, ``|τ| ≤ 20`` N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise each generation.
 * ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR) over an
-  ensemble of K noise, disturbance AND plant-mismatch realisations (docs/model.md#robust-objective;
+  ensemble of K noise, disturbance AND plant-mismatch realisations (docs/model.md#robust_objective;
   ``uncertainty=False`` drops the mismatch) (:mod:`ieho_jax.sim.ensemble`): the generation key draws
   K realisations, the same for every candidate, and ``jax.vmap`` runs K x P rollouts in one compiled
   call. :func:`robust_objective` builds (and caches) one per (K, risk, cvar_alpha, ranges, heldout,
@@ -76,7 +76,7 @@ _BUILT_IN = [
     Objective(
         "realistic",
         "ISE_x + ISE_y + 1e-3 * effort with noise (0.01 m/s, 0.02 rad/s) on u, omega and "
-        "a 20 N m torque limit (docs/model.md#realistic-objective)",
+        "a 20 N m torque limit (docs/model.md#realistic_objective)",
         REALISTIC_OPTIONS,
         single_rollout_fitness,
     ),
@@ -102,7 +102,7 @@ def _robust(ensemble: int, risk: str, cvar_alpha: float, ranges: tuple,
     uncertain = _ens.has_uncertainty(ranges)
     what = "noise, disturbance and model" if uncertain else "noise and disturbance"
     desc = (f"{risk}{f'(alpha={cvar_alpha:g})' if risk == 'cvar' else ''} of the realistic "
-            f"fitness over K={ensemble} {what} realisations (docs/model.md#robust-objective)")
+            f"fitness over K={ensemble} {what} realisations (docs/model.md#robust_objective)")
     settings = {"ensemble": ensemble, "risk": risk, "cvar_alpha": cvar_alpha,
                 "ranges": _ens.ranges_dict(ranges), "heldout": heldout}
     if uncertain:  # written only when on: a config without it (0.2.0 and older) has it off
@@ -120,7 +120,7 @@ def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
     ranges: {u_amp, w_amp, u_start, w_start: (lo, hi)} and, with model uncertainty, the factor
     ranges {m_c, I_c, b: (lo, hi)}; defaults ``ensemble.DEFAULT_RANGES`` and
     ``ensemble.DEFAULT_MODEL_RANGES``; heldout: size of the fixed held-out report ensemble;
-    uncertainty: perturb the plant too (docs/model.md#model-uncertainty, on by default; the
+    uncertainty: perturb the plant too (docs/model.md#model_uncertainty, on by default; the
     controller keeps its nominal g1, g2).
     """
     k = _ens.check_ensemble(ensemble)

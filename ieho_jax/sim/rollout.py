@@ -130,7 +130,7 @@ class RolloutParams(NamedTuple):
 
 def true_robot(p: RolloutParams):
     """The plant's true parameters: the nominal ones times the mismatch factors
-    (docs/model.md#model-uncertainty). The controller keeps the nominal g1, g2 derived from
+    (docs/model.md#model_uncertainty). The controller keeps the nominal g1, g2 derived from
     ``p.robot``."""
     return type(p.robot)(*(v * f for v, f in zip(p.robot, p.mismatch)))
 
@@ -157,7 +157,7 @@ def split_values(values, model: Model, params: RolloutParams):
     """Decision values (P, D) -> (controller gains tuple, KinematicParams) for the step.
 
     Tuned names take their column of ``values`` (shaped (P,)); the others keep their scalar values
-    from ``params`` (docs/model.md#tuned-parameters).
+    from ``params`` (docs/model.md#tuned_parameters).
     """
     columns = {name: values[:, i] for i, name in enumerate(model.tuned)}
     gains = tuple(columns.get(g.name, params.gains[j])
@@ -171,7 +171,7 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
     """Per-step inputs shared by every candidate: reference, disturbance, peak mask, noise.
 
     The measurement noise is one sequence per rollout, the same for every candidate of the
-    population (common random numbers, docs/model.md#realistic-objective); sigma = 0 gives exact
+    population (common random numbers, docs/model.md#realistic_objective); sigma = 0 gives exact
     zeros.
     """
     t = jnp.arange(num_steps, dtype=p.dt.dtype) * p.dt
@@ -199,7 +199,7 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0):
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
     plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
     # The backward differences of u_ref, ω_ref are 0 at the first step
-    # (docs/model.md#stsm-controller): start the "previous" references at the first step's own
+    # (docs/model.md#stsm_controller): start the "previous" references at the first step's own
     # references.
     x_d, y_d, x_d_dot, y_d_dot = ref0
     _, kp = split_values(values, model, p)
@@ -224,7 +224,7 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
     plant_model, controller = model.plant, model.controller
     gains, kp = split_values(values, model, p)
     dr = plant_model.derive(p.robot)  # nominal: what the controller knows
-    dr_true = plant_model.derive(true_robot(p))  # the true plant (docs/model.md#model-uncertainty)
+    dr_true = plant_model.derive(true_robot(p))  # the true plant (docs/model.md#model_uncertainty)
     dt = p.dt
     # Scalar reciprocals once per rollout: XLA keeps x / c as a (slow) vector division.
     inv_dt = 1.0 / dt

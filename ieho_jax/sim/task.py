@@ -8,7 +8,7 @@ A :class:`Task` holds
 * the simulation settings: dt (tuning step), T (horizon), eval_dt (step of reported metrics),
   robot and kinematic constants, disturbance, torque limit, measurement noise, effort weight,
   start pose, divergence penalty, smooth-surrogate width, the controller's constants;
-* the tuple of **tuned** parameter names (docs/model.md#tuned-parameters: the controller's gains by
+* the tuple of **tuned** parameter names (docs/model.md#tuned_parameters: the controller's gains by
   default; kinematic constants k_x, k_y, l_x, l_y may be added) with their bounds, and the values of
   the parameters that are not tuned.
 
@@ -374,7 +374,7 @@ def make_task(task=None, **options) -> Task:
         objective's settings ``ensemble, risk, cvar_alpha, ranges, heldout`` may be given here
         too (they configure the objective).
       tuned: names of the tuned parameters (default: the controller's gains);
-        docs/model.md#tuned-parameters allows k_x, k_y, l_x, l_y besides.
+        docs/model.md#tuned_parameters allows k_x, k_y, l_x, l_y besides.
       bounds: None (defaults), {name: (lower, upper)} overrides, or (lower (D,), upper (D,)).
       gains: {gain name: value} used where a controller gain is not tuned.
       controller_params: {name: value} of the controller's constants (stsm: k2_sign);
@@ -391,7 +391,7 @@ def make_task(task=None, **options) -> Task:
       smooth_eps: width of the smooth surrogate used by gradient tuning (1e-2).
       mismatch: {plant parameter: factor}: the plant's true parameters are the nominal ones
         (``robot``) times these factors, while the controller keeps the nominal g1, g2
-        (docs/model.md#model-uncertainty; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller
+        (docs/model.md#model_uncertainty; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller
         does not know).
 
     Every option given as None is taken as not given (the base task's value, else the

@@ -11,7 +11,7 @@ kinematic constants: the *cascade*), then evaluates every winner the same way:
   torques, N·m) and peak torque;
 * on the fixed held-out robust ensemble (:func:`~ieho_jax.sim.ensemble.heldout_key`) on the tuning
   scenario, under the realistic conditions (noise, 20 N·m limit, ρ = 1e-3) with random disturbance
-  pulses AND model uncertainty (docs/model.md#model-uncertainty): every metric's mean over the
+  pulses AND model uncertainty (docs/model.md#model_uncertainty): every metric's mean over the
   realisations, and the per-realisation fitness (for box plots).
 
 :func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller) and two-sided

@@ -137,18 +137,18 @@ def tune(
         refine_top_k, grad_cost.
       scenario: tuning scenario ("scenario1", the circle, by default), a name or a Scenario.
       objective: "paper" (ISE_x + ISE_y, eq. 28, the default), "realistic"
-        (docs/model.md#realistic-objective), "robust" (the realistic fitness over an ensemble of
+        (docs/model.md#realistic_objective), "robust" (the realistic fitness over an ensemble of
         noise/disturbance realisations), a registered name or an Objective.
       population_size: P (Table 3: 400); num_generations: G (60). Cost: P·G rollouts.
       seed: int seed of the run (initial population, updates, per-generation noise keys).
       dt: tuning Euler step, s (5e-3).
-      bounds: None (the defaults of docs/model.md#search-space), {name: (lower, upper)}
+      bounds: None (the defaults of docs/model.md#search_space), {name: (lower, upper)}
         overrides, or (lower (D,), upper (D,)) in ``tuned`` order.
       task: a Task (or task config dict) to tune; the other arguments override it.
       eval_dt: step of the final re-evaluation of the best point, s (1e-3).
       hyperparams: the algorithm's numeric hyper-parameters (IEHO: gamma, beta, r0; EHO:
         alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0, bound_penalty; GWO
-        and random: none; defaults Table 3 and docs/model.md#reference-optimisers) and static
+        and random: none; defaults Table 3 and docs/model.md#reference_optimisers) and static
         options (num_clans, elitism, clan_layout, ...); they may also be given as keywords.
       progress: None/False (silent), True (a tqdm bar on stderr) or a callable
         ``progress(done_generations, num_generations, best_fitness)`` called between chunks.
@@ -159,7 +159,7 @@ def tune(
       checkpoint_every: save at the first chunk boundary >= this many generations after the
         last save (None: every chunk); the finished run is always saved.
       **options: :func:`~ieho_jax.sim.task.make_task` options — ``controller`` (name or
-        Controller), ``tuned`` (names, docs/model.md#tuned-parameters), ``T``, ``robot``,
+        Controller), ``tuned`` (names, docs/model.md#tuned_parameters), ``T``, ``robot``,
         ``kinematic``, ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``,
         ``noise``, ``rho`` (noise, tau_max and rho left as None take the objective's values), the
         robust objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``, ``heldout`` — and

@@ -1,4 +1,4 @@
-"""The paper's published numbers (Oultiligh et al., Tables 3-5; docs/model.md#paper-results), for
+"""The paper's published numbers (Oultiligh et al., Tables 3-5; docs/model.md#paper_results), for
 tables.
 
 Plain Python data, nothing computed. Algorithm keys are the registry names ("ieho", "eho",
