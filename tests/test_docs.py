@@ -66,7 +66,13 @@ def outside_references(root: Path = ROOT) -> list[str]:
 
 
 def model_anchors() -> set[str]:
-    return set(LABEL.findall(MODEL.read_text(encoding="utf-8")))
+    """The section labels of docs/model.md, each with its HTML anchor of the same name (so a
+    pointer works on the site and in a repository browser)."""
+    text = MODEL.read_text(encoding="utf-8")
+    labels = set(LABEL.findall(text))
+    html = set(re.findall(r'^<a id="([A-Za-z0-9_.-]+)"></a>$', text, re.M))
+    assert labels == html, f"labels without an HTML anchor: {sorted(labels ^ html)}"
+    return labels
 
 
 def citations(root: Path = ROOT) -> dict[str, list[str]]:
