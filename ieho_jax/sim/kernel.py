@@ -52,7 +52,9 @@ from ieho_jax.sim.rollout import (
     value_columns,
 )
 
+#: The rollout backends: "xla" (the ``lax.scan``), "pallas" (the kernel) and "auto".
 BACKENDS = ("auto", "xla", "pallas")
+#: The default backend everywhere: the kernel on a GPU, the scan elsewhere.
 DEFAULT_BACKEND = "auto"
 MAX_BLOCK = 128  # candidates per program on a GPU (4 warps of 32 threads)
 _WARNED = set()
