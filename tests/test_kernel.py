@@ -214,12 +214,19 @@ g = np.array([[23.74, 16.843, 4.889e-4], [10, 5, .1], [3, 3, 0.], [5, 20, .5], [
 one = evaluate(g, T=16.0, dt=1e-2, devices=1, backend="pallas")
 two = evaluate(g, T=16.0, dt=1e-2, devices=2, backend="pallas")
 np.testing.assert_allclose(two.fitness, one.fitness, rtol=1e-6)
+from ieho_jax import tune
+kw = dict(population_size=6, num_generations=2, T=2.0, dt=1e-2, eval_dt=1e-2, seed=2)
+a = tune("pso", devices=1, backend="pallas", **kw)
+b = tune("pso", devices=2, backend="pallas", **kw)  # engine.per_shard: P = 6 over 2 devices
+assert b.num_devices == 2
+np.testing.assert_allclose(b.history, a.history, rtol=1e-6)
 print("ok")
 """
 
 
 def test_kernel_split_over_devices():
-    # Two host devices: the kernel runs on each device's slice (shard_map); P = 5 is padded.
+    # Two host devices: the kernel runs on each device's slice (shard_map) in evaluate and in
+    # tune's fitness; P = 5 is padded.
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     proc = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True,
                           env=env, timeout=300)
