@@ -13,6 +13,7 @@ import pytest
 from ieho_jax import cli
 from ieho_jax.tuning import compile_count
 from ieho_jax.tuning.sweep import append_record, open_append, read_records, sweep
+from ieho_jax.util.files import FileWarning
 
 SMALL = dict(population_size=8, num_generations=2, T=1.0, dt=0.02, eval_dt=0.02)
 CLI_SMALL = ["--population-size", "8", "--num-generations", "2", "--T", "1", "--dt", "0.02",
@@ -42,23 +43,32 @@ def test_grid_points_share_one_compile_and_rerun_skips(tmp_path):
     assert len(read_records(out)) == 4  # nothing appended twice
 
 
+def _record(run_id, fitness):
+    """The smallest valid sweep record (check_record's schema)."""
+    return {"run_id": run_id, "algorithm": "pso", "scenario": "scenario1", "seed": 0,
+            "grid": {}, "best_gains": [1.0, 1.0, 0.5], "best_fitness": fitness,
+            "history": [fitness], "metrics": {"fitness": fitness}, "config": {}}
+
+
 def test_partial_trailing_line_is_repaired(tmp_path):
     path = str(tmp_path / "p.jsonl")
+    lines = [json.dumps(_record(rid, x)).encode() for rid, x in (("a", 1.0), ("b", 2.0))]
     with open(path, "wb") as f:
-        f.write(b'{"run_id": "a", "x": 1}\n{"run_id": "b", "x": 2}\n{"run_id": "c", "x"')
-    records = read_records(path)
+        f.write(b"\n".join(lines) + b'\n{"run_id": "c", "x"')
+    with pytest.warns(FileWarning, match="partial last line"):
+        records = read_records(path)
     assert [r["run_id"] for r in records] == ["a", "b"]
-    assert open(path, "rb").read().endswith(b'"x": 2}\n')  # the partial line was cut off
+    assert open(path, "rb").read().endswith(lines[1] + b"\n")  # the partial line was cut off
     fd = open_append(path)
     try:
-        append_record(fd, {"run_id": "c", "x": 3})
+        append_record(fd, _record("c", 3.0))
     finally:
         os.close(fd)
-    assert [r["x"] for r in read_records(path)] == [1, 2, 3]
+    assert [r["best_fitness"] for r in read_records(path)] == [1, 2, 3]
     with open(path, "ab") as f:
         f.write(b"garbage\n{}\n")
-    with pytest.raises(ValueError, match="line 4 .* not a JSON object"):
-        read_records(path)
+    with pytest.warns(FileWarning, match=r"left out 2 bad line.*line 4 is not JSON; line 5 lacks run_id"):
+        assert [r["run_id"] for r in read_records(path)] == ["a", "b", "c"]
 
 
 def test_killed_sweep_resumes_without_repeats(tmp_path):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 
 from ieho_jax.cli import compare, simulate, sweep, tune
@@ -41,6 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warning(command: str) -> Callable:
+    """warnings.showwarning printing ``ieho-jax COMMAND: warning: message`` (one line)."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"ieho-jax {command}: warning: {message}", file=sys.stderr, flush=True)
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     # One XLA host device per CPU core, before JAX starts: populations are split over them.
     from ieho_jax.sharding import use_cpu_cores
@@ -49,7 +57,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning(args.command)
+            return int(args.func(args) or 0)
     except (CLIError, ValueError, TypeError) as exc:
         print(f"ieho-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -61,12 +61,12 @@ def run(args: argparse.Namespace) -> int:
     from ieho_jax.sim.task import make_task
 
     options = task_kwargs(args)
-    make_task(**options)  # every task flag checked (one line) before --out is created
-    from ieho_jax.util.files import ensure_out_dir
+    make_task(**options)  # every task flag checked (one line) before the run
+    from ieho_jax.report.files import TUNE_OUTPUTS, write_tune_outputs
+    from ieho_jax.util.files import check_out_dir
 
-    if args.out:
-        ensure_out_dir(args.out)
-    from ieho_jax.report.files import write_tune_outputs
+    if args.out:  # checked now, created only once the run has a result to write
+        check_out_dir(args.out, TUNE_OUTPUTS)
     from ieho_jax.tuning import simulate_config, tune
     from ieho_jax.util.progress import ProgressBar
 

@@ -11,9 +11,11 @@ from __future__ import annotations
 import inspect
 from typing import Any, Callable, Mapping
 
+import jax
 import numpy as np
 
 from ieho_jax.util.checks import jsonable
+from ieho_jax.util.schema import stored_float
 
 from .base import DEFAULT_POPULATION_SIZE, Strategy, check_int, replace_params
 from .cmaes import make_cmaes
@@ -137,6 +139,9 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
         if np.ndim(v) != 0:
             raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
     params = replace_params(strategy.default_params, numeric)
-    record = {k: float(v) for k, v in params._asdict().items()}
+    # The values as given (0.9, not the float32 0.8999999761581421): a config written in
+    # float32 equals the same run's config under x64.
+    record = {k: stored_float(numeric[k] if k in numeric and not isinstance(
+        numeric[k], jax.core.Tracer) else v) for k, v in params._asdict().items()}
     record.update(jsonable(dict(strategy.options)))
     return name, strategy, params, record

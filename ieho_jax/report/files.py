@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -30,14 +31,19 @@ from ieho_jax.report.tables import (
     task_section,
     tuning_scenario,
 )
+from ieho_jax.util import schema
 from ieho_jax.util.checks import differences, jsonable
 from ieho_jax.util.files import (
+    FileWarning,
     atomic_write_json,
+    check_out_dir,
     clean_temporaries,
     ensure_out_dir,
     save_figure,
+    warn_file,
 )
 from ieho_jax.util.paper import display_name
+from ieho_jax.util.schema import shortest_float32
 
 RECORDS_DIR = "records"
 CONFIG_FILE = "config.json"
@@ -61,16 +67,24 @@ def read_config(path: str) -> dict:
     try:
         with open(path, encoding="utf-8") as f:
             old = json.load(f)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read {path}: {_one_line(exc)}") from None
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else _one_line(exc)
+        raise ValueError(f"cannot read {path}: {reason} (not a config this program wrote: "
+                         "delete the directory or use another --out)") from None
     if not isinstance(old, dict):
-        raise ValueError(f"cannot read {path}: not a JSON object")
+        raise ValueError(f"cannot read {path}: it holds a JSON {type(old).__name__}, not the "
+                         "config object this program writes (use another --out)")
     return old
 
 
 def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> None:
-    """ValueError naming what differs when a directory's stored config is not ``config``."""
-    if old != config:
+    """ValueError naming what differs when a directory's stored config is not ``config``.
+
+    Numbers an earlier version stored after a float32 round trip (0.8999999761581421) count
+    as the value the user gave (0.9).
+    """
+    old = shortest_float32(_normalise(old))
+    if old != shortest_float32(config):
         diff = differences(old, config)
         raise ValueError(
             f"{out!r} holds a {what} with another configuration (differs in "
@@ -79,27 +93,140 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
         )
 
 
+def compare_outputs(config: Mapping) -> list[str]:
+    """Every path (relative to the compare directory) a comparison of ``config`` writes."""
+    names = [CONFIG_FILE, "records.json"]
+    names += [f"{RECORDS_DIR}/{a}.json" for a in config["algorithms"]]
+    names += [f"{t}.{ext}" for t in ("table4", "table5", "ranksum") for ext in ("md", "csv")]
+    numbered = {"fixed_point": "fig4", "scenario1": "fig5", "scenario2": "fig6"}
+    scenarios = ["fixed_point"] + [s for s in config["scenarios"] if s != "fixed_point"]
+    names += [f"{numbered.get(sc, 'fig')}_{sc}.png" for sc in scenarios]
+    return names + ["fig7_convergence.png"]
+
+
+TUNE_OUTPUTS = ("result.json", "convergence.png", "trajectory.png")
+
+
+# One schema per file kind: the finished record of one (algorithm, seed) of a comparison.
+_SCENARIO_METRICS = schema.mapping(schema.one_of(schema.number(finite=False, optional=True),
+                                                 schema.boolean))
+_TABLE_METRICS = ("ise_x", "ise_y", "iae_x", "iae_y")
+
+
+def check_compare_record(record, config: Mapping, algorithm: str) -> str | None:
+    """What is wrong with one stored record of ``records/<algorithm>.json`` (None: nothing).
+
+    Keys, types, finite numbers and shapes: the algorithm of the file, a seed of the
+    comparison, one finite gain per tuned name, a finite fitness, a finite history of
+    num_generations values and metrics of every evaluated scenario.
+    """
+    task = config.get("task") if isinstance(config.get("task"), Mapping) else {}
+    tuned = task.get("tuned") or ["k1", "lam", "k2"]
+    finite = schema.number()
+    why = schema.fields(record, {
+        "algorithm": schema.text([algorithm]),
+        "seed": schema.integer(0),
+        "best_gains": schema.sequence(finite, length=len(tuned)),
+        "best_fitness": finite,
+        "history": schema.sequence(finite, length=config.get("num_generations")),
+        "metrics": schema.mapping(_SCENARIO_METRICS),
+        "run_time_s": finite,
+    }, {
+        "tuned": lambda v: None if v == list(tuned) else f"is {v!r}, not {list(tuned)!r}",
+        "batch_seeds": schema.sequence(schema.integer(0)),
+        "batch_run_time_s": finite,
+        "batch_compile_time_s": finite,
+        "num_devices": schema.integer(1),
+        "study_heldout": schema.integer(1),
+        "study": schema.mapping(schema.mapping()),
+        "controller": schema.text(),
+    })
+    if why:
+        return why
+    if record["seed"] not in config["seeds"]:
+        return f"seed {record['seed']} is not a seed of this comparison"
+    scenarios = ["fixed_point"] + [s for s in config["scenarios"] if s != "fixed_point"]
+    for sc in scenarios:
+        metrics = record["metrics"].get(sc)
+        if not isinstance(metrics, Mapping):
+            return f"metrics lacks {sc}"
+        missing = [m for m in _TABLE_METRICS if not schema.is_number(metrics.get(m), False)]
+        if missing:
+            return f"metrics.{sc} lacks {', '.join(missing)}"
+    return None
+
+
+def _load_records(path: str) -> tuple[list, str | None]:
+    """(entries, problem) of a records file: the JSON list, or [] and what is wrong."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except IsADirectoryError:
+        raise ValueError(f"cannot read finished records {path}: it is a directory") from None
+    except OSError as exc:
+        raise ValueError(f"cannot read finished records {path}: "
+                         f"{exc.strerror or exc}") from None
+    if not data.strip():
+        return [], "it is empty"
+    try:
+        batch = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return [], f"not JSON ({_one_line(exc)[:80]}; truncated or overwritten?)"
+    if not isinstance(batch, list):
+        return [], f"it holds a JSON {type(batch).__name__}, not a list of records"
+    return batch, None
+
+
+def read_records_file(path: str, config: Mapping, algorithm: str) -> list[dict]:
+    """The valid records of ``records/<algorithm>.json``; a FileWarning names the file and
+    every entry left out (corrupt, or a seed stored twice), whose runs are then redone."""
+    if not os.path.exists(path):
+        return []
+    batch, problem = _load_records(path)
+    if problem:
+        warn_file(f"{path}: {problem}; every run it held is redone")
+        return []
+    good, bad, seen = [], [], set()
+    for i, record in enumerate(batch):
+        why = check_compare_record(record, config, algorithm)
+        if why is None and record["seed"] in seen:
+            why = f"seed {record['seed']} again"
+        if why:
+            bad.append(f"entry {i} {why}")
+            continue
+        seen.add(record["seed"])
+        good.append(dict(record))
+    if bad:
+        warn_file(f"{path}: left out {len(bad)} bad record(s) ({'; '.join(bad[:3])}"
+                  f"{' ...' if len(bad) > 3 else ''}); their runs are redone")
+    return good
+
+
 def open_compare_dir(out: str, config: Mapping,
-                     upgrade: Callable[[Mapping], Mapping] | None = None) -> list[dict]:
+                     upgrade: Callable[[Mapping], Mapping] | None = None,
+                     outputs: Sequence[str] | None = None) -> list[dict]:
     """Prepare a compare output directory; return the finished records found there.
 
-    Writes ``config.json`` on first use. If the directory already holds a comparison with
-    another configuration, raises ValueError naming what differs. A stored config of the
-    earlier format (no ``"format"`` key) is compared as ``upgrade(old)`` when ``upgrade`` is
-    given (it returns the current-format config of that run, or raises ValueError); the file
-    itself is not rewritten. Returns the records of ``config["algorithms"]`` and
-    ``config["seeds"]`` found in ``records/*.json``.
+    Checks first, creating nothing, that every file the comparison writes (``outputs``,
+    default :func:`compare_outputs`) can be written. Writes ``config.json`` on first use.
+    If the directory already holds a comparison with another configuration, raises
+    ValueError naming what differs. A stored config of the earlier format (no ``"format"``
+    key) is compared as ``upgrade(old)`` when ``upgrade`` is given (it returns the
+    current-format config of that run, or raises ValueError); the file itself is not
+    rewritten. Returns the valid records of ``config["algorithms"]`` and ``config["seeds"]``
+    found in ``records/<algorithm>.json``; a corrupt file or record is reported
+    (:class:`~ieho_jax.util.files.FileWarning`) and left out, so its runs are redone.
     """
-    ensure_out_dir(out)
+    config = _normalise(config)
+    check_out_dir(out, compare_outputs(config) if outputs is None else outputs)
     records_dir = os.path.join(out, RECORDS_DIR)
     config_path = os.path.join(out, CONFIG_FILE)
-    config = _normalise(config)
     if os.path.exists(config_path):
         old = read_config(config_path)
         if "format" not in old and callable(upgrade):
             try:
-                old = _normalise(upgrade(old))
-            except ValueError as exc:
+                old = _normalise(upgrade(shortest_float32(old)))
+            except (ValueError, TypeError) as exc:
                 raise ValueError(
                     f"cannot read the earlier-format {config_path}: {_one_line(exc)}"
                 ) from None
@@ -107,32 +234,30 @@ def open_compare_dir(out: str, config: Mapping,
     else:
         if os.path.isdir(records_dir) and os.listdir(records_dir):
             raise ValueError(f"{records_dir!r} holds records but {config_path!r} is missing")
+        ensure_out_dir(out)
         atomic_write_json(config_path, config)
     os.makedirs(records_dir, exist_ok=True)
     clean_temporaries(records_dir)
     records = []
-    wanted = set(config["algorithms"])
-    for name in sorted(os.listdir(records_dir)):
-        if not name.endswith(".json") or name.startswith("."):
-            continue
-        path = os.path.join(records_dir, name)
-        try:
-            with open(path, encoding="utf-8") as f:
-                batch = json.load(f)
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ValueError(f"cannot read finished records {path}: {_one_line(exc)}") from None
-        records += [r for r in batch if r.get("algorithm") in wanted
-                    and r.get("seed") in config["seeds"]]
+    for algorithm in config["algorithms"]:
+        path = os.path.join(records_dir, f"{algorithm}.json")
+        records += read_records_file(path, config, algorithm)
     return records
 
 
-def save_records(out: str, algorithm: str, records: Sequence[Mapping]) -> str:
-    """Add an algorithm's finished records to ``records/<algorithm>.json`` (atomically)."""
+def save_records(out: str, algorithm: str, records: Sequence[Mapping],
+                 config: Mapping | None = None) -> str:
+    """Add an algorithm's finished records to ``records/<algorithm>.json`` (atomically).
+
+    The file's other records are kept; with ``config`` only its valid records (a corrupt
+    file or record is replaced by the new ones, never merged with them).
+    """
     path = os.path.join(out, RECORDS_DIR, f"{algorithm}.json")
-    existing = []
-    if os.path.exists(path):
-        with open(path, encoding="utf-8") as f:
-            existing = json.load(f)
+    if config is None:
+        config = read_config(os.path.join(out, CONFIG_FILE))
+    with warnings.catch_warnings():  # open_compare_dir reported the file's problems already
+        warnings.simplefilter("ignore", FileWarning)
+        existing = read_records_file(path, _normalise(config), algorithm)
     seeds = {r["seed"] for r in records}
     merged = [r for r in existing if r["seed"] not in seeds] + list(records)
     merged.sort(key=lambda r: r["seed"])
@@ -183,6 +308,7 @@ def write_tune_outputs(out: str, result: Mapping, trajectory) -> list[str]:
     """result.json, convergence.png and trajectory.png of a tune run."""
     from ieho_jax.report import figures
 
+    ensure_out_dir(out)
     paths = []
     path = os.path.join(out, "result.json")
     atomic_write_json(path, result)

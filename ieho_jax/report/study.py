@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 
 from ieho_jax.report.files import (
     CONFIG_FILE,
+    RECORDS_DIR,
     _normalise,
     check_same_config,
     open_compare_dir,
@@ -34,16 +35,46 @@ from ieho_jax.report.files import (
 )
 from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description, smallest_p
 from ieho_jax.tuning import study as _study
-from ieho_jax.util.files import atomic_write_json, atomic_write_text, ensure_out_dir, save_figure
+from ieho_jax.util import schema
+from ieho_jax.util.files import (
+    atomic_write_json,
+    atomic_write_text,
+    check_out_dir,
+    ensure_out_dir,
+    save_figure,
+    warn_file,
+)
 from ieho_jax.util.paper import display_name
 
 # The quantities of the Markdown rank-sum table (the CSV has every one).
 KEY_QUANTITIES = ("tuning/fitness", "heldout/fitness", "heldout/chattering")
 
 
+def study_outputs(setup) -> list[str]:
+    """Every path (relative to the study directory) a study writes."""
+    names = [CONFIG_FILE, "records.json", "study_summary.json", "fig_heldout_boxplot.png",
+             "fig_ise_effort.png"]
+    names += [f"{t}.{ext}" for t in ("study_table", "study_gains", "study_ranksum")
+              for ext in ("md", "csv")]
+    first = next(iter(setup.compares.values()))
+    names += [f"fig_controllers_{first.eval_scenarios[-1]}_{a}.png"
+              for a in first.config["algorithms"]]
+    for c, cmp in setup.compares.items():
+        names += [f"{c}/{name}" for name in _compare_dir_outputs(cmp.config)]
+    return names
+
+
+def _compare_dir_outputs(config) -> list[str]:
+    return [CONFIG_FILE] + [f"{RECORDS_DIR}/{a}.json" for a in config["algorithms"]]
+
+
 def open_study_dir(out: str, setup) -> dict:
-    """Prepare a study directory; return {controller: finished records} found there."""
-    ensure_out_dir(out)
+    """Prepare a study directory; return {controller: finished records} found there.
+
+    Every output path is checked first (nothing is created when one cannot be written);
+    corrupt records are reported and left out (their runs are redone), as in a comparison.
+    """
+    check_out_dir(out, study_outputs(setup))
     path = os.path.join(out, CONFIG_FILE)
     config = _normalise(setup.config)
     if os.path.exists(path):
@@ -53,9 +84,44 @@ def open_study_dir(out: str, setup) -> dict:
                              f"({path}): use another --out")
         check_same_config(out, old, config, "study")
     else:
+        ensure_out_dir(out)
         atomic_write_json(path, config)
-    return {c: open_compare_dir(os.path.join(out, c), cmp.config)
-            for c, cmp in setup.compares.items()}
+    done = {}
+    for c, cmp in setup.compares.items():
+        sub = os.path.join(out, c)
+        records = open_compare_dir(sub, cmp.config, outputs=_compare_dir_outputs(cmp.config))
+        bad = []
+        for r in records:
+            why = check_study_evaluation(r, cmp.eval_scenarios, setup.heldout)
+            if why:  # tuned and recorded, but its study evaluation is damaged: redo that only
+                bad.append(f"{r['algorithm']} seed {r['seed']}: {why}")
+                r.pop("study", None)
+                r.pop("study_heldout", None)
+        if bad:
+            warn_file(f"{sub}/{RECORDS_DIR}: the study evaluation of {len(bad)} record(s) is "
+                      f"damaged ({'; '.join(bad[:2])}{' ...' if len(bad) > 2 else ''}); it "
+                      "is evaluated again (the tuning is kept)")
+        done[c] = records
+    return done
+
+
+def check_study_evaluation(record, eval_scenarios, heldout: int) -> str | None:
+    """What is wrong with a record's study evaluation (None: fine, or not evaluated yet)."""
+    if record.get("study_heldout") != heldout:
+        return None  # not evaluated for this study yet: run_study evaluates it
+    study = record.get("study")
+    if not isinstance(study, Mapping):
+        return "study is missing"
+    number = schema.number(finite=False, optional=True)
+    for sc in eval_scenarios:
+        why = schema.fields(study.get(sc), {m: number for m in _study.METRICS})
+        if why:
+            return f"study.{sc} {why}"
+    why = schema.fields(study.get(_study.HELDOUT), {
+        **{m: number for m in _study.HELDOUT_METRICS},
+        "fitness_per_realisation": schema.sequence(number, length=heldout),
+    })
+    return f"study.{_study.HELDOUT} {why}" if why else None
 
 
 def save_study_records(out: str, controller: str, algorithm: str, records) -> str:

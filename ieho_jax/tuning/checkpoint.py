@@ -21,14 +21,17 @@ from __future__ import annotations
 import io as _io
 import json
 import os
+import zipfile
 from typing import Any, Mapping
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax.util import schema
 from ieho_jax.util.checks import differences
-from ieho_jax.util.files import atomic_write_bytes
+from ieho_jax.util.files import atomic_write_bytes, check_out_file
+from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.checkpoint/1"
 
@@ -41,13 +44,9 @@ def check_path(path) -> str:
     """Validate a checkpoint path before anything compiles (ValueError if unusable)."""
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"checkpoint must be a file path, got {path!r}")
-    path = os.fspath(path)
+    path = check_out_file(path, "checkpoint", "run.npz")
     directory = os.path.dirname(os.path.abspath(path))
-    if os.path.isdir(path):
-        raise ValueError(f"checkpoint {path!r} is a directory; give a file path (e.g. run.npz)")
-    if not os.path.isdir(directory):
-        raise ValueError(f"cannot write checkpoint {path!r}: no directory {directory!r}")
-    if not os.access(directory, os.W_OK | os.X_OK):
+    if not os.access(directory, os.W_OK | os.X_OK):  # written atomically: a new file there
         raise ValueError(f"cannot write checkpoint {path!r}: {directory!r} is not writable")
     return path
 
@@ -77,17 +76,74 @@ def save(path: str, carry: Any, history: np.ndarray, done: int, fingerprint: Map
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _leaf_spec(spec) -> str | None:
+    shape = schema.sequence(schema.integer(0))
+    if isinstance(spec, Mapping) and "key_impl" in spec:
+        return schema.fields(spec, {"key_impl": schema.text(), "shape": shape})
+    return schema.fields(spec, {"dtype": schema.text(), "shape": shape})
+
+
+def check_meta(meta) -> str | None:
+    """What is wrong with a checkpoint's meta record (None: nothing): keys, types, shapes."""
+    if isinstance(meta, Mapping) and meta.get("format") != FORMAT:
+        return f"it is not an ieho_jax checkpoint (format {meta.get('format')!r})"
+    why = schema.fields(meta, {
+        "format": schema.text([FORMAT]),
+        "treedef": schema.text(),
+        "leaves": schema.sequence(_leaf_spec),
+        "done": schema.integer(1),
+        "fingerprint": schema.mapping(),
+    })
+    return f"its meta record {why}" if why else None
+
+
 def read(path: str) -> tuple[dict, np.ndarray, list[np.ndarray]]:
-    """(meta, history, raw leaves) of a checkpoint file (ValueError if unreadable)."""
+    """(meta, history, raw leaves) of a checkpoint file.
+
+    A one-line ValueError naming the file and what is wrong when it is not a whole checkpoint
+    this program wrote: empty, truncated, random bytes, another ``.npz`` or ``.npy``, a meta
+    record of the wrong shape, a missing leaf, or a history that does not match ``done``.
+    """
+    def bad(reason):
+        return ValueError(f"cannot read checkpoint {path!r}: {reason}; delete it to start the "
+                          "run afresh (or give another checkpoint path)")
+
     try:
+        size = os.path.getsize(path)
+        if size == 0:
+            raise bad("the file is empty")
+        with open(path, "rb") as f:
+            if f.read(4) != b"PK\x03\x04":
+                raise bad("not a .npz file (random bytes or another kind of file)")
         with np.load(path, allow_pickle=False) as z:
+            names = set(z.files)
+            if "meta" not in names or "history" not in names:
+                raise bad("not an ieho_jax checkpoint (no meta or history inside)")
             meta = json.loads(str(z["meta"]))
+            why = check_meta(meta)
+            if why:
+                raise bad(why)
+            missing = [f"leaf_{i}" for i in range(len(meta["leaves"]))
+                       if f"leaf_{i}" not in names]
+            if missing:
+                raise bad(f"it lacks {', '.join(missing[:3])}")
             history = np.array(z["history"])
             leaves = [np.array(z[f"leaf_{i}"]) for i in range(len(meta["leaves"]))]
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read checkpoint {path!r}: {exc}") from None
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{path!r} is not an ieho_jax checkpoint ({meta.get('format')!r})")
+    except ValueError as exc:
+        if str(exc).startswith("cannot read checkpoint"):
+            raise
+        raise bad(f"truncated or damaged ({' '.join(str(exc).split())[:100]})") from None
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, UnicodeDecodeError,
+            json.JSONDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else \
+            " ".join(str(exc).split())[:100]
+        raise bad(f"truncated or damaged ({type(exc).__name__}: {reason})") from None
+    if not np.issubdtype(history.dtype, np.floating) or history.shape[-1:] != (meta["done"],):
+        raise bad(f"its history is {history.dtype}{list(history.shape)}, not "
+                  f"{meta['done']} generations of fitness values")
+    for i, (leaf, spec) in enumerate(zip(leaves, meta["leaves"])):
+        if list(leaf.shape) != spec["shape"] and "key_impl" not in spec:
+            raise bad(f"leaf {i} is shaped {list(leaf.shape)}, its record says {spec['shape']}")
     return meta, history, leaves
 
 
@@ -104,8 +160,11 @@ def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping,
             raise ValueError(f"checkpoint {path!r} was written by an earlier version for another "
                              "kind of run: use another path or delete it")
         wanted = json.loads(json.dumps(legacy))
-    if meta["fingerprint"] != wanted:
-        diff = differences(meta["fingerprint"], wanted)
+    # hyper-parameters an earlier version stored float32-rounded (0.8999999761581421) are
+    # the values the user gave (0.9)
+    stored = shortest_float32(meta["fingerprint"])
+    if stored != shortest_float32(wanted):
+        diff = differences(stored, wanted)
         raise ValueError(
             f"checkpoint {path!r} belongs to another run (differs in "
             f"{'; '.join(diff[:3])}{' ...' if len(diff) > 3 else ''}): use another path or "

@@ -31,6 +31,7 @@ from ieho_jax.sim.task import (
 from ieho_jax.tuning import engine
 from ieho_jax.util.checks import check_seed, jsonable
 from ieho_jax.util.progress import progress_callback
+from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.compare/2"
 FIXED_POINT = "fixed_point"
@@ -154,13 +155,14 @@ def upgrade_compare_config(old: Mapping) -> dict:
         raise ValueError("a compare config must be a JSON object")
     if old.get("format") == FORMAT:
         return dict(old)
+    old = shortest_float32(dict(old))  # stored float32-rounded: the values the user gave
     try:
         setup = prepare_compare(
             old["algorithms"], old["scenarios"], old["seeds"],
             population_size=old["population_size"], num_generations=old["num_generations"],
             hyperparams=old.get("hyperparams"), **legacy_options(old),
         )
-    except (KeyError, TypeError) as exc:
+    except (KeyError, TypeError, AttributeError) as exc:
         raise ValueError(f"not a compare config of an earlier version ({exc})") from None
     return setup.config
 

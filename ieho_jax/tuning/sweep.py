@@ -13,7 +13,14 @@ file opened with ``O_APPEND``, then ``fsync``: an interrupted sweep leaves whole
 worst one partial trailing line, which the next run cuts off (:func:`read_records`). A rerun
 with the same file skips every run whose ``run_id`` is already there: the id is a hash of the
 run's full configuration (``record["config"]``, which ``ieho_jax.tune(**config)`` reruns), so
-a record is only reused by the run that produced it.
+a record is only reused by the run that produced it. A line that is not a valid record
+(corrupt, a record with missing keys or wrong values) is reported and its run redone.
+
+Several processes on one machine may write one file: each batch is checked against the file
+and run under an exclusive ``fcntl.flock`` of the file (a kernel lock, released however the
+process ends), so concurrent sweeps take turns batch by batch and write every run once.
+Locks are not reliable on network file systems (NFS, SMB, ...): there, and to run shares of a
+sweep in parallel, give each process its own file (``part=``, one ``--out`` per process).
 """
 
 from __future__ import annotations
@@ -41,53 +48,155 @@ from ieho_jax.sim.task import OPTION_NAMES, from_config, make_task, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import check_algorithms, check_scenarios, check_seeds
 from ieho_jax.tuning.tune import tune_config
+from ieho_jax.util import schema
 from ieho_jax.util.checks import jsonable
+from ieho_jax.util.files import check_out_file, locked, try_lock, unlock, warn_file
 from ieho_jax.util.progress import progress_callback
+from ieho_jax.util.schema import shortest_float32
 
 # ----------------------------------------------------------------------------------------
 # The JSON-lines file
 
 
-def read_records(path: str, repair: bool = True) -> list[dict]:
-    """The records of a sweep file ([] if it does not exist).
+def check_record(record) -> str | None:
+    """What is wrong with one sweep line's record (None: nothing): keys, types, finite
+    numbers and shapes (one gain per tuned name, one history value per generation)."""
+    finite = schema.number()
+    why = schema.fields(record, {
+        "run_id": schema.text(),
+        "algorithm": schema.text(),
+        "scenario": schema.text(),
+        "seed": schema.integer(0),
+        "grid": schema.mapping(),
+        "best_gains": schema.sequence(finite, min_length=1),
+        "best_fitness": finite,
+        "history": schema.sequence(finite, min_length=1),
+        "metrics": schema.mapping(schema.one_of(schema.number(finite=False, optional=True),
+                                                schema.boolean)),
+        "config": schema.mapping(),
+    }, {
+        "tuned": schema.sequence(schema.text()),
+        "objective": schema.text(),
+        "num_evaluations": schema.integer(0),
+        "run_time_s": finite,
+        "batch_run_time_s": finite,
+        "batch_compile_time_s": finite,
+        "batch_seeds": schema.sequence(schema.integer(0)),
+        "num_devices": schema.integer(1),
+        "finished_at": finite,
+    })
+    if why:
+        return why
+    if len(record.get("tuned") or record["best_gains"]) != len(record["best_gains"]):
+        return f"best_gains holds {len(record['best_gains'])} values for tuned {record['tuned']}"
+    generations = record["config"].get("num_generations")
+    if schema.is_int(generations) and len(record["history"]) != generations:
+        return f"history holds {len(record['history'])} values, not {generations}"
+    if record["config"].get("seed", record["seed"]) != record["seed"]:
+        return "seed differs from its config's"
+    return None
 
-    A trailing partial line (an append cut short by a crash) is dropped and, with ``repair``,
-    cut off the file so the next append starts on a fresh line. Any other line that is not a
-    JSON object is a ValueError.
+
+def _is_record_line(line: bytes) -> bool:
+    return line.lstrip().startswith(b"{")
+
+
+def read_records(path: str, repair: bool = True, *, warn: bool = True,
+                 _locked_fd: int | None = None) -> list[dict]:
+    """The valid records of a sweep file, each run once ([] if the file does not exist).
+
+    * A trailing partial line (an append cut short by a crash) is dropped and, with
+      ``repair``, cut off the file so the next append starts on a fresh line (only while no
+      other process is appending: the cut is made under the file's lock).
+    * A line that is not a valid record (not JSON, not an object, missing keys, wrong types,
+      non-finite numbers, wrong shapes) is left out with a
+      :class:`~ieho_jax.util.files.FileWarning` naming the file and the line: its run is
+      redone by the next sweep. A file none of whose lines is a record (random bytes, another
+      kind of file) is a ValueError.
+    * A run found twice (concurrent writers of an earlier version) counts once (the first),
+      with one warning.
     """
     try:
         with open(path, "rb") as f:
             data = f.read()
     except FileNotFoundError:
         return []
+    except IsADirectoryError:
+        raise ValueError(f"sweep file {path!r} is a directory; give a file "
+                         "(e.g. sweep.jsonl)") from None
     except OSError as exc:
         raise ValueError(f"cannot read sweep file {path!r}: {exc.strerror or exc}") from None
     keep = data.rfind(b"\n") + 1  # bytes up to and including the last newline
-    if keep < len(data) and repair:
-        try:
-            os.truncate(path, keep)
-        except OSError as exc:
-            raise ValueError(
-                f"cannot repair partial last line of {path!r}: {exc.strerror}"
-            ) from None
-    records = []
+    tail = data[keep:]
+    if tail and not _is_record_line(tail) and not data[:keep].strip():
+        raise ValueError(f"{path!r} is not a sweep records file (it holds no JSON lines): "
+                         "use another --out or delete it")
+    if tail and repair:
+        _cut_partial_line(path, len(data), keep, _locked_fd)
+    records, bad, seen, dupes = [], [], set(), 0
     for i, line in enumerate(data[:keep].split(b"\n"), 1):
         if not line.strip():
             continue
         try:
             record = json.loads(line)
         except (json.JSONDecodeError, UnicodeDecodeError):
-            record = None
-        if not isinstance(record, dict):
-            raise ValueError(f"line {i} of sweep file {path!r} is not a JSON object")
+            why = "is not JSON"
+        else:
+            why = check_record(record)
+        if why:
+            bad.append((i, why))
+            continue
+        if record["run_id"] in seen:
+            dupes += 1
+            continue
+        seen.add(record["run_id"])
         records.append(record)
+    if bad and not records and not any(_is_record_line(line) for line in data.split(b"\n")):
+        raise ValueError(f"{path!r} is not a sweep records file (line {bad[0][0]} "
+                         f"{bad[0][1]}): use another --out or delete it")
+    if warn and tail:
+        warn_file(f"{path}: dropped a partial last line (an interrupted append); its run is "
+                  "redone")
+    if warn and bad:
+        where = "; ".join(f"line {i} {why}" for i, why in bad[:3])
+        warn_file(f"{path}: left out {len(bad)} bad line(s) ({where}"
+                  f"{' ...' if len(bad) > 3 else ''}); their runs are redone")
+    if warn and dupes:
+        warn_file(f"{path}: {dupes} duplicate line(s) of runs already in the file (two "
+                  "sweeps wrote it at once); each run is counted once")
     return records
+
+
+def _cut_partial_line(path: str, size: int, keep: int, locked_fd: int | None) -> None:
+    """Cut a crashed append's partial line, under the lock and only if it is still there
+    (``locked_fd``: the caller's descriptor of ``path``, whose lock it holds)."""
+    try:
+        if locked_fd is not None:
+            if os.fstat(locked_fd).st_size == size:
+                os.ftruncate(locked_fd, keep)
+            return
+        fd = os.open(path, os.O_WRONLY)
+    except OSError as exc:
+        raise ValueError(f"cannot repair partial last line of {path!r}: "
+                         f"{exc.strerror}") from None
+    try:
+        if not try_lock(fd):
+            return  # another process is appending: it repairs under its lock first
+        try:
+            if os.fstat(fd).st_size == size:  # nothing appended since it was read
+                os.ftruncate(fd, keep)
+        finally:
+            unlock(fd)
+    except OSError as exc:
+        raise ValueError(f"cannot repair partial last line of {path!r}: "
+                         f"{exc.strerror}") from None
+    finally:
+        os.close(fd)
 
 
 def open_append(path: str) -> int:
     """Open (create) ``path`` for atomic appends; a file descriptor. ValueError if unwritable."""
-    if os.path.isdir(path):
-        raise ValueError(f"sweep output {path!r} is a directory; give a file (e.g. sweep.jsonl)")
+    check_out_file(path, "sweep output", "sweep.jsonl")
     try:
         return os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
     except OSError as exc:
@@ -113,6 +222,7 @@ def upgrade_run_config(config: Mapping) -> dict:
     """The current config of a run whose config an earlier version wrote (flat, no "task")."""
     if "task" in config:
         return dict(config)
+    config = shortest_float32(dict(config))  # stored float32-rounded: the values given
     task = from_config(config)
     name, strategy, _, record = build_strategy(
         config["algorithm"], config["population_size"], task.num_dims,
@@ -128,9 +238,13 @@ def record_ids(record: Mapping) -> list[str]:
     config = record.get("config")
     if isinstance(config, Mapping) and "task" not in config:
         try:
-            ids.append(run_id(upgrade_run_config(config)))
-        except (KeyError, TypeError, ValueError):
-            pass  # a record this version cannot read back is simply not reused
+            config = upgrade_run_config(config)
+        except (KeyError, TypeError, ValueError, AttributeError):
+            return ids  # a record this version cannot read back is simply not reused
+    if isinstance(config, Mapping):
+        # an earlier version stored hyper-parameters float32-rounded (0.8999999761581421):
+        # the run of the value the user gave (0.9)
+        ids.append(run_id(shortest_float32(dict(config))))
     return ids
 
 
@@ -268,10 +382,16 @@ def prepare_sweep(
                     configs[s] = tune_config(plan, s)
                     ids[s] = run_id(configs[s])
                 batches.append(SweepBatch(name, jsonable(point), sc, plan, configs, ids))
+    batches_all = batches
     if part is not None:
         batches = batches[index::count]
-    # The output file last: every other input error comes first, and nothing is created.
-    os.close(open_append(out))
+        if not batches:
+            raise ValueError(f"part {index}/{count} of this sweep holds no runs (the sweep has "
+                             f"{len(batches_all)} batches of seeds: use at most that many parts)")
+    # The output file last: every other input error comes first, and nothing is created. A
+    # file there must be a sweep's records (read now: a wrong file fails before compiling).
+    check_out_file(out, "sweep output", "sweep.jsonl")
+    read_records(out, repair=False, warn=False)
     common = jsonable({"algorithms": names, "grid": dict(grid or {}),
                        "scenarios": list(scenarios), "seeds": list(seeds),
                        "population_size": population_size, "num_generations": num_generations,
@@ -292,72 +412,85 @@ def run_sweep(
 ) -> list[dict]:
     """Run a prepared sweep, appending one record per run to ``setup.out``.
 
-    Records already in the file (same ``run_id``) are skipped. ``on_batch(label, records)``
+    Records already in the file (same ``run_id``) are skipped; each batch is re-checked
+    against the file, run and appended under the file's lock, so a concurrent sweep of the
+    same file on this machine never runs it again. ``on_batch(label, records)``
     is called after each (algorithm, grid point, scenario) batch has been written;
     ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
     best)`` between chunks. Returns the sweep's records in task then seed order.
     """
-    existing = {}
-    for r in read_records(setup.out, repair=True):
-        for rid in record_ids(r):
-            existing.setdefault(rid, r)
+    existing: dict = {}
     fd = open_append(setup.out)
+    first = True
     try:
         for task in setup.tasks:
-            missing = [s for s in setup.seeds if task.ids[s] not in existing]
-            if not missing:
-                continue
-            label = _label(task, len(missing))
-            if callable(progress):
-                def callback(d, n, b, lab=label):
-                    progress(lab, d, n, b)
-
-                def close():
-                    pass
-            else:
-                callback, close = progress_callback(progress, label)
-            keys = jnp.stack([jax.random.key(s) for s in missing])
-            try:
-                state, history, compile_s, run_s = engine.run_generations(task.plan, keys,
-                                                                          callback)
-            finally:
-                close()
-            winners = np.asarray(state.best_solution, dtype=float)
-            best_fitness = np.asarray(state.best_fitness, dtype=float)
-            rows, c = engine.evaluate_values(winners, task.plan.task)
-            compile_s += c
-            batch = []
-            for i, s in enumerate(missing):
-                config = task.configs[s]
-                record = {
-                    "run_id": task.ids[s],
-                    "algorithm": task.algorithm,
-                    "scenario": task.scenario,
-                    "seed": s,
-                    "grid": task.point,
-                    "objective": task.plan.task.objective.name,
-                    "tuned": list(task.plan.task.tuned),
-                    "best_gains": winners[i].tolist(),
-                    "best_fitness": float(best_fitness[i]),
-                    "history": history[i].tolist(),
-                    "metrics": rows[i],
-                    "num_evaluations": task.plan.population_size * task.plan.num_generations,
-                    "run_time_s": run_s / len(missing),
-                    "batch_run_time_s": run_s,
-                    "batch_compile_time_s": compile_s,
-                    "batch_seeds": list(missing),
-                    "num_devices": num_devices(task.plan.mesh),
-                    "finished_at": time.time(),
-                    "config": config,
-                }
-                append_record(fd, record)
+            # Under the file's lock: read what every writer has appended so far, skip those
+            # runs, run the rest and append them. A concurrent sweep of the same file waits
+            # here and then finds this batch done: each run is written once.
+            with locked(fd):
+                for r in read_records(setup.out, repair=True, warn=first, _locked_fd=fd):
+                    for rid in record_ids(r):
+                        existing.setdefault(rid, r)
+                first = False
+                missing = [s for s in setup.seeds if task.ids[s] not in existing]
+                if not missing:
+                    continue
+                label, batch = _run_batch(task, missing, progress, fd)
+            for record in batch:
                 existing[record["run_id"]] = record
-                batch.append(record)
             if on_batch is not None:
                 on_batch(label, batch)
     finally:
         os.close(fd)
     return [existing[task.ids[s]] for task in setup.tasks for s in setup.seeds]
+
+
+def _run_batch(task: SweepBatch, missing: list, progress, fd: int) -> tuple[str, list]:
+    """Run the missing seeds of one batch (one compiled call); append their records."""
+    label = _label(task, len(missing))
+    if callable(progress):
+        def callback(d, n, b, lab=label):
+            progress(lab, d, n, b)
+
+        def close():
+            pass
+    else:
+        callback, close = progress_callback(progress, label)
+    keys = jnp.stack([jax.random.key(s) for s in missing])
+    try:
+        state, history, compile_s, run_s = engine.run_generations(task.plan, keys, callback)
+    finally:
+        close()
+    winners = np.asarray(state.best_solution, dtype=float)
+    best_fitness = np.asarray(state.best_fitness, dtype=float)
+    rows, c = engine.evaluate_values(winners, task.plan.task)
+    compile_s += c
+    batch = []
+    for i, s in enumerate(missing):
+        record = {
+            "run_id": task.ids[s],
+            "algorithm": task.algorithm,
+            "scenario": task.scenario,
+            "seed": s,
+            "grid": task.point,
+            "objective": task.plan.task.objective.name,
+            "tuned": list(task.plan.task.tuned),
+            "best_gains": winners[i].tolist(),
+            "best_fitness": float(best_fitness[i]),
+            "history": history[i].tolist(),
+            "metrics": rows[i],
+            "num_evaluations": task.plan.population_size * task.plan.num_generations,
+            "run_time_s": run_s / len(missing),
+            "batch_run_time_s": run_s,
+            "batch_compile_time_s": compile_s,
+            "batch_seeds": list(missing),
+            "num_devices": num_devices(task.plan.mesh),
+            "finished_at": time.time(),
+            "config": task.configs[s],
+        }
+        append_record(fd, record)
+        batch.append(record)
+    return label, batch
 
 
 def _label(task: SweepBatch, n: int) -> str:

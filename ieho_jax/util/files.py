@@ -1,16 +1,43 @@
-"""Atomic file writes: a reader (or an interrupted run) sees the old file or the new one.
+"""Files at the edge: atomic writes, output paths checked before a run, locks, warnings.
 
 Every write goes to a temporary file in the same directory, is ``fsync``-ed, then
-``os.replace``-d over the target.
+``os.replace``-d over the target: a reader (or an interrupted run) sees the old file or the
+new one.
+
+Outputs are checked before a run (:func:`check_out_dir`, :func:`check_out_file`) without
+creating anything, so a refused run leaves nothing behind and an accepted one cannot lose
+its result to an unwritable path at the end.
+
+:func:`locked` holds an exclusive ``fcntl.flock`` on an open file: processes on one machine
+that write the same file take turns. ``flock`` is a kernel lock: it is released when the
+process ends, however it ends (kill -9 included), and leaves no lock file behind. On network
+file systems locks may not be honoured: give each process its own file there.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import tempfile
+import warnings
+from collections.abc import Iterable, Iterator
 from typing import Any
+
+try:  # POSIX; elsewhere files are not locked (one file per process is then required)
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None
+
+
+class FileWarning(UserWarning):
+    """A file read back was (partly) corrupt and the affected part is recomputed."""
+
+
+def warn_file(message: str) -> None:
+    """Warn (once per distinct message) about a damaged file; ``message`` names the file."""
+    warnings.warn(" ".join(message.split()), FileWarning, stacklevel=3)
 
 
 def _umask() -> int:
@@ -53,6 +80,99 @@ def save_figure(fig, path: str, dpi: int = 120) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _nearest_existing(path: str) -> str:
+    """``path`` or its nearest existing ancestor; ValueError if a file stands in the way."""
+    current = os.path.abspath(path)
+    while not os.path.exists(current):
+        parent = os.path.dirname(current)
+        if parent == current:
+            break
+        current = parent
+    return current
+
+
+def check_out_dir(path, names: Iterable[str] = (), what: str = "output directory") -> str:
+    """Check, creating nothing, that ``path`` is (or can be made) a writable directory and
+    that every relative path in ``names`` can be written there (none is a directory, no
+    file stands where a directory must go; files are replaced atomically, so only their
+    directory must be writable). ValueError naming the path."""
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise TypeError(f"{what} must be a directory path, got {path!r}")
+    path = os.fspath(path)
+
+    def refuse(reason):
+        raise ValueError(f"cannot write to {what} {path!r}: {reason}")
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        refuse("it is a file, not a directory")
+    base = _nearest_existing(path)
+    if not os.path.isdir(base):
+        refuse(f"{base!r} is a file")
+    if not os.access(base, os.W_OK | os.X_OK):
+        refuse(f"{base!r} is not writable")
+    for name in names:
+        target = os.path.join(path, name)
+        if os.path.isdir(target):
+            refuse(f"{name!r} there is a directory (remove it or use another {what})")
+        parent = _nearest_existing(os.path.dirname(target))
+        if not os.path.isdir(parent):
+            refuse(f"{os.path.relpath(parent, path)!r} there is a file, not a directory")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            refuse(f"{parent!r} is not writable")
+    return path
+
+
+def check_out_file(path, what: str = "output file", example: str = "out.json") -> str:
+    """Check, creating nothing, that the file ``path`` can be written (or appended to)."""
+    if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
+        raise TypeError(f"{what} must be a file path, got {path!r}")
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        raise ValueError(f"{what} {path!r} is a directory; give a file (e.g. {example})")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise ValueError(f"cannot write {what} {path!r}: no directory {directory!r}")
+    if os.path.exists(path):
+        if not os.access(path, os.W_OK):
+            raise ValueError(f"cannot write {what} {path!r}: it is read-only")
+    elif not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {what} {path!r}: {directory!r} is not writable")
+    return path
+
+
+@contextlib.contextmanager
+def locked(fd: int) -> Iterator[None]:
+    """Hold an exclusive flock on the open file ``fd`` for the block (waits for it)."""
+    if fcntl is None:  # pragma: no cover - no locks on this platform
+        yield
+        return
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+
+
+def try_lock(fd: int) -> bool:
+    """Take an exclusive flock on ``fd`` if no other process holds one (True if taken)."""
+    if fcntl is None:  # pragma: no cover
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+def unlock(fd: int) -> None:
+    if fcntl is not None:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+
+
 def ensure_out_dir(path: str) -> str:
     """Create ``path`` if needed and check that files can be written there (ValueError if not)."""
     try:
@@ -60,8 +180,7 @@ def ensure_out_dir(path: str) -> str:
         with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as exc:
-        reason = exc.strerror or str(exc)
-        raise ValueError(f"cannot write to output directory {path!r}: {reason}") from None
+        raise ValueError(f"cannot write to output directory {path!r}: {_reason(exc)}") from None
     return path
 
 
