@@ -84,10 +84,16 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
     as the value the user gave (0.9).
     """
     old = shortest_float32(_normalise(old))
+    lacks = [k for k in config if k not in old]
+    if lacks:
+        raise ValueError(
+            f"{os.path.join(out, CONFIG_FILE)} is not a whole {what} config (it lacks "
+            f"{', '.join(lacks[:5])}{' ...' if len(lacks) > 5 else ''}): use another --out "
+            "or delete it")
     if old != shortest_float32(config):
         diff = differences(old, config)
         raise ValueError(
-            f"{out!r} holds a {what} with another configuration (differs in "
+            f"{out!r} holds a {what} with another configuration ({CONFIG_FILE} differs in "
             f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
             "or delete it"
         )
