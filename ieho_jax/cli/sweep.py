@@ -79,7 +79,10 @@ def add(sub) -> None:
         "append one JSON-lines record per finished run to --out. Rerun with the same --out to "
         "resume: finished runs are skipped, a partial last line is repaired.",
     ))
-    p.add_argument("--out", metavar="FILE.jsonl", required=True, help="records file (appended)")
+    p.add_argument("--out", metavar="FILE.jsonl", required=True,
+                   help="records file (appended); sweeps of one file on one machine take turns "
+                   "under a file lock, each run written once; on a network file system give "
+                   "each process its own file (--part)")
     p.add_argument("--algorithms", type=names, default=["ieho"],
                    help="comma-separated algorithms (default ieho)")
     p.add_argument("--seeds", type=int, default=1, help="number of seeds 0..N-1 (default 1)")
