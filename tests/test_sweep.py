@@ -67,7 +67,8 @@ def test_partial_trailing_line_is_repaired(tmp_path):
     assert [r["best_fitness"] for r in read_records(path)] == [1, 2, 3]
     with open(path, "ab") as f:
         f.write(b"garbage\n{}\n")
-    with pytest.warns(FileWarning, match=r"left out 2 bad line.*line 4 is not JSON; line 5 lacks run_id"):
+    bad = r"left out 2 bad line.*line 4 is not JSON; line 5 lacks run_id"
+    with pytest.warns(FileWarning, match=bad):
         assert [r["run_id"] for r in read_records(path)] == ["a", "b", "c"]
 
 

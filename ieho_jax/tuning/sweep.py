@@ -134,18 +134,7 @@ def read_records(path: str, repair: bool = True, *, warn: bool = True,
     if tail and repair:
         _cut_partial_line(path, len(data), keep, _locked_fd)
     records, bad, seen, dupes = [], [], set(), 0
-    for i, line in enumerate(data[:keep].split(b"\n"), 1):
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            why = "is not JSON"
-        else:
-            why = check_record(record)
-        if why:
-            bad.append((i, why))
-            continue
+    for record in _parse_lines(data[:keep], bad):
         if record["run_id"] in seen:
             dupes += 1
             continue
@@ -165,6 +154,43 @@ def read_records(path: str, repair: bool = True, *, warn: bool = True,
         warn_file(f"{path}: {dupes} duplicate line(s) of runs already in the file (two "
                   "sweeps wrote it at once); each run is counted once")
     return records
+
+
+def _parse_lines(data: bytes, bad: list) -> list[dict]:
+    """The valid records of whole lines ``data``; (line number, reason) of the others are
+    added to ``bad``."""
+    records = []
+    for i, line in enumerate(data.split(b"\n"), 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            why = "is not JSON"
+        else:
+            why = check_record(record)
+        if why:
+            bad.append((i, why))
+        else:
+            records.append(record)
+    return records
+
+
+def _read_appended(path: str, fd: int, offset: int, size: int) -> tuple[list[dict], int]:
+    """The records appended to ``path`` beyond ``offset`` (its lock held on ``fd``) and the
+    new offset. A partial last line there is a crashed writer's: cut off, with a warning."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(offset)
+            data = f.read(size - offset)
+    except OSError as exc:
+        raise ValueError(f"cannot read sweep file {path!r}: {exc.strerror or exc}") from None
+    keep = data.rfind(b"\n") + 1
+    if keep < len(data):
+        os.ftruncate(fd, offset + keep)
+        warn_file(f"{path}: dropped a partial last line (an interrupted append); its run is "
+                  "redone")
+    return _parse_lines(data[:keep], []), offset + keep
 
 
 def _cut_partial_line(path: str, size: int, keep: int, locked_fd: int | None) -> None:
@@ -421,14 +447,22 @@ def run_sweep(
     """
     existing: dict = {}
     fd = open_append(setup.out)
-    first = True
+    first, offset = True, 0
     try:
         for task in setup.tasks:
             # Under the file's lock: read what every writer has appended so far, skip those
             # runs, run the rest and append them. A concurrent sweep of the same file waits
             # here and then finds this batch done: each run is written once.
             with locked(fd):
-                for r in read_records(setup.out, repair=True, warn=first, _locked_fd=fd):
+                size = os.fstat(fd).st_size
+                if first or size < offset:  # the whole file (again, if it was cut)
+                    found = read_records(setup.out, repair=True, warn=first, _locked_fd=fd)
+                    offset = os.fstat(fd).st_size
+                elif size > offset:  # only what the other writers appended since
+                    found, offset = _read_appended(setup.out, fd, offset, size)
+                else:
+                    found = []
+                for r in found:
                     for rid in record_ids(r):
                         existing.setdefault(rid, r)
                 first = False
@@ -436,6 +470,7 @@ def run_sweep(
                 if not missing:
                     continue
                 label, batch = _run_batch(task, missing, progress, fd)
+                offset = os.fstat(fd).st_size  # our own lines: already known
             for record in batch:
                 existing[record["run_id"]] = record
             if on_batch is not None:
