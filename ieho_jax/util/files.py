@@ -85,7 +85,7 @@ def _reason(exc: OSError) -> str:
 
 
 def _nearest_existing(path: str) -> str:
-    """``path`` or its nearest existing ancestor; ValueError if a file stands in the way."""
+    """``path`` if it exists, else its nearest existing ancestor."""
     current = os.path.abspath(path)
     while not os.path.exists(current):
         parent = os.path.dirname(current)
