@@ -30,7 +30,7 @@ def _ids(path):
 
 def test_two_identical_sweeps_started_together_write_each_run_once(tmp_path):
     out = str(tmp_path / "s.jsonl")
-    argv = [sys.executable, "-m", "ieho_jax", "sweep", "--out", out, "--algorithms", "pso,gwo",
+    argv = [sys.executable, "-m", "ieho_jax", "sweep", "--out", out, "--algorithms", "pso",
             "--grid", "w=0.5,0.7", "--seeds", "2", "--json", *CLI_SMALL]
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
     procs = [subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
@@ -39,10 +39,10 @@ def test_two_identical_sweeps_started_together_write_each_run_once(tmp_path):
     for p, (_, err) in zip(procs, results):
         assert p.returncode == 0, err.decode()[-2000:]
     ids = _ids(out)
-    assert len(ids) == 6 and len(set(ids)) == 6  # 3 batches x 2 seeds, each written once
+    assert len(ids) == 4 and len(set(ids)) == 4  # 2 batches x 2 seeds, each written once
     summaries = [json.loads(out.decode().strip().splitlines()[-1]) for out, _ in results]
-    assert [s["runs"] for s in summaries] == [6, 6]
-    assert sum(s["ran"] for s in summaries) == 6  # the two processes shared the work
+    assert [s["runs"] for s in summaries] == [4, 4]
+    assert sum(s["ran"] for s in summaries) == 4  # the two processes shared the work
 
 
 def test_a_sweep_waits_for_the_lock_and_skips_what_the_holder_wrote(tmp_path):

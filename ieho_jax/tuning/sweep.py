@@ -412,8 +412,10 @@ def prepare_sweep(
     if part is not None:
         batches = batches[index::count]
         if not batches:
+            n = len(batches_all)
             raise ValueError(f"part {index}/{count} of this sweep holds no runs (the sweep has "
-                             f"{len(batches_all)} batches of seeds: use at most that many parts)")
+                             f"{n} batch{'es' if n != 1 else ''} of seeds: use at most that "
+                             "many parts)")
     # The output file last: every other input error comes first, and nothing is created. A
     # file there must be a sweep's records (read now: a wrong file fails before compiling).
     check_out_file(out, "sweep output", "sweep.jsonl")
