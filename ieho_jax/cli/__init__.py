@@ -7,7 +7,11 @@ hyper-parameters) are generated in :mod:`~ieho_jax.cli.common`. The CLI is the t
 may import anything in the package, and nothing but ``ieho_jax/__main__.py`` imports it.
 
 Every command validates its input before any JAX compilation and reports bad input as one line
-on stderr with exit status 2.
+on stderr, ``ieho-jax <command>: error: <message>``, with exit status 2: argparse's own errors
+(:class:`~ieho_jax.cli.common.Parser`), :class:`CLIError`, and the ``ValueError``/``TypeError``
+the API raises for bad input, whose parameter names are rewritten as the command's flags
+(``eval_dt must be > 0`` -> ``--eval-dt must be > 0``); an ``OSError`` (a file that cannot be
+read or written) is one line too.
 """
 
 from __future__ import annotations
@@ -17,7 +21,14 @@ import sys
 from collections.abc import Callable, Sequence
 
 from ieho_jax.cli import compare, simulate, sweep, tune
-from ieho_jax.cli.common import CLIError, hyperparameter_flags
+from ieho_jax.cli.common import (
+    CLIError,
+    Parser,
+    flag_spellings,
+    hyperparameter_flags,
+    one_line,
+    with_flag_names,
+)
 
 # Commands register themselves here: name -> function adding its sub-parser.
 COMMANDS: dict[str, Callable] = {
@@ -29,7 +40,7 @@ COMMANDS: dict[str, Callable] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="ieho-jax",
         description="JAX-vectorised tuning of trajectory-tracking controllers (default: "
         "super-twisting sliding mode) for a unicycle robot (IEHO, EHO, PSO, GWO), after "
@@ -41,24 +52,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _subparser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
+    raise KeyError(command)  # pragma: no cover - build_parser always adds the commands
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     # One XLA host device per CPU core, before JAX starts: populations are split over them.
     from ieho_jax.sharding import use_cpu_cores
 
     use_cpu_cores()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    command = _subparser(parser, args.command)
+    if extra:  # argparse would blame the top-level parser and print its usage
+        command.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args) or 0)
     except (CLIError, ValueError, TypeError) as exc:
-        print(f"ieho-jax {args.command}: error: {exc}", file=sys.stderr)
+        message = with_flag_names(one_line(exc), flag_spellings(command))
+        print(f"{command.prog}: error: {message}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file named on the command line that cannot be read or written
+        print(f"{command.prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"ieho-jax {args.command}: interrupted", file=sys.stderr)
+        print(f"{command.prog}: interrupted", file=sys.stderr)
         return 130
 
 
-__all__ = ["COMMANDS", "CLIError", "build_parser", "hyperparameter_flags", "main"]
+__all__ = ["COMMANDS", "CLIError", "Parser", "build_parser", "hyperparameter_flags", "main"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import functools
 import math
+import re
 import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -44,14 +45,79 @@ def names(text: str) -> list[str]:
     return [t for t in text.replace(" ", ",").split(",") if t]
 
 
-def one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Make argparse report bad flags of this sub-command as one line (exit status 2)."""
+class Parser(argparse.ArgumentParser):
+    """argparse, with every error as one line ``<prog>: error: <message>`` (exit status 2).
 
-    def error(message: str):
-        parser.exit(2, f"{parser.prog}: error: {message}\n")
+    Sub-parsers made by ``add_subparsers().add_parser`` are of this class too, so every
+    command reports its own bad flags as ``ieho-jax <command>: error: ...``.
+    """
 
-    parser.error = error
-    return parser
+    def error(self, message: str):
+        message = one_line(message)
+        if message.startswith("unrecognized arguments"):
+            message += f" (see {self.prog} --help)"
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def one_line(text: str) -> str:
+    """A message on one line: line breaks and runs of spaces become single spaces."""
+    return " ".join(str(text).split())
+
+
+def flag_spellings(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """{Python name: flag} for the long flags of ``parser`` (``eval_dt`` -> ``--eval-dt``).
+
+    The name is the flag's dest (``hp_`` removed for hyper-parameters); a flag whose dest
+    differs from its spelling (``--tune`` for ``tuned``, ``--tuning-scenario``) is mapped too.
+    """
+    out: dict[str, str] = {}
+    for action in parser._actions:
+        longs = [o for o in action.option_strings if o.startswith("--")]
+        if not longs or action.dest in ("help", argparse.SUPPRESS):
+            continue
+        name = action.dest[3:] if action.dest.startswith("hp_") else action.dest
+        out[name] = longs[0]
+    return out
+
+
+# What may follow a parameter's name in a message for the name to be that parameter's.
+_NAME_FOLLOWERS = r"(?=\s+must\b|\s*=|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b|\s+applies\b)"
+
+
+def with_flag_names(message: str, spellings: dict[str, str]) -> str:
+    """Rewrite the Python parameter names of an API message as the command's flags.
+
+    ``eval_dt must be > 0`` -> ``--eval-dt must be > 0``; ``population_size=400 is not
+    divisible by num_clans=7`` -> ``--population-size=400 is not divisible by --num-clans=7``.
+    A name with an underscore is rewritten wherever it stands as a word; a plain word (``dt``,
+    ``T``, ``seed``) only where the message speaks of the parameter (``dt must ...``,
+    ``dt (0.5) must ...``, ``seed=3``), so prose such as "the tuning dt" is left alone. Quoted
+    names (lists of valid names) and names already written as flags are left alone.
+    """
+    for name in sorted(spellings, key=len, reverse=True):
+        flag_text = spellings[name]
+        tail = "" if "_" in name else _NAME_FOLLOWERS
+        message = re.sub(rf"(?<![\w'\"\-.]){re.escape(name)}(?![\w'\"]){tail}",
+                         flag_text, message)
+    return message
+
+
+def clan_hyperparams(algorithms, num_clans: int | None) -> dict:
+    """``--num-clans``: {algorithm: {"num_clans": n}} for every given algorithm that has clans.
+
+    None (the flag not given) gives {} (each optimiser then picks its own number of clans).
+    """
+    if num_clans is None:
+        return {}
+    from ieho_jax.optimizers import OPTIMIZERS
+
+    _, options = hyperparameter_flags()
+    with_clans = list(options.get("num_clans", {}))
+    chosen = {a: {"num_clans": num_clans} for a in algorithms if a in with_clans}
+    if not chosen and all(a in OPTIMIZERS for a in algorithms):  # else: unknown names first
+        raise CLIError(f"--num-clans applies only to {', '.join(with_clans)}; none of "
+                       f"--algorithms {','.join(algorithms)} has clans")
+    return chosen
 
 
 def show_progress(args: argparse.Namespace) -> bool:

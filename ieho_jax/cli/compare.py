@@ -11,26 +11,24 @@ from ieho_jax.cli.common import (
     CLIError,
     add_budget_flags,
     add_task_flags,
+    clan_hyperparams,
     names,
-    one_line_errors,
     show_progress,
     task_kwargs,
 )
-
-ELEPHANTS = ("ieho", "eho")  # the algorithms --num-clans applies to
 
 
 def add(sub) -> None:
     from ieho_jax.sim.task import DEFAULT_DT
 
-    p = one_line_errors(sub.add_parser(
+    p = sub.add_parser(
         "compare",
         help="tune with every algorithm over several seeds; write Tables 4-5 and Figs. 4-7",
         description="Run every algorithm over --seeds seeds (one compiled, seed-batched call "
         "per algorithm), evaluate every winner on the fixed point and the scenarios at "
         "--eval-dt, and write to --out: table4/table5/ranksum (.md, .csv) beside the paper's "
         "numbers, fig4-fig7 PNGs, records. Rerun with the same --out to resume.",
-    ))
+    )
     p.add_argument("--out", metavar="DIR", required=True, help="output directory")
     p.add_argument("--seeds", type=int, default=5, help="number of seeds 0..N-1 (default 5)")
     p.add_argument("--algorithms", type=names, default=["ieho", "eho", "pso", "gwo"],
@@ -40,7 +38,8 @@ def add(sub) -> None:
                    "(default scenario1,scenario2)")
     add_budget_flags(p)
     p.add_argument("--num-clans", type=int, default=None,
-                   help="clans of IEHO and EHO (default 50); must divide P into clans of >= 2")
+                   help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
+                   "must divide P into clans of >= 2")
     # --tuning-scenario: the scenario of the tuning objective (--scenarios are evaluated).
     add_task_flags(p, dt_default=DEFAULT_DT, include=TUNING_FLAGS,
                    rename={"scenario": "--tuning-scenario"},
@@ -80,9 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise CLIError(f"--seeds must be >= 1, got {args.seeds}")
     algorithms = [a.lower() for a in args.algorithms]
-    hyperparams = {}
-    if args.num_clans is not None:
-        hyperparams = {a: {"num_clans": args.num_clans} for a in algorithms if a in ELEPHANTS}
+    hyperparams = clan_hyperparams(algorithms, args.num_clans)
     options = task_kwargs(args)
     tuning_scenario = options.pop("scenario", None)
     if args.controllers is not None:
@@ -133,12 +130,26 @@ def run(args: argparse.Namespace) -> int:
                           "representative": summary["representative"],
                           "ranksum": summary["ranksum"], "wall_time_s": wall}))
         return 0
-    for t in summary["ranksum"]:
-        print(f"rank-sum {t['reference']} vs {t['other']:5s} {t['quantity']:28s} "
-              f"p = {t['p_value']:.4g}")
+    from ieho_jax.report.tables import console, gains_table, ranksum_terminal, sig
+
+    con = console()
+    tuned, controller = setup.task.tuned, setup.task.controller.name
+    for a, values in zip(algorithms, gains):
+        seed = summary["representative"][a]
+        fitness = next(r["best_fitness"] for r in records
+                       if r["algorithm"] == a and r["seed"] == seed)
+        con.print()
+        con.print(gains_table(tuned, values, controller,
+                              title=f"{a}: winner of the median seed {seed} of {args.seeds}, "
+                              f"fitness {sig(fitness)}"))
+    if summary["ranksum"]:
+        con.print()
+        con.print(ranksum_terminal(summary["ranksum"], title="rank-sum tests (two-sided "
+                                   f"Mann-Whitney U over {args.seeds} seeds)"))
+    con.print()
     for path in files:
-        print(f"wrote {path}")
-    print(f"compare finished in {wall:.1f} s")
+        con.print(f"wrote {path}")
+    con.print(f"compare finished in {wall:.1f} s")
     return 0
 
 

@@ -10,7 +10,6 @@ from ieho_jax.cli.common import (
     CLIError,
     add_task_flags,
     number,
-    one_line_errors,
     task_kwargs,
 )
 from ieho_jax.util.paper import TABLE4
@@ -22,14 +21,14 @@ def add(sub) -> None:
     from ieho_jax.sim.task import EVAL_DT
 
     gains = " ".join(f"{v:g}" for v in PAPER_IEHO_GAINS)
-    p = one_line_errors(sub.add_parser(
+    p = sub.add_parser(
         "simulate",
         help="run one closed-loop simulation and print its metrics",
         description="Simulate the robot under the chosen controller (default: STSM) with the "
         "given values of the tuned parameters and print the MODEL.md §9 metrics (ISE, IAE, "
         "fitness = ISE_x + ISE_y, peak error after 15 s, control effort, max torque, final "
         "error, divergence flag).",
-    ))
+    )
     p.add_argument(
         "--gains", nargs="+", type=number, metavar="VALUE", default=None,
         help="one value per tuned parameter, in --tune order (default: for stsm's k1 lam k2 the "
@@ -63,9 +62,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(metrics))
         return 0
-    named = " ".join(f"{n}={v:g}" for n, v in zip(task.tuned, values))
-    controller = "" if task.controller.name == "stsm" else f", controller {task.controller.name}"
-    print(f"scenario {task.scenario.name}{controller}, dt = {task.dt:g} s, gains {named}")
-    for name, value in metrics.items():
-        print(f"  {name:12s} {value}")
+    from ieho_jax.report.tables import console, gains_table, metrics_table
+
+    con = console()
+    con.print(f"Simulated {task.scenario.name} under the {task.controller.name} controller: "
+              f"dt = {task.dt:g} s, T = {task.T:g} s"
+              f"{'' if args.disturbance else ', disturbance off'}"
+              f"{'' if task.tau_max is None else f', torque limit {task.tau_max:g} N m'}")
+    con.print()
+    con.print(gains_table(task.tuned, values, task.controller.name, title="values simulated"))
+    con.print()
+    con.print(metrics_table(metrics, title="metrics", horizon=task.T))
     return 0

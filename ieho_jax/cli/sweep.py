@@ -11,9 +11,9 @@ from ieho_jax.cli.common import (
     CLIError,
     add_budget_flags,
     add_task_flags,
+    clan_hyperparams,
     hyperparameter_flags,
     names,
-    one_line_errors,
     option_kind,
     show_progress,
     task_kwargs,
@@ -70,7 +70,7 @@ def _part_arg(text: str) -> tuple[int, int]:
 def add(sub) -> None:
     from ieho_jax.sim.task import DEFAULT_DT
 
-    p = one_line_errors(sub.add_parser(
+    p = sub.add_parser(
         "sweep",
         help="tune over algorithms x hyper-parameter grids x scenarios x seeds, one JSON "
         "line per run",
@@ -78,7 +78,7 @@ def add(sub) -> None:
         "point in one compiled call; numeric hyper-parameters reuse the compiled program) and "
         "append one JSON-lines record per finished run to --out. Rerun with the same --out to "
         "resume: finished runs are skipped, a partial last line is repaired.",
-    ))
+    )
     p.add_argument("--out", metavar="FILE.jsonl", required=True, help="records file (appended)")
     p.add_argument("--algorithms", type=names, default=["ieho"],
                    help="comma-separated algorithms (default ieho)")
@@ -93,6 +93,9 @@ def add(sub) -> None:
                    help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
                    "e.g. one per host, each with its own --out")
     add_budget_flags(p)
+    p.add_argument("--num-clans", type=int, default=None,
+                   help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
+                   "must divide P into clans of >= 2 (or sweep it: --grid num_clans=5,10)")
     add_task_flags(p, dt_default=DEFAULT_DT, include=SWEEP_FLAGS)
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",
@@ -112,13 +115,17 @@ def run(args: argparse.Namespace) -> int:
         if name in grid:
             raise CLIError(f"--grid {name} given twice")
         grid[name] = _grid_values(name, texts, numeric, options)
+    if args.num_clans is not None and "num_clans" in grid:
+        raise CLIError("give --num-clans or --grid num_clans=..., not both")
+    algorithms = [a.lower() for a in args.algorithms]
+    hyperparams = clan_hyperparams(algorithms, args.num_clans)
     task_options = task_kwargs(args)
     from ieho_jax.tuning import prepare_sweep, run_sweep
 
     setup = prepare_sweep(
-        args.out, [a.lower() for a in args.algorithms], grid, args.scenarios, args.seeds,
+        args.out, algorithms, grid, args.scenarios, args.seeds,
         population_size=args.population_size, num_generations=args.num_generations,
-        part=args.part, **task_options,
+        hyperparams=hyperparams, part=args.part, **task_options,
     )
     log = sys.stderr if args.json else sys.stdout
     ran = []
@@ -142,7 +149,16 @@ def run(args: argparse.Namespace) -> int:
                                                    "grid", "best_gains", "best_fitness")},
                           "wall_time_s": wall}))
         return 0
-    print(f"sweep of {len(records)} runs: {len(ran)} ran, {len(records) - len(ran)} already "
-          f"in {args.out}; best fitness {best['best_fitness']:.6g} ({best['algorithm']} "
-          f"{best['grid']} {best['scenario']} seed {best['seed']}); {wall:.1f} s")
+    from ieho_jax.report.tables import console, gains_table, sig
+
+    con = console()
+    con.print(f"sweep of {len(records)} runs: {len(ran)} ran, {len(records) - len(ran)} "
+              f"already in {args.out}; {wall:.1f} s")
+    point = ", ".join(f"{k}={v}" for k, v in best["grid"].items()) or "defaults"
+    controller = (best.get("config") or {}).get("task", {}).get("controller", "stsm")
+    con.print()
+    con.print(gains_table(best.get("tuned") or [f"x{i}" for i in range(len(best["best_gains"]))],
+                          best["best_gains"], controller,
+                          title=f"best run: {best['algorithm']} ({point}) on {best['scenario']}, "
+                          f"seed {best['seed']}: fitness {sig(best['best_fitness'])}"))
     return 0

@@ -7,11 +7,11 @@ import json
 
 from ieho_jax.cli.common import (
     TUNING_FLAGS,
+    CLIError,
     add_budget_flags,
     add_hyperparameter_flags,
     add_task_flags,
     chosen_hyperparameters,
-    one_line_errors,
     show_progress,
     task_kwargs,
 )
@@ -22,7 +22,7 @@ def add(sub) -> None:
     from ieho_jax.optimizers.gradient import CLI_CHOICES
     from ieho_jax.sim.task import DEFAULT_DT
 
-    p = one_line_errors(sub.add_parser(
+    p = sub.add_parser(
         "tune",
         help="tune the controller's gains with one optimiser run (default: the paper's IEHO run)",
         description="Tune the tuned parameters (default: the STSM gains k1, λ, k2 in the box "
@@ -30,7 +30,7 @@ def add(sub) -> None:
         "values at --eval-dt. Defaults are the paper's IEHO run: P = 400, G = 60, scenario1, "
         "ISE_x + ISE_y. Without --tau-max the objective's torque limit applies (realistic: "
         "20 N·m).",
-    ))
+    )
     p.add_argument("--algorithm", default="ieho", choices=list(OPTIMIZERS) + list(CLI_CHOICES),
                    help="optimiser (default ieho); adam/sgd/adamw: gradient descent through the "
                    "smooth surrogate (P starts, G steps); ieho+adam: IEHO then Adam refinement")
@@ -57,6 +57,11 @@ def add(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     hyperparams = chosen_hyperparameters(args)
     if args.learning_rate is not None:  # gradient algorithms only
+        from ieho_jax.optimizers.gradient import CLI_CHOICES, is_gradient_algorithm
+
+        if not is_gradient_algorithm(args.algorithm):
+            raise CLIError(f"--learning-rate applies only to the gradient algorithms "
+                           f"({', '.join(CLI_CHOICES)}), not to {args.algorithm}")
         hyperparams["learning_rate"] = args.learning_rate
     from ieho_jax.sim.task import make_task
 
@@ -68,19 +73,15 @@ def run(args: argparse.Namespace) -> int:
         ensure_out_dir(args.out)
     from ieho_jax.report.files import write_tune_outputs
     from ieho_jax.tuning import simulate_config, tune
-    from ieho_jax.util.progress import ProgressBar
 
-    bar = ProgressBar(f"{args.algorithm} {args.scenario}") if show_progress(args) else None
-    try:
-        result = tune(
-            args.algorithm, population_size=args.population_size,
-            num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
-            progress=bar, checkpoint=args.checkpoint, checkpoint_every=args.checkpoint_every,
-            **options,
-        )
-    finally:
-        if bar is not None:
-            bar.close()
+    # progress=True: tune() starts the bar after checking its input, so the "compiling ..."
+    # status line on stderr appears only once the generation step really compiles.
+    result = tune(
+        args.algorithm, population_size=args.population_size,
+        num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
+        progress=True if show_progress(args) else None, checkpoint=args.checkpoint,
+        checkpoint_every=args.checkpoint_every, **options,
+    )
     out = result.to_dict()
     task_config = result.config["task"]
     if args.out:
@@ -90,25 +91,45 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    controller = "" if result.controller == "stsm" else f", {result.controller} controller"
-    print(f"{result.algorithm} on {result.scenario} ({result.objective} objective{controller}), "
-          f"P = {result.config['population_size']}, G = {result.config['num_generations']}, "
-          f"seed {result.seed}, {result.num_devices} device(s)")
-    named = " ".join(f"{n}={v:.6g}" for n, v in zip(result.tuned, result.best_gains))
-    print(f"  best gains   {named}")
-    print(f"  best fitness {result.best_fitness:.6g} (dt = {task_config['dt']:g} s)")
-    print(f"  metrics at dt = {task_config['eval_dt']:g} s:")
-    for name, value in result.metrics.items():
-        print(f"    {name:12s} {value}")
+    print_report(result, out.get("files", []))
+    return 0
+
+
+def print_report(result, files) -> None:
+    """What was tuned, how, and what came out: rich tables on stdout."""
+    from ieho_jax.report.tables import (
+        console,
+        fitness_formula,
+        gains_table,
+        metrics_table,
+        robust_table,
+        sig,
+    )
+
+    task = result.config["task"]
+    config = result.config
+    con = console()
+    con.print(f"Tuned {', '.join(result.tuned)} ({result.controller} controller) on "
+              f"{result.scenario}, {result.objective} objective: fitness = "
+              f"{fitness_formula(task.get('rho'), task.get('objective'))}")
+    con.print(f"  {result.algorithm}, P = {config['population_size']}, G = "
+              f"{config['num_generations']}, seed {result.seed}, {result.num_devices} device(s); "
+              f"dt = {task['dt']:g} s, T = {task['T']:g} s")
+    con.print()
+    con.print(gains_table(result.tuned, result.best_gains, result.controller,
+                          bounds=task.get("bounds"),
+                          title=f"best values: fitness {sig(result.best_fitness)} at "
+                          f"dt = {task['dt']:g} s"))
+    con.print()
+    con.print(metrics_table(result.metrics, title=f"metrics at dt = {task['eval_dt']:g} s",
+                            rho=task.get("rho"), horizon=task["T"]))
     rm = result.robust_metrics
     if rm:
-        print(f"  held-out ensemble ({rm['heldout']} realisations): mean / worst / "
-              f"CVaR({rm['cvar_alpha']:g})")
-        for name in ("fitness", "effort", "max_torque", "peak_error", "chattering"):
-            v = rm[name]
-            print(f"    {name:12s} {v['mean']:.6g} / {v['worst']:.6g} / {v['cvar']:.6g}")
-    print(f"  wall time {result.wall_time_s:.2f} s (compile {result.compile_time_s:.2f} s, "
-          f"generations {result.run_time_s:.2f} s)")
-    for path in out.get("files", []):
-        print(f"  wrote {path}")
-    return 0
+        con.print()
+        con.print(robust_table(rm, title=f"held-out ensemble of {rm['heldout']} realisations",
+                               rho=task.get("rho"), horizon=task["T"]))
+    con.print()
+    con.print(f"wall time {result.wall_time_s:.2f} s (compiling {result.compile_time_s:.2f} s, "
+              f"generations {result.run_time_s:.2f} s)")
+    for path in files:
+        con.print(f"wrote {path}")

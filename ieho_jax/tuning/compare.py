@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
-from ieho_jax.optimizers.registry import algorithm_name, get_factory
+from ieho_jax.optimizers.gradient import is_gradient_algorithm
+from ieho_jax.optimizers.registry import OPTIMIZERS, algorithm_name, get_factory
 from ieho_jax.physics.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.api import simulate
@@ -39,13 +40,26 @@ DEFAULT_SCENARIOS = ("scenario1", "scenario2")
 
 
 def check_algorithms(algorithms) -> tuple:
-    """One algorithm or a sequence of registered names / factories, none repeated."""
+    """One algorithm or a sequence of registered names / factories, none repeated.
+
+    Only the population algorithms of the registry can be compared (and swept): a gradient
+    optimiser (``"adam"``, ``"ieho+adam"``, an optax transformation) runs with ``tune`` only.
+    """
     if isinstance(algorithms, str) or callable(algorithms):
         algorithms = (algorithms,)
-    algorithms = tuple(algorithms)
+    try:
+        algorithms = tuple(algorithms)
+    except TypeError:
+        raise TypeError(f"algorithms must be a name or a sequence of names, got "
+                        f"{type(algorithms).__name__} {algorithms!r}") from None
     if not algorithms:
         raise ValueError("algorithms must name at least one algorithm")
+    valid = ", ".join(sorted(OPTIMIZERS))
     for a in algorithms:
+        if isinstance(a, str) and a.lower() not in OPTIMIZERS or is_gradient_algorithm(a):
+            why = (f"{a!r} is a gradient optimiser, which runs with tune only"
+                   if is_gradient_algorithm(a) else f"unknown algorithm {a!r}")
+            raise ValueError(f"{why}; the algorithms that can be compared: {valid}")
         get_factory(a)
     names = [algorithm_name(a) for a in algorithms]
     if len(set(names)) != len(names):
@@ -57,8 +71,13 @@ def check_seeds(seeds) -> tuple:
     """A count N (seeds 0..N-1) or a sequence of int seeds, non-empty, none repeated."""
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
         if seeds < 1:
-            raise ValueError(f"seeds must be >= 1 (a count) or a list of ints, got {seeds}")
+            raise ValueError(f"seeds must be a count N >= 1 (seeds 0..N-1) or a list of int "
+                             f"seeds, got {seeds}")
         seeds = range(int(seeds))
+    if isinstance(seeds, (str, bytes, bool)) or not isinstance(seeds, Iterable) or (
+            isinstance(seeds, np.ndarray) and seeds.ndim != 1):
+        raise TypeError(f"seeds must be a count N (seeds 0..N-1) or a list of int seeds, got "
+                        f"{type(seeds).__name__} {seeds!r}")
     out = tuple(check_seed(s) for s in seeds)
     if not out:
         raise ValueError("seeds must hold at least one seed")
