@@ -71,7 +71,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         command.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args) or 0)
-    except (CLIError, ValueError, TypeError) as exc:
+    except CLIError as exc:  # written for the command line already
+        print(f"{command.prog}: error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError) as exc:  # the API's: its parameter names become flags
         message = with_flag_names(one_line(exc), flag_spellings(command))
         print(f"{command.prog}: error: {message}", file=sys.stderr)
         return 2

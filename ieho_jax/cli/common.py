@@ -81,7 +81,8 @@ def flag_spellings(parser: argparse.ArgumentParser) -> dict[str, str]:
 
 
 # What may follow a parameter's name in a message for the name to be that parameter's.
-_NAME_FOLLOWERS = r"(?=\s+must\b|\s*=|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b|\s+applies\b)"
+_NAME_FOLLOWERS = (r"(?=\s+must\b|\s*=|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b"
+                   r"|\s+applies\b|\s+repeats\b)")
 
 
 def with_flag_names(message: str, spellings: dict[str, str]) -> str:
@@ -89,15 +90,14 @@ def with_flag_names(message: str, spellings: dict[str, str]) -> str:
 
     ``eval_dt must be > 0`` -> ``--eval-dt must be > 0``; ``population_size=400 is not
     divisible by num_clans=7`` -> ``--population-size=400 is not divisible by --num-clans=7``.
-    A name with an underscore is rewritten wherever it stands as a word; a plain word (``dt``,
-    ``T``, ``seed``) only where the message speaks of the parameter (``dt must ...``,
-    ``dt (0.5) must ...``, ``seed=3``), so prose such as "the tuning dt" is left alone. Quoted
-    names (lists of valid names) and names already written as flags are left alone.
+    A name is rewritten only where the message speaks of the parameter (``dt must ...``,
+    ``dt (0.5) must ...``, ``seed=3``, ``tuned repeats ...``), so prose ("the tuning dt") and
+    lists of names (``valid names: gamma, num_clans``, which --grid spells that way) are left
+    alone, as are quoted names and names already written as flags.
     """
     for name in sorted(spellings, key=len, reverse=True):
         flag_text = spellings[name]
-        tail = "" if "_" in name else _NAME_FOLLOWERS
-        message = re.sub(rf"(?<![\w'\"\-.]){re.escape(name)}(?![\w'\"]){tail}",
+        message = re.sub(rf"(?<![\w'\"\-.]){re.escape(name)}(?![\w'\"]){_NAME_FOLLOWERS}",
                          flag_text, message)
     return message
 

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
             raise CLIError("give either --controller or --controllers, not both")
         return run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0)
     setup = prepare_compare(
-        algorithms, args.scenarios, range(args.seeds), tuning_scenario=tuning_scenario,
+        algorithms, args.scenarios, args.seeds, tuning_scenario=tuning_scenario,
         population_size=args.population_size, num_generations=args.num_generations,
         hyperparams=hyperparams, **options,
     )
@@ -172,7 +172,7 @@ def run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0) -
 
     heldout = options.get("heldout")  # robust: the objective's held-out size is the study's
     setup = prepare_study(
-        [c.lower() for c in args.controllers], algorithms, args.scenarios, range(args.seeds),
+        [c.lower() for c in args.controllers], algorithms, args.scenarios, args.seeds,
         tuning_scenario=tuning_scenario, population_size=args.population_size,
         num_generations=args.num_generations, hyperparams=hyperparams,
         tuned=options.pop("tuned", None), bounds=options.pop("bounds", None),

@@ -67,13 +67,23 @@ def check_algorithms(algorithms) -> tuple:
     return algorithms
 
 
+MAX_SEED_COUNT = 2**20  # seeds of one call: each is a whole population run in the same batch
+
+
 def check_seeds(seeds) -> tuple:
-    """A count N (seeds 0..N-1) or a sequence of int seeds, non-empty, none repeated."""
+    """A count N (seeds 0..N-1) or a sequence of int seeds, non-empty, none repeated.
+
+    At most :data:`MAX_SEED_COUNT` seeds: all of them run in one batched call, and a count
+    beyond that (a typo such as ``--seeds 99999999999``) is refused before the list is built.
+    """
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
         if seeds < 1:
             raise ValueError(f"seeds must be a count N >= 1 (seeds 0..N-1) or a list of int "
                              f"seeds, got {seeds}")
         seeds = range(int(seeds))
+    if isinstance(seeds, range) and len(seeds) > MAX_SEED_COUNT:
+        raise ValueError(f"seeds: {len(seeds)} seeds are more than one batched call takes "
+                         f"(at most {MAX_SEED_COUNT}); split them over several calls")
     if isinstance(seeds, (str, bytes, bool)) or not isinstance(seeds, Iterable) or (
             isinstance(seeds, np.ndarray) and seeds.ndim != 1):
         raise TypeError(f"seeds must be a count N (seeds 0..N-1) or a list of int seeds, got "
