@@ -143,7 +143,7 @@ def test_rerun_with_another_config_is_an_error(interrupted_then_resumed, capsys)
         (["--algorithms", "ieho,nope"], "unknown algorithm"),
         (["--scenarios", "moon"], "scenario"),
         (["--objective", "minimax"], "invalid choice"),
-        (["--num-clans", "3"], "divisible by num_clans"),
+        (["--num-clans", "3"], "divisible by --num-clans=3"),
         (["--seeds", "0"], "--seeds must be >= 1"),
     ],
 )

@@ -233,8 +233,8 @@ def test_cli_flags_reach_tune():
     (["--noise", "-0.1", "0.02"], "--noise"),
     (["--noise", "0.01"], "expected 2 arguments"),
     (["--rho", "-1"], "--rho"),
-    (["--ensemble", "4"], "only to objective='robust'"),
-    (["--objective", "robust", "--cvar-alpha", "1.5"], "cvar_alpha"),
+    (["--ensemble", "4"], "only to --objective='robust'"),
+    (["--objective", "robust", "--cvar-alpha", "1.5"], "--cvar-alpha"),
     (["--objective", "robust", "--risk", "median"], "invalid choice"),
     (["--heldout", "4"], "--heldout"),
 ])

@@ -81,7 +81,7 @@ def flag_spellings(parser: argparse.ArgumentParser) -> dict[str, str]:
 
 
 # What may follow a parameter's name in a message for the name to be that parameter's.
-_NAME_FOLLOWERS = (r"(?=\s+must\b|\s*=|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b"
+_NAME_FOLLOWERS = (r"(?=\s+must\b|=(?!=)|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b"
                    r"|\s+applies\b|\s+repeats\b)")
 
 
