@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from typing import Callable
 
-COMPILING = "compiling the generation step (first call) and running the first generations ..."
+COMPILING = "compiling the generation step (first call) ..."
 
 
 class ProgressBar:
