@@ -114,7 +114,8 @@ def print_report(result, files) -> None:
               f"{result.scenario}, {result.objective} objective: fitness = "
               f"{fitness_formula(task.get('rho'), task.get('objective'))}")
     con.print(f"  {result.algorithm}, P = {config['population_size']}, G = "
-              f"{config['num_generations']}, seed {result.seed}, {result.num_devices} device(s); "
+              f"{config['num_generations']}, seed {result.seed}, {result.num_devices} device(s), "
+              f"{result.backend} backend; "
               f"dt = {task['dt']:g} s, T = {task['T']:g} s")
     con.print()
     con.print(gains_table(result.tuned, result.best_gains, result.controller,
