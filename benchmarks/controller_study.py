@@ -52,21 +52,12 @@ MAIN_COLUMNS = (
 )
 
 
-def _clans(population_size: int) -> int:
-    """IEHO/EHO clans: about 8 elephants per clan (Table 3: 400 / 50), a divisor of P."""
-    c = max(1, population_size // 8)
-    while population_size % c:
-        c -= 1
-    return c
-
-
 def run_part(out: str, objective: str, args, *, algorithms, extra: list[str]) -> dict:
     """One ``compare --controllers`` run into ``out``; returns its study_summary.json."""
     argv = ["compare", "--controllers", ",".join(args.controllers), "--algorithms",
             ",".join(algorithms), "--objective", objective, "--seeds", str(args.seeds),
             "--population-size", str(args.population_size), "--num-generations",
-            str(args.num_generations), "--num-clans", str(_clans(args.population_size)),
-            "--T", str(args.T), "--out", out, *extra]
+            str(args.num_generations), "--T", str(args.T), "--out", out, *extra]
     if objective == "robust":
         argv += ["--ensemble", str(args.ensemble)]
     print("+ ieho-jax " + " ".join(argv), file=sys.stderr, flush=True)

@@ -34,16 +34,6 @@ REALISTIC = dict(noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
 OBJECTIVES = ("paper", "realistic", "robust")
 
 
-def _clans(algorithm: str, population_size: int) -> dict:
-    """IEHO/EHO: about 8 elephants per clan (Table 3: 400 / 50), a divisor of P."""
-    if algorithm not in ("ieho", "eho"):
-        return {}
-    c = max(1, population_size // 8)
-    while population_size % c:
-        c -= 1
-    return {"num_clans": c}
-
-
 def run_study(algorithm="ieho", population_size=40, num_generations=15, ensemble=4,
               heldout=16, seed=0, T=63.0, eval_dt=1e-3, risk="mean", progress=False) -> dict:
     """Tune on each objective, evaluate every gain set on the held-out ensemble."""
@@ -53,7 +43,7 @@ def run_study(algorithm="ieho", population_size=40, num_generations=15, ensemble
         extra = dict(ensemble=ensemble, risk=risk, heldout=heldout) if obj == "robust" else {}
         r = ieho_jax.tune(algorithm, objective=obj, population_size=population_size,
                           num_generations=num_generations, seed=seed, T=T, eval_dt=eval_dt,
-                          progress=progress, **_clans(algorithm, population_size), **extra)
+                          progress=progress, **extra)
         tuned[obj] = r
     gains = {f"{o}-tuned": list(r.best_gains) for o, r in tuned.items()}
     gains["paper Table 4 IEHO"] = list(PAPER_IEHO)

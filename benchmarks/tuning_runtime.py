@@ -65,22 +65,12 @@ TASKS = {
 }
 DEFAULT_TASKS = ("paper", "realistic", "cascade", "realistic_clean", "cascade_clean")
 PRECISIONS = (1e-4, 1e-3, 1e-2)  # relative distance to the best fitness found by any run
-ELEPHANTS = ("ieho", "eho")
-
-
-def _clans(population_size: int) -> int:
-    c = max(1, population_size // 8)
-    while population_size % c:
-        c -= 1
-    return c
 
 
 def setup_for(task: str, algorithms, args):
-    hyper = {a: {"num_clans": _clans(args.population_size)} for a in algorithms
-             if a in ELEPHANTS}
     return prepare_compare(algorithms, ("scenario1", "scenario2"), range(args.seeds),
                            population_size=args.population_size,
-                           num_generations=args.num_generations, hyperparams=hyper, T=args.T,
+                           num_generations=args.num_generations, T=args.T,
                            controller="stsm", **TASKS[task])
 
 

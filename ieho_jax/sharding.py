@@ -48,26 +48,64 @@ def requested_cpu_devices() -> int:
     return int(m.group(1)) if m else 1
 
 
-def population_mesh(devices=None) -> Mesh | None:
-    """A 1-D mesh over `devices` (None: all local devices; an int n: the first n; or a list).
+PLATFORMS = ("cpu", "gpu", "tpu")
+DEVICES_RULE = ("None (all local devices), a positive int n (the first n), a platform name "
+                "('cpu', 'gpu', 'tpu': all its local devices), a jax Device or a list of them")
 
-    Returns None when it would hold a single device (no sharding needed).
-    """
+
+def resolve_devices(devices=None) -> list:
+    """The devices a population runs on (see :data:`DEVICES_RULE`); a one-line
+    ValueError/TypeError for anything else."""
     available = jax.local_devices()
     if devices is None:
-        chosen = available
-    elif isinstance(devices, (int, np.integer)) and not isinstance(devices, bool):
+        return list(available)
+    if isinstance(devices, (bool, np.bool_)):
+        raise TypeError(f"devices must be {DEVICES_RULE}, got {devices!r}")
+    if isinstance(devices, (int, np.integer)):
         if not 1 <= int(devices) <= len(available):
             raise ValueError(
-                f"devices={devices} but {len(available)} local device(s) are available"
-            )
-        chosen = available[: int(devices)]
-    elif isinstance(devices, Sequence) and len(devices) > 0:
-        chosen = list(devices)
-    else:
-        raise ValueError(
-            f"devices must be None, a positive int or a list of devices, got {devices!r}")
-    if len(chosen) == 1:
+                f"devices={int(devices)} but {len(available)} local device(s) are available")
+        return list(available[: int(devices)])
+    if isinstance(devices, str):
+        platform = devices.lower()
+        if platform not in PLATFORMS:
+            raise ValueError(f"devices={devices!r} is not a platform name "
+                             f"({', '.join(PLATFORMS)})")
+        try:
+            chosen = jax.local_devices(backend=platform)
+        except RuntimeError:
+            chosen = []
+        if not chosen:
+            have = sorted({d.platform for d in available})
+            raise ValueError(f"devices={devices!r}: no local {platform} device "
+                             f"(this process has {', '.join(have)})")
+        return list(chosen)
+    if isinstance(devices, jax.Device):
+        return [devices]
+    if isinstance(devices, Sequence) or isinstance(devices, np.ndarray):
+        chosen = list(np.asarray(devices, dtype=object).ravel()) if isinstance(
+            devices, np.ndarray) else list(devices)
+        if not chosen:
+            raise ValueError(f"devices must be {DEVICES_RULE}, got an empty list")
+        bad = [d for d in chosen if not isinstance(d, jax.Device)]
+        if bad:
+            raise TypeError(f"devices must be {DEVICES_RULE}; the list holds {bad[0]!r}, "
+                            "which is not a jax Device")
+        if len({d.id for d in chosen}) != len(chosen):
+            raise ValueError(f"devices lists a device twice: {chosen}")
+        if len({d.platform for d in chosen}) != 1:
+            raise ValueError(f"devices must all be of one platform, got {chosen}")
+        return chosen
+    raise TypeError(f"devices must be {DEVICES_RULE}, got {type(devices).__name__} "
+                    f"{devices!r}"[:200])
+
+
+def population_mesh(devices=None) -> Mesh | None:
+    """A 1-D mesh over `devices` (:func:`resolve_devices`: None, an int n, a platform name,
+    a Device or a list of them). Returns None when it would hold only the default device (no
+    sharding needed)."""
+    chosen = resolve_devices(devices)
+    if len(chosen) == 1 and chosen[0] == jax.local_devices()[0]:
         return None
     return Mesh(np.array(chosen), (AXIS,))
 

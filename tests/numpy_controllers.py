@@ -261,6 +261,8 @@ def simulate_controller_numpy(controller, values, scenario="scenario1", dt=5e-3,
     diverged = ~finite | ~(fitness < penalty)
     for k in METRIC_NAMES:
         out[k] = np.where(diverged, f(penalty), out[k]).astype(dtype)
+    if not np.any(peak_on):  # T < 15 s: the peak error is unavailable (NaN), not 0
+        out["peak_error"] = np.full(P, np.nan, dtype)
     out["diverged"] = diverged
     if record:
         out.update(rec)

@@ -10,7 +10,8 @@ Conventions fixed by the lead (consistent with MODEL.md):
   * N = round(T/dt) steps, t_n = n*dt, n = 0..N-1.
   * A disturbance pulse is active when ``start - dt/2 <= t_n < end - dt/2`` (identical to
     ``start <= t < end`` on the exact grid, but immune to rounding of n*dt).
-  * The peak distance error is tracked for ``t_n >= 15 - dt/2``; 0 if no step qualifies.
+  * The peak distance error is tracked for ``t_n >= 15 - dt/2``; NaN (unavailable) if no
+    step qualifies.
   * u_ref_dot, omega_ref_dot are backward differences, 0 at n = 0.
   * sign(0) = 0; sqrt(|S|)*sign(S).
   * +k2 by default; ``literal_k2_sign=True`` uses -k2 (eq. 22 as printed).
@@ -276,6 +277,8 @@ def simulate_numpy(gains, scenario="scenario1", dt=5e-3, T=63.0, robot=None, kin
     diverged = ~finite | ~(fitness < penalty)
     for k in METRIC_NAMES:
         out[k] = np.where(diverged, f(penalty), out[k]).astype(dtype)
+    if not np.any(peak_on):  # T < 15 s: the peak error is unavailable (NaN), not 0
+        out["peak_error"] = np.full(P, np.nan, dtype)
     out["diverged"] = diverged
     if record:
         out.update(rec)

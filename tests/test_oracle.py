@@ -100,7 +100,7 @@ def assert_metrics_close(got, ref, rtol, atol, label=""):
         a = atol[k] if isinstance(atol, dict) else atol
         g = np.asarray(got[k], dtype=np.float64)
         assert g.shape == ref[k].shape, (label, k, g.shape, ref[k].shape)
-        assert np.all(np.isfinite(g)), (label, k, g)
+        assert np.all(np.isfinite(g) | (np.isnan(ref[k]) & (k == "peak_error"))), (label, k, g)
         np.testing.assert_allclose(g, ref[k], rtol=rtol, atol=a, err_msg=f"{label} {k}")
 
 
@@ -157,7 +157,7 @@ def test_evaluate_x64_short_horizon_matches_oracle_tightly(api, scenario):
     with x64():
         got = as_numpy(api.evaluate(GAINS, scenario, DT, T=0.6))
     assert_metrics_close(got, ref, RTOL64, ATOL64, scenario)
-    assert np.all(ref["peak_error"] == 0.0)  # no step with t >= 15 s
+    assert np.all(np.isnan(ref["peak_error"]))  # no step with t >= 15 s: unavailable
 
 
 def test_single_gain_vector_gives_scalars(api):

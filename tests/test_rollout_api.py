@@ -126,6 +126,9 @@ def test_divergence_gives_finite_penalty():
     m = ieho_jax.evaluate(np.array([[1e6, 1e6, 1e6], list(TABLE4["EHO"])]), T=T_SHORT)
     assert bool(m.diverged[0]) and not bool(m.diverged[1])
     for name in ieho_jax.METRIC_NAMES:
+        if name == "peak_error":  # T < 15 s: unavailable (NaN), diverged or not
+            assert np.all(np.isnan(np.asarray(m[name])))
+            continue
         assert np.all(np.isfinite(np.asarray(m[name])))
     assert float(m.fitness[0]) == 1e6
     assert float(m.fitness[1]) < 10

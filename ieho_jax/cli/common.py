@@ -410,10 +410,20 @@ def hyperparameter_flags() -> tuple[dict, dict]:
     return numeric, options
 
 
-def option_kind(by_alg: dict) -> type:
-    """The type of a static option from its defaults (str when every default is None)."""
+def int_or_str(text: str):
+    """An integer literal as an int (e.g. --num-clans 8, whose default None means
+    automatic), any other text unchanged (e.g. --preset wang)."""
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
+def option_kind(by_alg: dict):
+    """The type of a static option from its defaults (:func:`int_or_str` when every default
+    is None)."""
     known = [v for v in by_alg.values() if v is not None]
-    return type(known[0]) if known else str
+    return type(known[0]) if known else int_or_str
 
 
 def add_hyperparameter_flags(parser: argparse.ArgumentParser) -> None:

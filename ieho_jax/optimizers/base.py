@@ -33,6 +33,7 @@ DEFAULT_NUM_GENERATIONS = 60
 __all__ = [
     "DEFAULT_NUM_GENERATIONS",
     "DEFAULT_POPULATION_SIZE",
+    "Range",
     "Strategy",
     "check_bounds",
     "check_box",
@@ -47,6 +48,26 @@ __all__ = [
     "uniform_population",
     "update_best",
 ]
+
+
+class Range(NamedTuple):
+    """The meaningful values of one numeric hyper-parameter: ``lo <= v <= hi`` (``lo < v``
+    with ``lo_open``, ``v < hi`` with ``hi_open``); ``why`` says what breaks outside."""
+
+    lo: float
+    hi: float = float("inf")
+    lo_open: bool = False
+    hi_open: bool = False
+    why: str = ""
+
+    def contains(self, v: float) -> bool:
+        above = v > self.lo if self.lo_open else v >= self.lo
+        below = v < self.hi if self.hi_open else v <= self.hi
+        return bool(above and below)
+
+    def describe(self) -> str:
+        hi = "inf)" if self.hi == float("inf") else f"{self.hi:g}{')' if self.hi_open else ']'}"
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {hi}"
 
 
 class Strategy(NamedTuple):
@@ -71,6 +92,9 @@ class Strategy(NamedTuple):
     ask: Callable[..., Any]
     tell: Callable[..., Any]
     options: Mapping[str, Any]  # the static options the strategy was built with
+    # {hyper-parameter: Range} of its meaningful values (checked before anything compiles);
+    # None or a missing name: any finite value
+    param_ranges: Mapping[str, Range] | None = None
 
 
 def sanitize_fitness(fitness: jax.Array) -> jax.Array:
@@ -172,23 +196,40 @@ def check_box(bounds):
     return check_bounds(lower, upper)
 
 
-def replace_params(params, overrides: Mapping[str, Any]):
-    """``params`` with some fields overridden (ValueError listing the valid names otherwise)."""
+def replace_params(params, overrides: Mapping[str, Any], ranges: Mapping[str, Range] | None = None):
+    """``params`` with some fields overridden (ValueError listing the valid names otherwise).
+
+    Each concrete value must be a real number (not a bool, not complex), finite after the
+    cast to the compute dtype (float32 unless x64) and inside its ``ranges`` entry.
+    """
     valid = list(params._fields)
     unknown = [k for k in overrides if k not in valid]
     if unknown:
         raise ValueError(f"unknown hyper-parameter(s) {unknown}; valid names are {valid}")
+    ranges = ranges or {}
+    dtype = float_dtype()
     new = {}
     for k, v in overrides.items():
-        if isinstance(v, (str, bytes)) or v is None:
+        if isinstance(v, (str, bytes, bool, np.bool_)) or v is None:
             raise TypeError(f"hyper-parameter {k} must be a number, got {v!r}")
         if _is_concrete(v):
             a = np.asarray(v)
-            if not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
-                raise TypeError(f"hyper-parameter {k} must be numeric, got dtype {a.dtype}")
-            if not np.all(np.isfinite(a.astype(np.float64))):
-                raise ValueError(f"hyper-parameter {k} must be finite, got {v!r}")
-        new[k] = jnp.asarray(v, dtype=float_dtype())
+            if a.dtype == bool or not (np.issubdtype(a.dtype, np.integer)
+                                       or np.issubdtype(a.dtype, np.floating)):
+                raise TypeError(f"hyper-parameter {k} must be a real number, got dtype {a.dtype}")
+            with np.errstate(over="ignore"):  # reported below, in one line
+                cast = a.astype(dtype)
+            if not np.all(np.isfinite(cast)):
+                raise ValueError(f"hyper-parameter {k} must be finite in {np.dtype(dtype).name}, "
+                                 f"got {v!r}")
+            rng = ranges.get(k)
+            if rng is not None:
+                bad = [float(x) for x in np.ravel(cast) if not rng.contains(float(x))]
+                if bad:
+                    why = f" ({rng.why})" if rng.why else ""
+                    raise ValueError(f"hyper-parameter {k} must be in {rng.describe()}{why}, "
+                                     f"got {bad[0]:g}")
+        new[k] = jnp.asarray(v, dtype=dtype)
     return params._replace(**new)
 
 

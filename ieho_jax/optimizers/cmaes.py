@@ -71,6 +71,7 @@ import numpy as np
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
+    Range,
     Strategy,
     check_bounds,
     check_int,
@@ -86,7 +87,18 @@ MAX_DELTA_LOG_SIGMA = 1.0  # at most a factor e per generation (pycma's max_delt
 IQR_FLOOR = 1e-6  # relative spread used when the fitness IQR is 0 (e.g. a plateau)
 
 
+CMAES_RANGES = {
+    # the initial step in coordinates normalised to the box [0, 1]^D: beyond 1 it samples
+    # mostly outside the box
+    "sigma0": Range(0.0, 1.0, lo_open=True, why="a fraction of the box width"),
+    "bound_penalty": Range(0.0, why="a penalty weight for out-of-box samples"),
+}
+
+
 class CMAESParams(NamedTuple):
+    """CMA-ES's numeric hyper-parameters; their meaningful ranges are :data:`CMAES_RANGES`."""
+
+
     sigma0: jax.Array  # () initial step size in normalised coordinates (0.3)
     bound_penalty: jax.Array  # () penalty coefficient for out-of-box samples (1.0)
 
@@ -289,4 +301,5 @@ def make_cmaes(
         ask=ask,
         tell=tell,
         options={},
+        param_ranges=CMAES_RANGES,
     )

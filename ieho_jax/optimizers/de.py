@@ -33,6 +33,7 @@ import jax.numpy as jnp
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
+    Range,
     Strategy,
     check_bounds,
     check_int,
@@ -44,8 +45,16 @@ from .base import (
     update_best,
 )
 
+DE_RANGES = {
+    "F": Range(0.0, 2.0, lo_open=True, why="Storn and Price's differential weight, (0, 2]"),
+    "CR": Range(0.0, 1.0, why="a crossover probability"),
+}
+
 
 class DEParams(NamedTuple):
+    """DE's numeric hyper-parameters; their meaningful ranges are :data:`DE_RANGES`."""
+
+
     F: jax.Array  # () differential weight (0.5)
     CR: jax.Array  # () crossover rate (0.9)
 
@@ -161,4 +170,5 @@ def make_de(
         ask=ask,
         tell=tell,
         options={},
+        param_ranges=DE_RANGES,
     )

@@ -24,6 +24,7 @@ extra evaluations), before the next update sorts them.
 
 from __future__ import annotations
 
+import warnings
 from typing import Callable, NamedTuple
 
 import jax
@@ -32,6 +33,7 @@ import jax.numpy as jnp
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
+    Range,
     Strategy,
     check_bounds,
     check_choice,
@@ -49,8 +51,20 @@ EHO_PRESETS = (None, "wang")
 
 
 class EHOParams(NamedTuple):
+    """EHO's numeric hyper-parameters; their meaningful ranges are :data:`EHO_RANGES`."""
+
+
     alpha: jax.Array  # () eq. 1 scale factor (Table 3: 0.25; Wang: 0.5)
     beta: jax.Array  # () eq. 2 scale factor (Table 3: 0.4; Wang: 0.1)
+
+
+EHO_RANGES = {
+    # eq. 1 moves x by alpha r (m_i - x), r in [0, 1): alpha in [0, 2] keeps |1 - alpha r| <= 1
+    "alpha": Range(0.0, 2.0,
+                   why="eq. 1 scales x - m_i by 1 - alpha r, r in [0, 1): a contraction only here"),
+    # eq. 2 puts the matriarch at beta x_center: a fraction of the clan centre
+    "beta": Range(0.0, 1.0, why="eq. 2 scales the clan centre by this fraction"),
+}
 
 
 class ElephantState(NamedTuple):
@@ -117,8 +131,33 @@ def eho_update(clans, m_g, noise, lower, upper, params, generation, *, plus_one:
     return clip(new, lower, upper)
 
 
-def check_clans(population_size: int, num_clans: int) -> int:
-    """``num_clans`` must split ``population_size`` into clans of >= 2 (matriarch ≠ worst)."""
+TABLE3_CLANS = 50  # Table 3's num_clans (for P = 400: clans of 8)
+_TOLD_CLANS: set = set()  # population sizes whose automatic num_clans was announced
+
+
+def auto_clans(population_size: int) -> int:
+    """The largest divisor of P that is <= 50 (Table 3) and leaves >= 2 elephants per clan
+    (50 for P = 400; 1, a single clan, when nothing larger qualifies: P < 4 or a prime)."""
+    return max(c for c in range(1, min(TABLE3_CLANS, population_size // 2) + 1)
+               if population_size % c == 0) if population_size >= 2 else 1
+
+
+def check_clans(population_size: int, num_clans: int | None) -> int:
+    """``num_clans`` must split ``population_size`` into clans of >= 2 (matriarch ≠ worst).
+
+    None (not set by the user): :func:`auto_clans`; a warning says so once per population
+    size when that is not Table 3's 50.
+    """
+    if num_clans is None:
+        num_clans = auto_clans(population_size)
+        if num_clans != TABLE3_CLANS and population_size not in _TOLD_CLANS:
+            _TOLD_CLANS.add(population_size)
+            warnings.warn(
+                f"num_clans: Table 3's {TABLE3_CLANS} does not split population_size="
+                f"{population_size} into clans of >= 2; using num_clans={num_clans} "
+                f"({population_size // num_clans} elephants per clan). Pass num_clans to "
+                "choose another.", UserWarning, stacklevel=4)
+        return num_clans
     num_clans = check_int("num_clans", num_clans, 1)
     if population_size % num_clans:
         raise ValueError(
@@ -143,6 +182,7 @@ def make_elephant_strategy(
     default_params,
     update_clans: Callable,
     options: dict,
+    param_ranges=None,
 ) -> Strategy:
     """The shared EHO/IEHO ask/tell around a clan update ``update_clans``."""
     p, d, c, e = population_size, num_dims, num_clans, elitism
@@ -216,6 +256,7 @@ def make_elephant_strategy(
         ask=ask,
         tell=tell,
         options=options,
+        param_ranges=param_ranges,
     )
 
 
@@ -223,7 +264,7 @@ def make_eho(
     population_size: int = DEFAULT_POPULATION_SIZE,
     num_dims: int = 3,
     *,
-    num_clans: int = 50,
+    num_clans: int | None = None,
     num_generations: int = DEFAULT_NUM_GENERATIONS,
     elitism: int | None = None,
     clan_layout: str = "round_robin",
@@ -235,7 +276,9 @@ def make_eho(
     Args:
       population_size: P, number of elephants (Table 3: 400).
       num_dims: D, search-space dimension.
-      num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50).
+      num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50). None:
+        the largest divisor of P that is <= 50 and leaves >= 2 per clan (50 for P = 400;
+        a warning says so once when it is not 50).
       num_generations: schedule length G (unused by EHO; accepted for a uniform interface).
       elitism: E best kept from one generation to the next (default 0; 2 with ``preset="wang"``).
       clan_layout: ``"round_robin"`` (default) or ``"contiguous"`` dealing of ranks into clans.
@@ -285,4 +328,5 @@ def make_eho(
         default_params,
         update,
         options,
+        EHO_RANGES,
     )

@@ -38,11 +38,11 @@ Nothing here prints, reads or writes files.
 from __future__ import annotations
 
 import inspect
-import math
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from ieho_jax.optimizers.base import (
@@ -61,6 +61,7 @@ from ieho_jax.optimizers.run import (
     check_data,
     resolve_keys,
 )
+from ieho_jax.util.checks import check_real
 
 GRAD_COST = 15.0  # forward-equivalents of one value_and_grad of the rollout (CPU, see below)
 DELTA_FRACTION = 1e-3  # log-space offset as a fraction of the box width
@@ -333,6 +334,8 @@ def minimize_gradient(
     population_size = check_int("population_size", population_size, 1)
     num_generations = check_int("num_generations", num_generations, 1)
     lower, upper = check_box(bounds)
+    learning_rate = check_real("learning_rate", learning_rate, positive=True)
+    grad_cost = check_real("grad_cost", grad_cost, positive=True)
     tx = resolve_optimizer(algorithm, learning_rate)
     keys, batched = resolve_keys(seed, key)
     gr = make_gradient_run(fitness_fn, tx, population_size, space=_check_space(space),
@@ -356,19 +359,21 @@ def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
     hp = dict(hp)
     hp.pop("gradient", None)  # the informational record of an earlier result's config
     opts = {
-        "learning_rate": float(hp.pop("learning_rate", DEFAULT_LEARNING_RATE)),
+        "learning_rate": check_real("learning_rate", hp.pop("learning_rate",
+                                                             DEFAULT_LEARNING_RATE),
+                                    positive=True),
         "space": _check_space(hp.pop("space", "log")),
-        "grad_cost": float(hp.pop("grad_cost", GRAD_COST)),
+        "grad_cost": check_real("grad_cost", hp.pop("grad_cost", GRAD_COST), positive=True),
     }
     if hybrid:
-        opts["hybrid_fraction"] = float(hp.pop("hybrid_fraction", 0.5))
-        opts["refine_top_k"] = int(hp.pop("refine_top_k", 8))
+        opts["hybrid_fraction"] = check_real("hybrid_fraction", hp.pop("hybrid_fraction", 0.5))
+        opts["refine_top_k"] = check_int("refine_top_k", hp.pop("refine_top_k", 8), 1)
         if not 0.0 < opts["hybrid_fraction"] < 1.0:
             raise ValueError(f"hybrid_fraction must be in (0, 1), got {opts['hybrid_fraction']}")
-        check_int("refine_top_k", opts["refine_top_k"], 1)
     for k in ("learning_rate", "grad_cost"):
-        if not (math.isfinite(opts[k]) and opts[k] > 0):
-            raise ValueError(f"{k} must be a positive finite number, got {opts[k]}")
+        if not np.isfinite(np.asarray(opts[k], float_dtype())):
+            raise ValueError(f"{k} must be finite in {np.dtype(float_dtype()).name}, "
+                             f"got {opts[k]}")
     if not hybrid and hp:
         valid = ["learning_rate", "space", "smooth_eps", "grad_cost"]
         raise ValueError(f"gradient optimisers have no hyper-parameter {', '.join(sorted(hp))};"

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
+    Range,
     Strategy,
     check_choice,
     check_int,
@@ -46,7 +47,22 @@ R0_MODES = ("one_sided", "symmetric")
 ALPHA_SCHEDULES = ("rising", "falling")
 
 
+IEHO_RANGES = {
+    # eqs. 5, 7 move x by Gamma (m_g - x): x - m_g becomes (1 - Gamma)(x - m_g), a
+    # contraction only for 0 <= Gamma <= 2 (Table 3's 1.9 is inside)
+    "gamma": Range(0.0, 2.0,
+                   why="eqs. 5 and 7 scale x - m_g by 1 - Gamma: a contraction only here"),
+    # eq. 5's beta x_center (or beta (x_center - m_i)): a fraction of the clan centre
+    "beta": Range(0.0, 1.0, why="eq. 5 scales the clan centre by this fraction"),
+    # R0 r: an absolute offset (Table 3: 2.0); negative flips its direction
+    "r0": Range(0.0, why="the R0 r offset of eqs. 5 and 7 is a magnitude"),
+}
+
+
 class IEHOParams(NamedTuple):
+    """IEHO's numeric hyper-parameters; their meaningful ranges are :data:`IEHO_RANGES`."""
+
+
     gamma: jax.Array  # () Gamma of eqs. 5 and 7 (Table 3: 1.9)
     beta: jax.Array  # () beta of eq. 5 (Table 3: 0.4)
     r0: jax.Array  # () R0 of eqs. 5 and 7 (Table 3: 2.0)
@@ -62,7 +78,7 @@ def make_ieho(
     population_size: int = DEFAULT_POPULATION_SIZE,
     num_dims: int = 3,
     *,
-    num_clans: int = 50,
+    num_clans: int | None = None,
     num_generations: int = DEFAULT_NUM_GENERATIONS,
     elitism: int = 0,
     clan_layout: str = "round_robin",
@@ -75,7 +91,9 @@ def make_ieho(
     Args:
       population_size: P (Table 3: 400).
       num_dims: D.
-      num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50).
+      num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50). None:
+        the largest divisor of P that is <= 50 and leaves >= 2 per clan (50 for P = 400;
+        a warning says so once when it is not 50).
       num_generations: G, the ``MaxIt`` of eq. 6 (Table 3: 60).
       elitism: E best kept between generations as in EHO (default 0).
       clan_layout: ``"round_robin"`` (default) or ``"contiguous"``.
@@ -141,4 +159,5 @@ def make_ieho(
         default_params,
         update,
         options,
+        IEHO_RANGES,
     )

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
+    Range,
     Strategy,
     check_bounds,
     check_int,
@@ -31,8 +32,22 @@ from .base import (
     update_best,
 )
 
+PSO_RANGES = {
+    # inertia: w >= 1 lets velocities grow without bound (the clip to v_max then decides)
+    "w": Range(0.0, 1.0, hi_open=True,
+               why="an inertia weight: >= 1 makes velocities grow, < 0 flips them"),
+    # acceleration coefficients: c1 + c2 <= 4 is the classical stability region, each <= 4
+    "c1": Range(0.0, 4.0, why="the cognitive pull of Kennedy-Eberhart PSO"),
+    "c2": Range(0.0, 4.0, why="the social pull of Kennedy-Eberhart PSO"),
+    "vmax_fraction": Range(0.0, 1.0, lo_open=True,
+                           why="v_max is this fraction of the box width"),
+}
+
 
 class PSOParams(NamedTuple):
+    """PSO's numeric hyper-parameters; their meaningful ranges are :data:`PSO_RANGES`."""
+
+
     w: jax.Array  # () inertia weight (Table 3: 0.9)
     c1: jax.Array  # () cognitive coefficient (Table 3: 0.9)
     c2: jax.Array  # () social coefficient (Table 3: 1.4)
@@ -146,4 +161,5 @@ def make_pso(
         ask=ask,
         tell=tell,
         options={},
+        param_ranges=PSO_RANGES,
     )

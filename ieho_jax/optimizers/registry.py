@@ -136,7 +136,7 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
     for k, v in numeric.items():
         if np.ndim(v) != 0:
             raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
-    params = replace_params(strategy.default_params, numeric)
+    params = replace_params(strategy.default_params, numeric, strategy.param_ranges)
     record = {k: float(v) for k, v in params._asdict().items()}
     record.update(jsonable(dict(strategy.options)))
     return name, strategy, params, record

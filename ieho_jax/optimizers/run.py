@@ -18,7 +18,8 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from ieho_jax.util.checks import SEED_RULE, check_seed, is_integer_scalar
 
 from .base import Strategy, check_bounds, check_int, sanitize_fitness
 
@@ -166,21 +167,32 @@ def as_typed_key(key, batched: bool):
 def resolve_keys(seed, key):
     """``(keys, batched)`` from ``key`` (takes precedence) or ``seed`` (int or ints)."""
     if key is not None:
-        k = key if hasattr(key, "dtype") else jnp.asarray(key)
+        if is_integer_scalar(key):  # an int key is a seed: the same rule
+            return jax.random.key(check_seed(key, "key")), False
+        if isinstance(key, (str, bytes, bool, float, complex)):
+            raise TypeError(f"key must be a jax.random.key, raw uint32 key(s) or {SEED_RULE}, "
+                            f"got {key!r}")
+        try:
+            k = key if hasattr(key, "dtype") else jnp.asarray(key)
+        except (TypeError, ValueError, OverflowError):
+            raise TypeError(f"key must be a jax.random.key, raw uint32 key(s) or {SEED_RULE}, "
+                            f"got {type(key).__name__} {key!r}"[:200]) from None
         if jnp.issubdtype(k.dtype, jax.dtypes.prng_key):
             batched = k.ndim == 1
         else:
             batched = jnp.ndim(k) == 2
         return as_typed_key(k, batched), batched
-    if isinstance(seed, bool):
-        raise TypeError("seed must be an int or a sequence of ints, got a bool")
-    seeds = np.asarray(seed)
-    if seeds.size == 0:
-        raise ValueError("seed must be an int or a non-empty sequence of ints, got an empty one")
-    if not np.issubdtype(seeds.dtype, np.integer):
-        raise TypeError(f"seed must be an int or a sequence of ints, got {seed!r}")
-    if seeds.ndim == 0:
-        return jax.random.key(int(seeds)), False
-    if seeds.ndim != 1 or seeds.size == 0:
-        raise ValueError(f"seed must be an int or a 1-D sequence of ints, got shape {seeds.shape}")
-    return jnp.stack([jax.random.key(int(s)) for s in seeds]), True
+    if isinstance(seed, (str, bytes)) or seed is None:
+        raise TypeError(f"seed must be {SEED_RULE} or a sequence of them, got {seed!r}")
+    if is_integer_scalar(seed):
+        return jax.random.key(check_seed(seed)), False
+    try:
+        seeds = list(seed)
+    except TypeError:
+        raise TypeError(f"seed must be {SEED_RULE} or a sequence of them, got "
+                        f"{type(seed).__name__} {seed!r}") from None
+    if not seeds:
+        raise ValueError(f"seed must be {SEED_RULE} or a non-empty sequence of them, got an "
+                         "empty one")
+    seeds = [check_seed(s, "every seed") for s in seeds]
+    return jnp.stack([jax.random.key(s) for s in seeds]), True

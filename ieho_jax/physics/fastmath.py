@@ -8,6 +8,11 @@ In float64 (``jax_enable_x64``) it defers to ``jnp.sin``/``jnp.cos``: x64 is for
 :func:`materialise` computes several shared intermediates once, in one fused kernel, before
 their many consumers use them: XLA:CPU would otherwise re-compute shared transcendentals
 (cos ψ, tanh, sqrt) inside every consumer fusion of a scan body.
+
+:func:`compensated_add` is Kahan's compensated summation: a running sum of N small increments
+(an Euler state, an integral metric) keeps a second array holding the low-order bits lost by
+each addition, so the sum's rounding error stays about one ulp of the sum instead of growing
+like N ulps (or losing increments below half an ulp of the sum altogether).
 """
 
 from __future__ import annotations
@@ -47,3 +52,17 @@ def materialise(*arrays):
     """Compute ``arrays`` (same shape) once, in one fused kernel, before their consumers."""
     stacked = jax.lax.optimization_barrier(jnp.stack(arrays))
     return tuple(stacked[i] for i in range(len(arrays)))
+
+
+def compensated_add(total, comp, increment):
+    """Kahan summation step: (total + increment, new compensation) with ``comp`` the low-order
+    part of ``total`` carried from earlier steps (start it at 0).
+
+    The represented sum is ``total - comp``; its rounding error is bounded by about
+    2 u |sum| + O(N u^2) sum |increments| (u the unit round-off), independent of the step count
+    N as long as N u << 1, instead of N u |sum| for plain accumulation. XLA does not reassociate
+    floating-point additions, so ``(t - total) - y`` is not simplified away.
+    """
+    y = increment - comp
+    t = total + y
+    return t, (t - total) - y

@@ -16,6 +16,7 @@ import numpy as np
 
 from ieho_jax.sharding import pad_population, population_mesh, population_sharding
 from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.limits import guard_rollout
 from ieho_jax.sim.rollout import Metrics, Trajectory, rollout
 from ieho_jax.sim.task import check_values, make_task
 from ieho_jax.util.checks import float_dtype, resolve_key
@@ -91,6 +92,9 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
     mesh = population_mesh(devices)
     batch = np.atleast_2d(arr)
     size = batch.shape[0]
+    ndev = 1 if mesh is None else mesh.size
+    guard_rollout("evaluate", t.num_steps(), -(-size // ndev), p.dt.dtype, noisy=t.noisy,
+                  devices=ndev)
     if mesh is None:
         batch = jnp.asarray(batch, float_dtype())
     else:
@@ -117,9 +121,12 @@ def simulate(values=None, scenario=None, dt=None, *, every: int = 1, task=None, 
     t = make_task(task, scenario=scenario, dt=dt, **options)
     arr = check_values(values, t)
     noise_key = resolve_key(key, required=t.noisy)
+    params = t.params()
     batch = jnp.asarray(np.atleast_2d(arr), float_dtype())
+    guard_rollout("simulate", t.num_steps(), batch.shape[0], params.dt.dtype, noisy=t.noisy,
+                  record=True)
     metrics, ys, time, x_d, y_d = _simulate_jit(
-        batch, t.params(), noise_key, model=t.model, num_steps=t.num_steps(),
+        batch, params, noise_key, model=t.model, num_steps=t.num_steps(),
         every=int(every), noisy=t.noisy,
     )
     if arr.ndim == 1:
@@ -157,6 +164,8 @@ def evaluate_ensemble(values=None, scenario=None, dt=None, *,
     key = _ens.heldout_key() if key is None else resolve_key(key)
     params = t.params()
     batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
+    guard_rollout("evaluate_ensemble", t.num_steps(), batch.shape[0], params.dt.dtype,
+                  noisy=True, record=True, realisations=num)
     out = _ens.ensemble_metrics(batch, params, key, model=t.model, num_steps=t.num_steps(),
                                 num=num, ranges=ranges)
     out = {k: np.asarray(v) for k, v in out.items()}

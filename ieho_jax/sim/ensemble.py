@@ -278,7 +278,8 @@ def ensemble_metrics(values, params, key, *, model, num_steps, num, ranges):
 
 
 def summarize(per_realisation: Mapping, cvar_alpha: float = DEFAULT_CVAR_ALPHA) -> dict:
-    """{metric: {mean, worst, cvar}} over axis 0 of per-realisation metrics (floats or lists)."""
+    """{metric: {mean, worst, cvar}} over axis 0 of per-realisation metrics (floats or lists;
+    None where a metric is unavailable, e.g. peak_error when T < 15 s)."""
     out = {}
     for name, v in per_realisation.items():
         if name == "diverged":
@@ -286,8 +287,16 @@ def summarize(per_realisation: Mapping, cvar_alpha: float = DEFAULT_CVAR_ALPHA) 
             continue
         v = np.asarray(v, dtype=float)
         out[name] = {
-            "mean": np.mean(v, axis=0).tolist(),
-            "worst": np.max(v, axis=0).tolist(),
-            "cvar": np.asarray(cvar(v, cvar_alpha)).tolist(),
+            "mean": _json_number(np.mean(v, axis=0)),
+            "worst": _json_number(np.max(v, axis=0)),
+            "cvar": _json_number(np.asarray(cvar(v, cvar_alpha))),
         }
     return out
+
+
+def _json_number(a):
+    """Floats (lists) with an unavailable value (NaN: peak_error when T < 15 s) as None."""
+    a = np.asarray(a, float)
+    if a.ndim == 0:
+        return float(a) if np.isfinite(a) else None
+    return [float(x) if np.isfinite(x) else None for x in a.tolist()]

@@ -38,7 +38,7 @@ from ieho_jax.physics.controllers import (
     wheel_torques,
 )
 from ieho_jax.physics.disturbance import DisturbanceParams, pulses
-from ieho_jax.physics.fastmath import materialise, sincos
+from ieho_jax.physics.fastmath import compensated_add, materialise, sincos
 from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
 from ieho_jax.physics.robot import Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario
@@ -64,6 +64,9 @@ class Metrics:
 
     Behaves as a mapping too: ``m["fitness"]``, ``dict(m)``. Diverged rollouts carry the
     finite ``penalty`` in every float metric and ``diverged=True``.
+
+    ``peak_error`` is unavailable (NaN here, ``None`` in :meth:`to_dict` and JSON) when the
+    horizon ends before 15 s: no step has t >= 15 s to take the peak over.
     """
 
     ise_x: jax.Array  # m^2 s, ∫ x̃² dt
@@ -78,8 +81,18 @@ class Metrics:
     diverged: jax.Array  # bool, the state became non-finite
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain Python floats/bools (or lists for populations), for JSON."""
-        return {name: np.asarray(self[name]).tolist() for name in METRIC_NAMES + ("diverged",)}
+        """Plain Python floats/bools (or lists for populations), for JSON; an unavailable
+        metric (NaN: peak_error when T < 15 s) is None, so JSON holds null, never NaN."""
+        return {name: _none_for_nan(np.asarray(self[name]).tolist())
+                for name in METRIC_NAMES + ("diverged",)}
+
+
+def _none_for_nan(value):
+    if isinstance(value, list):
+        return [_none_for_nan(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 @chex.dataclass(frozen=True)
@@ -141,13 +154,17 @@ class _Plant(NamedTuple):
     w: jax.Array
 
 
+COMPENSATED_ACC = ("ise_x", "ise_y", "iae_x", "iae_y", "effort")  # integrals (Kahan sums)
+
+
 class _Acc(NamedTuple):
+    # The integrals first (their rows are Kahan sums, COMPENSATED_ACC), then the maxima.
     ise_x: jax.Array
     ise_y: jax.Array
     iae_x: jax.Array
     iae_y: jax.Array
-    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
     effort: jax.Array
+    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
     max_tau: jax.Array
 
 
@@ -189,8 +206,28 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
     return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w
 
 
-def initial_carry(values, model: Model, p: RolloutParams, ref0):
-    """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0."""
+# Float32 sums of N Euler increments round off about N u |sum| in the worst case (u = 2^-24);
+# above 2^17 steps (bound 2^-7) the rollout keeps them as compensated (Kahan) sums, whose error
+# 2 u |sum| + N u^2 sum|increments| stays near one ulp (see docs/numerics in the task module).
+COMPENSATE_ABOVE = 2**17
+
+
+def needs_compensation(num_steps: int, dtype) -> bool:
+    """Whether a rollout of ``num_steps`` steps in ``dtype`` keeps compensated sums: when the
+    worst-case round-off N u of plain sums exceeds 2^-7 (float32: N > 2^17; float64: never in
+    practice, N > 2^46)."""
+    u = float(np.finfo(np.dtype(dtype)).eps) / 2
+    return num_steps * u > COMPENSATE_ABOVE * 2.0**-24
+
+
+def initial_carry(values, model: Model, p: RolloutParams, ref0, compensated: bool = False):
+    """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0.
+
+    compensated=True (see :func:`needs_compensation`): plant (10, P) and accumulators (12, P),
+    whose last five rows hold the low-order parts of the Kahan sums
+    (:func:`~ieho_jax.physics.fastmath.compensated_add`) of x, y, psi, u, omega and of ise_x,
+    ise_y, iae_x, iae_y, effort. Each value and its compensation live in one array, so one
+    fused kernel writes both."""
     num = values.shape[0]
     dtype = p.dt.dtype
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
@@ -205,15 +242,18 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0):
     ctrl_state = jax.tree.leaves(model.controller.init((num,), dtype))
     ctrl = [u_ref0, w_ref0, *ctrl_state]
     acc = _Acc(*(full(0.0) for _ in _Acc._fields))
-    return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
+    zeros = [full(0.0) for _ in COMPENSATED_ACC] if compensated else []
+    return jnp.stack([*plant, *zeros]), jnp.stack(ctrl), jnp.stack([*acc, *zeros])
 
 
 def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
-              smooth: bool = False, noisy: bool = True):
+              smooth: bool = False, noisy: bool = True, compensated: bool = False):
     """One explicit-Euler step in the exact order of MODEL.md §6, for the population ``values``.
 
     smooth=True asks the controller for its differentiable surrogate (for gradients; the STSM
     law replaces sign(S) by tanh(S / eps) and sqrt(|S|) by (S^2 + eps^2)^(1/4)).
+    compensated=True keeps the plant state and the integral metrics as Kahan sums (the carry
+    of :func:`initial_carry` with ``compensated=True``; for long float32 rollouts).
     Returns ``step(carry, xs) -> (carry, ys)`` for ``lax.scan`` (ys: (8, P) or None).
     """
     plant_model, controller = model.plant, model.controller
@@ -230,10 +270,10 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
     tau_max = p.tau_max
 
     def step(carry, xs):
-        plant = _Plant(*carry[0])
+        plant = _Plant(*carry[0][:5])
         prev_u_ref, prev_w_ref = carry[1][0], carry[1][1]
         ctrl_state = jax.tree.unflatten(state_tree, list(carry[1][2:]))
-        acc = _Acc(*carry[2])
+        acc = _Acc(*carry[2][:7])
         if noisy:
             x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w = xs  # 1. reference at t
             u_meas, w_meas = plant.u + n_u, plant.w + n_w
@@ -264,24 +304,25 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
         # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
         x_dot, y_dot, psi_dot, u_dot, w_dot = plant_model.derivatives(
             plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr_true)
-        # 6. Euler update of the plant (the controller's integrals are in next_state)
-        new_plant = (
-            plant.x + x_dot * dt,
-            plant.y + y_dot * dt,
-            plant.psi + psi_dot * dt,
-            plant.u + u_dot * dt,
-            plant.w + w_dot * dt,
-        )
-        new_acc = _Acc(
-            acc.ise_x + x_err * x_err * dt,
-            acc.ise_y + y_err * y_err * dt,
-            acc.iae_x + jnp.abs(x_err) * dt,
-            acc.iae_y + jnp.abs(y_err) * dt,
-            jnp.maximum(acc.peak_sq, peak_mask * dist_sq),
-            acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
-            jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
-        )
-        out = (jnp.stack(new_plant), jnp.stack([u_ref, w_ref, *next_leaves]), jnp.stack(new_acc))
+        # 6. Euler update of the plant (the controller's integrals are in next_state), and
+        # the integral metrics; both as compensated (Kahan) sums of their increments, so that
+        # float32 keeps increments far below an ulp of the sum (small dt, long T)
+        plant_inc = (x_dot * dt, y_dot * dt, psi_dot * dt, u_dot * dt, w_dot * dt)
+        acc_inc = (x_err * x_err * dt, y_err * y_err * dt, jnp.abs(x_err) * dt,
+                   jnp.abs(y_err) * dt, (tau_r * tau_r + tau_l * tau_l) * dt)
+        peak_sq = jnp.maximum(acc.peak_sq, peak_mask * dist_sq)
+        max_tau = jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l)))
+        if compensated:
+            new_plant, plant_comp = compensated_add(carry[0][:5], carry[0][5:],
+                                                    jnp.stack(plant_inc))
+            new_int, int_comp = compensated_add(carry[2][:5], carry[2][7:], jnp.stack(acc_inc))
+            out = (jnp.concatenate([new_plant, plant_comp]),
+                   jnp.stack([u_ref, w_ref, *next_leaves]),
+                   jnp.concatenate([new_int, peak_sq[None], max_tau[None], int_comp]))
+        else:
+            out = (jnp.stack([v + d for v, d in zip(plant, plant_inc)]),
+                   jnp.stack([u_ref, w_ref, *next_leaves]),
+                   jnp.stack([v + d for v, d in zip(acc[:5], acc_inc)] + [peak_sq, max_tau]))
         ys = None
         if record:
             ys = jnp.stack([plant.x, plant.y, plant.psi, plant.u, plant.w, tau_r, tau_l,
@@ -293,7 +334,7 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
 
 def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
     """Metrics from the final carry; diverged rollouts get the finite penalty (MODEL.md §9)."""
-    plant, acc = _Plant(*carry[0]), _Acc(*carry[2])
+    plant, acc = _Plant(*carry[0][:5]), _Acc(*carry[2][:7])
     t_end = num_steps * p.dt
     x_d, y_d, _, _ = model.scenario.reference(t_end)
     final_error = jnp.sqrt((x_d - plant.x) ** 2 + (y_d - plant.y) ** 2)
@@ -313,11 +354,15 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
         finite &= jnp.isfinite(v)
     diverged = ~finite | (values["fitness"] >= p.penalty)
     clean = {k: jnp.where(diverged, p.penalty, v) for k, v in values.items()}
+    # No step at t >= 15 s (T < 15 s): the peak error is unavailable, not 0
+    has_peak = (num_steps - 1) * p.dt >= PEAK_FROM_S - 0.5 * p.dt
+    clean["peak_error"] = jnp.where(has_peak, clean["peak_error"], jnp.nan)
     return Metrics(**clean, diverged=diverged)
 
 
 def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None,
-            record: bool = False, smooth: bool = False, noisy: bool = True):
+            record: bool = False, smooth: bool = False, noisy: bool = True,
+            compensated: bool | None = None):
     """Pure rollout of a population. values: (P, D), D = len(model.tuned).
 
     Returns (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the
@@ -327,12 +372,17 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
       through the whole scan; the exact law otherwise.
     noisy: False compiles the rollout without the measurement-noise path (faster; the
       result equals a noisy rollout with p.noise_sigma = 0 exactly).
+    compensated: keep Kahan sums of the state and integrals; None (default):
+      :func:`needs_compensation` decides from N and the dtype (float32 above 2^17 steps).
     """
     if noise_key is None:
         noise_key = jax.random.key(0)
+    if compensated is None:
+        compensated = needs_compensation(num_steps, p.dt.dtype)
     xs = reference_table(model, num_steps, p, noise_key, noisy)
     ref0 = tuple(a[0] for a in xs[:4])
-    carry = initial_carry(values, model, p, ref0)
-    step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy)
+    carry = initial_carry(values, model, p, ref0, compensated)
+    step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy,
+                     compensated=compensated)
     carry, ys = jax.lax.scan(step, carry, xs)
     return finalise(carry, model, num_steps, p), ys

@@ -32,6 +32,7 @@ from ieho_jax.physics.disturbance import DisturbanceParams, resolve_disturbance
 from ieho_jax.physics.kinematic import KinematicParams, resolve_kinematic
 from ieho_jax.physics.robot import ROBOT, Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario, get_scenario
+from ieho_jax.sim import limits
 from ieho_jax.sim.objectives import ROBUST_SETTINGS, Objective, get_objective
 from ieho_jax.sim.rollout import Model, RolloutParams
 from ieho_jax.util.checks import check_real, float_dtype, jsonable
@@ -104,22 +105,37 @@ class Task:
         return self.noise is not None and any(v > 0 for v in self.noise)
 
     def num_steps(self, dt: float | None = None) -> int:
-        return num_steps_for(self.T, self.dt if dt is None else dt)
+        return num_steps_for(self.T, self.dt if dt is None else dt,
+                             "dt" if dt is None or dt == self.dt else "eval_dt")
 
     def params(self, dt: float | None = None) -> RolloutParams:
-        """Every number as arrays of JAX's default float dtype (traced by the rollout)."""
+        """Every number as arrays of JAX's default float dtype (traced by the rollout).
+
+        Checked after the cast (every call, so a task built under x64 and run in float32 is
+        checked again): each number finite in that dtype (``penalty=1e39`` overflows
+        float32) and T / dt within :func:`ieho_jax.sim.limits.max_resolved_steps`.
+        """
         # NumPy arrays: jit takes them without per-leaf dispatch (building ~30 device scalars
         # one by one costs ~10 ms, as much as a small rollout).
         f = np.dtype(float_dtype())
+        step = self.dt if dt is None else dt
+        limits.check_step_size(self.T, step, f,
+                               "dt" if dt is None or dt == self.dt else "eval_dt")
         as_arr = lambda tree: type(tree)(*(np.asarray(v, f) for v in tree))  # noqa: E731
         start = self.scenario.start if self.start is None else self.start
+        with np.errstate(over="ignore"):  # overflow is reported below, in one line
+            params = self._params(f, as_arr, start, step)
+        _check_cast(params, f, unlimited_torque=self.tau_max is None)
+        return params
+
+    def _params(self, f, as_arr, start, step) -> RolloutParams:
         return RolloutParams(
             robot=as_arr(self.robot),
             kinematic=as_arr(self.kinematic),
             disturbance=as_arr(self.disturbance),
             controller=as_arr(self.controller_params) if self.controller_params else (),
             gains=np.asarray(self.gains, f),
-            dt=np.asarray(self.dt if dt is None else dt, f),
+            dt=np.asarray(step, f),
             tau_max=np.asarray(np.inf if self.tau_max is None else self.tau_max, f),
             start=np.asarray(start, f),
             penalty=np.asarray(self.penalty, f),
@@ -168,14 +184,48 @@ class Task:
 # ----------------------------------------------------------------------------------------
 # Validation
 
+HORIZON_RTOL = 1e-6  # T must be N dt to this relative tolerance
+
+
+def _check_cast(params: RolloutParams, dtype, unlimited_torque: bool) -> None:
+    """Every traced number finite after the cast to the compute dtype (one line naming it)."""
+    for group, value in params._asdict().items():
+        leaves = value._asdict().items() if hasattr(value, "_asdict") else [("", value)]
+        for name, leaf in leaves:
+            arr = np.asarray(leaf)
+            if group == "tau_max" and unlimited_torque:
+                continue  # +inf: no torque limit
+            if arr.size and not np.all(np.isfinite(arr)):
+                label = f"{group} {name}".strip() if name else group
+                raise ValueError(f"{label} overflows {np.dtype(dtype).name} (largest "
+                                 f"{np.finfo(dtype).max:.3g}); use a smaller value"
+                                 + (" or enable float64" if np.dtype(dtype) == np.float32
+                                    else ""))
+
 
 def num_steps_for(T: float, dt: float, dt_name: str = "dt") -> int:
-    """N = round(T / dt), after checking 0 < dt <= T."""
+    """N = T / dt, after checking 0 < dt <= T and that dt divides T.
+
+    A horizon that dt does not divide is refused rather than rounded: every integral metric
+    (ISE, IAE, effort) grows with the simulated time, so a silently shorter or longer run
+    (T = 1 s with dt = 0.4 s would simulate 0.8 s) changes the numbers the user asked for.
+    """
     T = check_real("T", T, positive=True, unit="s")
     dt = check_real(dt_name, dt, positive=True, unit="s")
     if dt > T:
         raise ValueError(f"{dt_name} ({dt!r}) must not exceed the horizon T ({T!r})")
-    return int(round(T / dt))
+    ratio = T / dt
+    if not math.isfinite(ratio) or ratio > limits.MAX_STEPS:
+        limits.check_num_steps(math.inf if not math.isfinite(ratio) else int(ratio),
+                               f"T / {dt_name}")
+    n = int(round(ratio))
+    if abs(n * dt - T) > HORIZON_RTOL * T:
+        lo, hi = max(n, 1) * dt, (max(n, 1) + (1 if n * dt < T else -1)) * dt
+        near = sorted({float(f"{lo:.12g}"), float(f"{hi:.12g}")})
+        raise ValueError(f"T={T:g} s is not a multiple of {dt_name}={dt:g} s ({ratio:.6g} "
+                         f"steps); use T = {' or '.join(f'{v:g}' for v in near if v > 0)} s "
+                         f"or a {dt_name} that divides T")
+    return n
 
 
 def _check_tuned(tuned, controller: Controller) -> tuple:
@@ -444,6 +494,8 @@ def make_task(task=None, **options) -> Task:
     eval_dt = check_real("eval_dt", pick("eval_dt", EVAL_DT), positive=True, unit="s")
     num_steps_for(T, dt)
     num_steps_for(T, eval_dt, "eval_dt")
+    limits.check_step_size(T, dt, float_dtype())
+    limits.check_step_size(T, eval_dt, float_dtype(), "eval_dt")
     robot = plant.resolve(pick("robot", None))
     kinematic = resolve_kinematic(pick("kinematic", None))
     disturbance = resolve_disturbance(pick("disturbance", True))
@@ -547,6 +599,12 @@ def check_values(values, task: Task) -> np.ndarray:
                          f"({', '.join(task.tuned)}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError("gains must be finite (found NaN or inf)")
+    f = np.dtype(float_dtype())
+    with np.errstate(over="ignore"):
+        overflow = ~np.isfinite(arr.astype(f))
+    if np.any(overflow):
+        raise ValueError(f"gains must be finite in {f.name} (largest {np.finfo(f).max:.3g}), "
+                         f"got {float(arr[overflow].flat[0]):g}")
     cols = arr.reshape(-1, d)
     for i, name in enumerate(task.tuned):
         gain = _gain(name, task.controller)

@@ -44,6 +44,7 @@ from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, population_mesh
+from ieho_jax.sim.limits import guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams, rollout
 from ieho_jax.sim.task import Task
 from ieho_jax.util.checks import check_int
@@ -239,6 +240,12 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
     """
     batched = keys.ndim == 1
+    ndev = num_devices(plan.mesh)
+    robust = plan.task.objective.robust
+    guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
+                  plan.params.dt.dtype, noisy=plan.noisy, devices=ndev,
+                  seeds=keys.shape[0] if batched else 1, grad=plan.kind == "gradient",
+                  realisations=robust["ensemble"] if robust else 1)
     name = _run_name(plan, batched)
     dtype = plan.params.dt.dtype
     lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
@@ -295,7 +302,8 @@ def _padded(values: np.ndarray, dtype) -> jax.Array:
 
 
 def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
-    """Metrics dicts of values (n, D) on the task at ``dt`` (default eval_dt).
+    """Metrics dicts of values (n, D) on the task at ``dt`` (default eval_dt); a metric that
+    is unavailable (peak_error when T < 15 s) is None.
 
     Returns (list of n dicts, compile seconds). One compiled program serves every small
     batch (padded to a multiple of EVAL_BATCH by repeating the last row).
@@ -305,6 +313,7 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
     params = task.params(dt)
     model = task.model
     g = _padded(np.asarray(values, float), params.dt.dtype)
+    guard_rollout("re-evaluation", num_steps, g.shape[0], params.dt.dtype, noisy=True)
     fn, compile_s = compiled(
         ("metrics", model, num_steps),
         lambda g, p, k: rollout(g, p, model, num_steps, k)[0],
@@ -314,7 +323,9 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None):
     columns = {k: np.asarray(m[k]) for k in METRIC_NAMES + ("diverged",)}
     out = []
     for i in range(values.shape[0]):
-        row = {k: float(v[i]) for k, v in columns.items() if k != "diverged"}
+        # an unavailable metric (NaN: peak_error when T < 15 s) is None, null in JSON
+        row = {k: float(v[i]) if np.isfinite(v[i]) else None
+               for k, v in columns.items() if k != "diverged"}
         row["diverged"] = bool(columns["diverged"][i])
         out.append(row)
     return out, compile_s
@@ -328,6 +339,9 @@ def exact_fitness(values: np.ndarray, task: Task):
     params = task.params()
     num_steps = task.num_steps()
     g = _padded(np.asarray(values, float), params.dt.dtype)
+    robust = task.objective.robust
+    guard_rollout("exact re-score", num_steps, g.shape[0], params.dt.dtype, noisy=True,
+                  realisations=robust["ensemble"] if robust else 1)
     objective = objective_fitness(task)
     fn, compile_s = compiled(
         ("exact", task.model, task.objective.name, task.objective.fitness, num_steps),

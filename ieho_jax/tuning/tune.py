@@ -43,8 +43,9 @@ class TuneResult:
     ``best_gains`` holds one value per tuned parameter, in ``tuned`` order (for the default
     STSM task (k1, λ, k2)). ``metrics`` are the MODEL.md §9 metrics of ``best_gains``
     re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning scenario with the
-    objective's options. ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent
-    compiling (0 when every program came from the cache); ``run_time_s`` the generations
+    objective's options; ``peak_error`` is None (null in JSON) when T < 15 s.
+    ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent compiling (0 when
+    every program came from the cache); ``run_time_s`` the generations
     alone. ``config`` holds every argument needed to rerun: ``tune(**result.config)``.
     """
 
@@ -76,6 +77,8 @@ class TuneResult:
     def to_dict(self) -> dict:
         """Plain JSON-serialisable dict (lists for tuples)."""
         out = dataclasses.asdict(self)
+        out["metrics"] = {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
+                          for k, v in self.metrics.items()}
         out["best_gains"] = list(self.best_gains)
         out["history"] = list(self.history)
         out["tuned"] = list(self.tuned)

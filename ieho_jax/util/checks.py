@@ -40,6 +40,9 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
         raise TypeError(f"{name} must be a number{f' ({unit})' if unit else ''}, got {value!r}")
     if np.ndim(value) != 0:
         raise TypeError(f"{name} must be a number, got an array of shape {np.shape(value)}")
+    if isinstance(value, (np.ndarray, jax.Array)) and not (
+            np.issubdtype(value.dtype, np.floating) or np.issubdtype(value.dtype, np.integer)):
+        raise TypeError(f"{name} must be a real number, got a 0-d array of dtype {value.dtype}")
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {value!r}")
@@ -50,17 +53,34 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
     return v
 
 
-def check_seed(seed) -> int:
-    """An int seed in [0, 2**32)."""
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
-        raise TypeError(f"seed must be an int, got {seed!r}")
-    if not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed must be in [0, 2**32), got {seed}")
-    return int(seed)
+SEED_RULE = "an int in [0, 2**32)"
+
+
+def is_integer_scalar(value) -> bool:
+    """A Python/NumPy int or a 0-d integer array (bools excluded)."""
+    if isinstance(value, (bool, np.bool_)):
+        return False
+    if isinstance(value, numbers.Integral):
+        return True
+    return (isinstance(value, (np.ndarray, jax.Array)) and value.ndim == 0
+            and jnp.issubdtype(value.dtype, jnp.integer))
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """The one rule for seeds everywhere (tune, compare, sweep, minimize, ``key=`` given as an
+    int): an int (Python, NumPy or a 0-d integer array; not a bool) in [0, 2**32). JAX folds
+    larger or negative seeds onto this range silently (2**40 and 0 give the same key), so they
+    are refused rather than repeated."""
+    if not is_integer_scalar(seed):
+        raise TypeError(f"{name} must be {SEED_RULE}, got {type(seed).__name__} {seed!r}")
+    value = int(seed)
+    if not 0 <= value < 2**32:
+        raise ValueError(f"{name} must be {SEED_RULE}, got {value}")
+    return value
 
 
 def resolve_key(key, *, required: bool = False, what: str = "noise"):
-    """A typed PRNG key from a key, a raw uint32[2] key or an int seed.
+    """A typed PRNG key from a key, a raw uint32[2] key or an int seed (:func:`check_seed`).
 
     ``key=None`` is an error when ``required`` (e.g. noise is on) and a fixed dummy key
     otherwise.
@@ -69,16 +89,16 @@ def resolve_key(key, *, required: bool = False, what: str = "noise"):
         if required:
             raise ValueError(f"{what} needs an explicit PRNG key: pass key=jax.random.key(seed)")
         return jax.random.key(0)
-    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-        return jax.random.key(int(key))
+    if is_integer_scalar(key):
+        return jax.random.key(check_seed(key, "key"))
     if isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         if key.shape != ():
             raise ValueError(f"key must be a single PRNG key, got shape {key.shape}")
         return key
-    if isinstance(key, jax.Array) and key.shape == (2,) and key.dtype == jnp.uint32:
-        return jax.random.wrap_key_data(key)
-    raise TypeError(
-        f"key must be a jax.random.key, a raw uint32[2] key or an int seed, got {key!r}")
+    if isinstance(key, (jax.Array, np.ndarray)) and key.shape == (2,) and key.dtype == np.uint32:
+        return jax.random.wrap_key_data(jnp.asarray(key))
+    raise TypeError(f"key must be a jax.random.key, a raw uint32[2] key or {SEED_RULE}, "
+                    f"got {type(key).__name__} {key!r}"[:200])
 
 
 def jsonable(value):

@@ -1,0 +1,149 @@
+"""Property tests (hypothesis) over the public API's inputs: every input either gives finite
+metrics (``None`` only where a metric is unavailable) or raises ValueError/TypeError with a
+one-line message — never another exception, never NaN/Infinity in ``to_dict()`` / JSON.
+
+Kept fast and reproducible: derandomized (the same examples on every run and in CI), bounded
+``max_examples``, tiny horizons (T <= 0.5 s at dt 5e-3 .. 1e-2, so few programs compile).
+Inputs tried per run: evaluate 60, task options 120, bounds 80, minimize 60 (320 in all).
+"""
+
+import json
+import math
+
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import ieho_jax
+from ieho_jax.sim.task import make_task
+
+def fast(max_examples: int):
+    return settings(max_examples=max_examples, derandomize=True, deadline=None, database=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+# numbers as users write them: ordinary, huge, tiny, negative, non-finite, wrong types
+weird_floats = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=64),
+    st.sampled_from([0.0, -0.0, 1e-300, 1e39, -1e39, 3.5e38, 1e300]),
+)
+numbers = st.one_of(
+    weird_floats,
+    st.integers(min_value=-2**70, max_value=2**70),
+    st.booleans(),
+    st.complex_numbers(allow_nan=False, allow_infinity=False, max_magnitude=10),
+    st.sampled_from([None, "1", np.float32(0.5), np.array(0.25), jnp.array(2.0),
+                     np.array([1.0, 2.0])]),
+)
+good_gain = st.floats(min_value=0.0, max_value=40.0, allow_nan=False)
+gain_vectors = st.one_of(
+    st.lists(good_gain, min_size=3, max_size=3),
+    st.lists(numbers, min_size=0, max_size=4),
+    st.lists(st.lists(good_gain, min_size=3, max_size=3), min_size=1, max_size=2),
+)
+# valid (T, dt) pairs that compile a handful of programs, and arbitrary ones (refused or not)
+horizons = st.one_of(
+    st.sampled_from([(0.1, 1e-2), (0.2, 1e-2), (0.5, 1e-2), (0.2, 5e-3)]),
+    st.tuples(numbers, numbers),
+)
+
+
+def _is_clean_error(exc: BaseException) -> bool:
+    msg = str(exc)
+    return isinstance(exc, (ValueError, TypeError)) and msg != "" and "\n" not in msg
+
+
+def _assert_clean_result(d: dict) -> None:
+    text = json.dumps(d, allow_nan=False)  # raises on NaN / Infinity
+    assert "NaN" not in text and "Infinity" not in text
+    for name, value in d.items():
+        for v in value if isinstance(value, list) else [value]:
+            if name == "peak_error" and v is None:
+                continue  # unavailable (T < 15 s)
+            assert isinstance(v, (bool, float, int)) and math.isfinite(float(v)), (name, v)
+
+
+@fast(60)
+@given(values=gain_vectors, horizon=horizons,
+       penalty=st.one_of(st.none(), numbers), tau_max=st.one_of(st.none(), numbers),
+       key=st.one_of(st.none(), st.integers(min_value=-2**40, max_value=2**40)),
+       noise=st.one_of(st.none(), st.tuples(weird_floats, weird_floats)))
+def test_evaluate_gives_finite_metrics_or_a_clean_error(values, horizon, penalty, tau_max,
+                                                        key, noise):
+    T, dt = horizon
+    options = {k: v for k, v in dict(penalty=penalty, tau_max=tau_max, noise=noise).items()
+               if v is not None}
+    try:
+        m = ieho_jax.evaluate(values, T=T, dt=dt, key=key, **options)
+    except Exception as exc:  # noqa: BLE001 - the property is about which exceptions
+        assert _is_clean_error(exc), repr(exc)
+        return
+    _assert_clean_result(m.to_dict())
+
+
+option_values = st.one_of(numbers, st.dictionaries(st.sampled_from(["m_c", "b", "x", "a"]),
+                                                   numbers, max_size=2),
+                          st.sampled_from(["paper", "robust", "nope", "stsm", "pid", ""]))
+OPTION_NAMES = ("T", "dt", "eval_dt", "penalty", "tau_max", "rho", "smooth_eps", "noise",
+                "start", "robot", "kinematic", "disturbance", "mismatch", "objective",
+                "controller", "scenario", "ensemble", "risk", "cvar_alpha", "heldout")
+
+
+@fast(120)
+@given(options=st.dictionaries(st.sampled_from(OPTION_NAMES), option_values, max_size=3))
+def test_task_options_build_a_valid_task_or_a_clean_error(options):
+    """make_task is the one validator (nothing compiles): any options, any values."""
+    try:
+        task = make_task(**options)
+        params = task.params()  # the cast to float32 is checked here
+    except Exception as exc:  # noqa: BLE001
+        assert _is_clean_error(exc), repr(exc)
+        return
+    for leaf in (params.dt, params.penalty, params.rho, params.smooth_eps):
+        assert np.isfinite(np.asarray(leaf))
+    json.dumps(task.to_config(), allow_nan=False)
+
+
+@fast(80)
+@given(bounds=st.one_of(
+    st.tuples(st.lists(numbers, max_size=4), st.lists(numbers, max_size=4)),
+    st.dictionaries(st.sampled_from(["k1", "lam", "k2", "Kp", "x"]),
+                    st.tuples(weird_floats, weird_floats), max_size=3),
+    numbers,
+))
+def test_bounds_are_valid_or_a_clean_error(bounds):
+    try:
+        task = make_task(bounds=bounds)
+    except Exception as exc:  # noqa: BLE001
+        assert _is_clean_error(exc), repr(exc)
+        return
+    lower, upper = task.bounds
+    assert np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower < upper)
+
+
+def _sphere(x):
+    return jnp.sum(x * x, axis=1)
+
+
+HYPER = {"ieho": ("gamma", "beta", "r0"), "eho": ("alpha", "beta"),
+         "pso": ("w", "c1", "c2", "vmax_fraction"), "de": ("F", "CR"),
+         "cmaes": ("sigma0", "bound_penalty"), "gwo": ("w",), "random": ("gamma",)}
+
+
+@fast(60)
+@given(data=st.data())
+def test_minimize_seeds_and_hyperparameters(data):
+    algorithm = data.draw(st.sampled_from(sorted(HYPER)))
+    names = HYPER[algorithm]
+    hp = data.draw(st.dictionaries(st.sampled_from(names),
+                                   st.one_of(numbers, st.floats(0.0, 1.0)), max_size=2))
+    seed = data.draw(st.one_of(st.integers(min_value=-2**70, max_value=2**70), numbers,
+                               st.lists(st.integers(min_value=-3, max_value=2**33),
+                                        max_size=2)))
+    try:
+        result = ieho_jax.minimize(_sphere, (-np.ones(2), np.ones(2)), algorithm,
+                                   population_size=8, num_generations=2, seed=seed, **hp)
+    except Exception as exc:  # noqa: BLE001
+        assert _is_clean_error(exc), repr(exc)
+        return
+    assert np.all(np.isfinite(np.asarray(result.best_fitness)))
