@@ -65,6 +65,9 @@ def test_oracle_rest_at_fixed_point_stays_at_rest():
     m = simulate_numpy(TABLE4, "fixed_point", start=(2.0, 2.0, 0.0), disturbance=False,
                        T=10.0)
     for k in METRIC_NAMES:
+        if k == "peak_error":  # T < 15 s: unavailable
+            assert np.all(np.isnan(m[k]))
+            continue
         assert np.all(m[k] == 0.0), k
 
 
@@ -138,6 +141,9 @@ def test_oracle_diverged_rollout_is_penalised():
     m = simulate_numpy([[1e6, 1e6, 1e6], list(EHO)], "scenario1", T=10.0, penalty=123.0)
     assert m["diverged"].tolist() == [True, False]
     for k in METRIC_NAMES:
+        if k == "peak_error":  # T < 15 s: unavailable, diverged or not
+            assert np.all(np.isnan(m[k]))
+            continue
         assert m[k][0] == 123.0, k
         assert np.isfinite(m[k][1]) and m[k][1] != 123.0, k
 
