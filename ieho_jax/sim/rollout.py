@@ -208,7 +208,7 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
 
 # Float32 sums of N Euler increments round off about N u |sum| in the worst case (u = 2^-24);
 # above 2^17 steps (bound 2^-7) the rollout keeps them as compensated (Kahan) sums, whose error
-# 2 u |sum| + N u^2 sum|increments| stays near one ulp (see docs/numerics in the task module).
+# 2 u |sum| + N u^2 sum|increments| stays near one ulp (see ieho_jax.sim.limits).
 COMPENSATE_ABOVE = 2**17
 
 
@@ -305,8 +305,8 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
         x_dot, y_dot, psi_dot, u_dot, w_dot = plant_model.derivatives(
             plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr_true)
         # 6. Euler update of the plant (the controller's integrals are in next_state), and
-        # the integral metrics; both as compensated (Kahan) sums of their increments, so that
-        # float32 keeps increments far below an ulp of the sum (small dt, long T)
+        # the integral metrics; with ``compensated`` both as Kahan sums of their increments,
+        # so that float32 keeps increments far below an ulp of the sum (small dt, long T)
         plant_inc = (x_dot * dt, y_dot * dt, psi_dot * dt, u_dot * dt, w_dot * dt)
         acc_inc = (x_err * x_err * dt, y_err * y_err * dt, jnp.abs(x_err) * dt,
                    jnp.abs(y_err) * dt, (tau_r * tau_r + tau_l * tau_l) * dt)
