@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 import ieho_jax
 from ieho_jax.sim.task import make_task
 
+
 def fast(max_examples: int):
     return settings(max_examples=max_examples, derandomize=True, deadline=None, database=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

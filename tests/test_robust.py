@@ -181,8 +181,10 @@ def test_tune_robust_reports_heldout(robust_result):
     assert task["noise"] == [0.01, 0.02] and task["tau_max"] == 20.0
     rm = r.robust_metrics
     assert rm["heldout"] == 3 and rm["risk"] == "mean"
-    for name in ("fitness", "effort", "max_torque", "chattering", "peak_error"):
+    for name in ("fitness", "effort", "max_torque", "chattering"):
         assert rm[name]["mean"] <= rm[name]["cvar"] + 1e-6 <= rm[name]["worst"] + 2e-6
+    if task["T"] < 15:  # no step at t >= 15 s: the peak error is unavailable (null)
+        assert rm["peak_error"] == {"mean": None, "worst": None, "cvar": None}
     assert rm["max_torque"]["worst"] <= 20.0 + 1e-5
     assert rm["objective"] == pytest.approx(rm["fitness"]["mean"])
     # the held-out ensemble is fixed: evaluate_ensemble reproduces it
@@ -198,6 +200,9 @@ def test_tune_noise_off_matches_evaluate():
     # tune re-evaluates in a batch of 8 (EVAL_BATCH): the same batch gives the same bits
     m = evaluate(np.tile(r.best_gains, (8, 1)), dt=5e-3, T=4.0, tau_max=20.0, rho=1e-3)
     for name in ieho_jax.METRIC_NAMES:
+        if name == "peak_error":  # T < 15 s: unavailable, None in the result, NaN in Metrics
+            assert r.metrics[name] is None and np.isnan(float(m[name][0]))
+            continue
         assert r.metrics[name] == float(m[name][0]), name
     assert r.robust_metrics is None
     # through the objective: the tuning fitness (sigma = 0) is the deterministic one

@@ -142,7 +142,7 @@ def test_bad_input_fails_before_compiling(kwargs, match):
         (["--objective", "minimax"], "invalid choice"),
         (["--scenario", "moon"], "invalid choice"),
         (["--w", "0.5"], "--w is not a hyper-parameter of ieho"),
-        (["--population-size", "12"], "divisible by num_clans"),
+        (["--population-size", "12", "--num-clans", "5"], "divisible by num_clans"),
         (["--population-size", "ten"], "invalid int"),
     ],
 )
