@@ -140,7 +140,7 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
     for k, v in numeric.items():
         if np.ndim(v) != 0:
             raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
-    params = replace_params(strategy.default_params, numeric)
+    params = replace_params(strategy.default_params, numeric, strategy.param_ranges)
     # The values as given (0.9, not the float32 0.8999999761581421): a config written in
     # float32 equals the same run's config under x64.
     record = {k: stored_float(numeric[k] if k in numeric and not isinstance(

@@ -45,6 +45,7 @@ from ieho_jax.sim.rollout import (
     finalise,
     initial_carry,
     make_step_core,
+    needs_compensation,
     reference_table,
     rollout,
     stack_state,
@@ -164,8 +165,10 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
     if padded != size:
         values = jnp.concatenate([values, jnp.repeat(values[-1:], padded - size, axis=0)])
 
+    compensated = needs_compensation(num_steps, p.dt.dtype)  # Kahan sums, as the scan
     xs = reference_table(model, num_steps, p, noise_key, noisy)
-    state0 = unstack_carry(initial_carry(values, model, p, tuple(a[0] for a in xs[:4])))
+    state0 = unstack_carry(initial_carry(values, model, p, tuple(a[0] for a in xs[:4]),
+                                         compensated))
     leaves0, state_tree = jax.tree.flatten(state0)
     columns = value_columns(values)
     pvec, p_tree, p_shapes = _flat_params(p)
@@ -181,7 +184,7 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
         with plain():  # no fusions to steer inside a kernel (see fastmath)
             params = _load_params(par_ref, p_tree, p_shapes)
             cols = tuple(r[...] for r in col_refs)
-            core = make_step_core(cols, model, params, noisy=noisy)
+            core = make_step_core(cols, model, params, noisy=noisy, compensated=compensated)
             state = jax.tree.unflatten(state_tree, [r[...] for r in leaf_refs])
 
             def advance(n, st):

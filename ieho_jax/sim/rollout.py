@@ -38,7 +38,7 @@ from ieho_jax.physics.controllers import (
     wheel_torques,
 )
 from ieho_jax.physics.disturbance import DisturbanceParams, pulses
-from ieho_jax.physics.fastmath import materialise, sincos
+from ieho_jax.physics.fastmath import compensated_add, materialise, sincos
 from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
 from ieho_jax.physics.robot import Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario
@@ -65,6 +65,9 @@ class Metrics:
 
     Behaves as a mapping too: ``m["fitness"]``, ``dict(m)``. Diverged rollouts carry the
     finite ``penalty`` in every float metric and ``diverged=True``.
+
+    ``peak_error`` is unavailable (NaN here, ``None`` in :meth:`to_dict` and JSON) when the
+    horizon ends before 15 s: no step has t >= 15 s to take the peak over.
     """
 
     ise_x: jax.Array  # m^2 s, ∫ x̃² dt
@@ -79,8 +82,18 @@ class Metrics:
     diverged: jax.Array  # bool, the state became non-finite
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain Python floats/bools (or lists for populations), for JSON."""
-        return {name: np.asarray(self[name]).tolist() for name in METRIC_NAMES + ("diverged",)}
+        """Plain Python floats/bools (or lists for populations), for JSON; an unavailable
+        metric (NaN: peak_error when T < 15 s) is None, so JSON holds null, never NaN."""
+        return {name: _none_for_nan(np.asarray(self[name]).tolist())
+                for name in METRIC_NAMES + ("diverged",)}
+
+
+def _none_for_nan(value):
+    if isinstance(value, list):
+        return [_none_for_nan(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
 
 
 @chex.dataclass(frozen=True)
@@ -143,13 +156,17 @@ class _Plant(NamedTuple):
     w: jax.Array
 
 
+COMPENSATED_ACC = ("ise_x", "ise_y", "iae_x", "iae_y", "effort")  # integrals (Kahan sums)
+
+
 class _Acc(NamedTuple):
+    # The integrals first (their rows are Kahan sums, COMPENSATED_ACC), then the maxima.
     ise_x: jax.Array
     ise_y: jax.Array
     iae_x: jax.Array
     iae_y: jax.Array
-    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
     effort: jax.Array
+    peak_sq: jax.Array  # squared distance error: one sqrt at the end instead of every step
     max_tau: jax.Array
 
 
@@ -200,8 +217,28 @@ def reference_table(model: Model, num_steps: int, p: RolloutParams, noise_key, n
     return x_d, y_d, x_d_dot, y_d_dot, d_u, d_w, peak_mask, n_u, n_w
 
 
-def initial_carry(values, model: Model, p: RolloutParams, ref0):
-    """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0."""
+# Float32 sums of N Euler increments round off about N u |sum| in the worst case (u = 2^-24);
+# above 2^17 steps (bound 2^-7) the rollout keeps them as compensated (Kahan) sums, whose error
+# 2 u |sum| + N u^2 sum|increments| stays near one ulp (see ieho_jax.sim.limits).
+COMPENSATE_ABOVE = 2**17
+
+
+def needs_compensation(num_steps: int, dtype) -> bool:
+    """Whether a rollout of ``num_steps`` steps in ``dtype`` keeps compensated sums: when the
+    worst-case round-off N u of plain sums exceeds 2^-7 (float32: N > 2^17; float64: never in
+    practice, N > 2^46)."""
+    u = float(np.finfo(np.dtype(dtype)).eps) / 2
+    return num_steps * u > COMPENSATE_ABOVE * 2.0**-24
+
+
+def initial_carry(values, model: Model, p: RolloutParams, ref0, compensated: bool = False):
+    """(plant (5, P), controller (2 + S, P), accumulators (7, P)) at t = 0.
+
+    compensated=True (see :func:`needs_compensation`): plant (10, P) and accumulators (12, P),
+    whose last five rows hold the low-order parts of the Kahan sums
+    (:func:`~ieho_jax.physics.fastmath.compensated_add`) of x, y, psi, u, omega and of ise_x,
+    ise_y, iae_x, iae_y, effort. Each value and its compensation live in one array, so one
+    fused kernel writes both."""
     num = value_columns(values)[0].shape[0]
     dtype = p.dt.dtype
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
@@ -217,24 +254,27 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0):
     ctrl_state = jax.tree.leaves(model.controller.init((num,), dtype))
     ctrl = [u_ref0, w_ref0, *ctrl_state]
     acc = _Acc(*(full(0.0) for _ in _Acc._fields))
-    return jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)
+    zeros = [full(0.0) for _ in COMPENSATED_ACC] if compensated else []
+    return jnp.stack([*plant, *zeros]), jnp.stack(ctrl), jnp.stack([*acc, *zeros])
 
 
 def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
-              smooth: bool = False, noisy: bool = True):
+              smooth: bool = False, noisy: bool = True, compensated: bool = False):
     """One explicit-Euler step in the exact order of docs/model.md#discretisation, for the
     population ``values``.
 
     smooth=True asks the controller for its differentiable surrogate (for gradients; the STSM
     law replaces sign(S) by tanh(S / eps) and sqrt(|S|) by (S^2 + eps^2)^(1/4)).
+    compensated=True keeps the plant state and the integral metrics as Kahan sums (the carry
+    of :func:`initial_carry` with ``compensated=True``; for long float32 rollouts).
     Returns ``step(carry, xs) -> (carry, ys)`` for ``lax.scan`` (ys: (8, P) or None): the
     carry is :func:`initial_carry`'s three stacked arrays. The maths is :func:`make_step_core`.
     """
-    core = make_step_core(values, model, p, record=record, smooth=smooth, noisy=noisy)
+    core = make_step_core(values, model, p, record=record, smooth=smooth, noisy=noisy,
+                          compensated=compensated)
 
     def step(carry, xs):
-        state = (_Plant(*carry[0]), tuple(carry[1]), _Acc(*carry[2]))
-        (plant, ctrl, acc), ys = core(state, xs)
+        (plant, ctrl, acc), ys = core(unstack_carry(carry), xs)
         return (jnp.stack(plant), jnp.stack(ctrl), jnp.stack(acc)), ys
 
     return step
@@ -242,7 +282,7 @@ def make_step(values, model: Model, p: RolloutParams, *, record: bool = False,
 
 def unstack_carry(carry) -> tuple:
     """:func:`initial_carry`'s stacked arrays -> the state tuple :func:`make_step_core` steps."""
-    return _Plant(*carry[0]), tuple(carry[1]), _Acc(*carry[2])
+    return tuple(tuple(part) for part in carry)
 
 
 def stack_state(state) -> tuple:
@@ -251,7 +291,7 @@ def stack_state(state) -> tuple:
 
 
 def make_step_core(values, model: Model, p: RolloutParams, *, record: bool = False,
-                   smooth: bool = False, noisy: bool = True):
+                   smooth: bool = False, noisy: bool = True, compensated: bool = False):
     """The step on the unstacked state, ``core(state, xs) -> (state, ys)``.
 
     state: (plant (x, y, ψ, u, ω), controller (u_ref, ω_ref at the previous step, then the
@@ -275,7 +315,8 @@ def make_step_core(values, model: Model, p: RolloutParams, *, record: bool = Fal
     tau_max = p.tau_max
 
     def core(state, xs):
-        plant, ctrl, acc = state
+        plant_rows, ctrl, acc_rows = state
+        plant, acc = _Plant(*plant_rows[:5]), _Acc(*acc_rows[:7])
         prev_u_ref, prev_w_ref = ctrl[0], ctrl[1]
         ctrl_state = jax.tree.unflatten(state_tree, list(ctrl[2:]))
         if noisy:
@@ -308,24 +349,26 @@ def make_step_core(values, model: Model, p: RolloutParams, *, record: bool = Fal
         # 5. plant derivatives (eqs. 8, 10 corrected) with the disturbance at t
         x_dot, y_dot, psi_dot, u_dot, w_dot = plant_model.derivatives(
             plant, tau_r, tau_l, d_u, d_w, kp.a, c, s, dr_true)
-        # 6. Euler update of the plant (the controller's integrals are in next_state)
-        new_plant = (
-            plant.x + x_dot * dt,
-            plant.y + y_dot * dt,
-            plant.psi + psi_dot * dt,
-            plant.u + u_dot * dt,
-            plant.w + w_dot * dt,
-        )
-        new_acc = _Acc(
-            acc.ise_x + x_err * x_err * dt,
-            acc.ise_y + y_err * y_err * dt,
-            acc.iae_x + jnp.abs(x_err) * dt,
-            acc.iae_y + jnp.abs(y_err) * dt,
-            jnp.maximum(acc.peak_sq, peak_mask * dist_sq),
-            acc.effort + (tau_r * tau_r + tau_l * tau_l) * dt,
-            jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l))),
-        )
-        out = (_Plant(*new_plant), (u_ref, w_ref, *next_leaves), new_acc)
+        # 6. Euler update of the plant (the controller's integrals are in next_state), and
+        # the integral metrics; with compensated=True both as compensated (Kahan) sums of
+        # their increments, so that float32 keeps increments far below an ulp of the sum
+        # (small dt, long T). Row by row (elementwise), so the kernel runs the same code.
+        plant_inc = (x_dot * dt, y_dot * dt, psi_dot * dt, u_dot * dt, w_dot * dt)
+        acc_inc = (x_err * x_err * dt, y_err * y_err * dt, jnp.abs(x_err) * dt,
+                   jnp.abs(y_err) * dt, (tau_r * tau_r + tau_l * tau_l) * dt)
+        peak_sq = jnp.maximum(acc.peak_sq, peak_mask * dist_sq)
+        max_tau = jnp.maximum(acc.max_tau, jnp.maximum(jnp.abs(tau_r), jnp.abs(tau_l)))
+        if compensated:
+            new_plant, plant_comp = zip(*(compensated_add(v, c, d) for v, c, d in
+                                          zip(plant_rows[:5], plant_rows[5:], plant_inc)))
+            new_int, int_comp = zip(*(compensated_add(v, c, d) for v, c, d in
+                                      zip(acc_rows[:5], acc_rows[7:], acc_inc)))
+            out = ((*new_plant, *plant_comp), (u_ref, w_ref, *next_leaves),
+                   (*new_int, peak_sq, max_tau, *int_comp))
+        else:
+            out = (tuple(v + d for v, d in zip(plant, plant_inc)),
+                   (u_ref, w_ref, *next_leaves),
+                   (*(v + d for v, d in zip(acc[:5], acc_inc)), peak_sq, max_tau))
         ys = None
         if record:
             ys = jnp.stack([plant.x, plant.y, plant.psi, plant.u, plant.w, tau_r, tau_l,
@@ -340,7 +383,7 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
 
     See docs/model.md#metrics.
     """
-    plant, acc = _Plant(*carry[0]), _Acc(*carry[2])
+    plant, acc = _Plant(*carry[0][:5]), _Acc(*carry[2][:7])
     t_end = num_steps * p.dt
     x_d, y_d, _, _ = model.scenario.reference(t_end)
     final_error = jnp.sqrt((x_d - plant.x) ** 2 + (y_d - plant.y) ** 2)
@@ -360,11 +403,15 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
         finite &= jnp.isfinite(v)
     diverged = ~finite | (values["fitness"] >= p.penalty)
     clean = {k: jnp.where(diverged, p.penalty, v) for k, v in values.items()}
+    # No step at t >= 15 s (T < 15 s): the peak error is unavailable, not 0
+    has_peak = (num_steps - 1) * p.dt >= PEAK_FROM_S - 0.5 * p.dt
+    clean["peak_error"] = jnp.where(has_peak, clean["peak_error"], jnp.nan)
     return Metrics(**clean, diverged=diverged)
 
 
 def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None,
-            record: bool = False, smooth: bool = False, noisy: bool = True, unroll: int = 1):
+            record: bool = False, smooth: bool = False, noisy: bool = True,
+            compensated: bool | None = None, unroll: int = 1):
     """Pure rollout of a population.
 
     Args:
@@ -378,6 +425,8 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
         through the whole scan; the exact law otherwise.
       noisy: False compiles the rollout without the measurement-noise path (faster; the
         result equals a noisy rollout with p.noise_sigma = 0 exactly).
+      compensated: keep Kahan sums of the state and integrals; None (default):
+        :func:`needs_compensation` decides from N and the dtype (float32 above 2^17 steps).
       unroll: steps per iteration of the scan (``lax.scan(..., unroll=...)``; the same
         maths, measured on GPU by benchmarks/gpu.py).
 
@@ -387,9 +436,12 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
     """
     if noise_key is None:
         noise_key = jax.random.key(0)
+    if compensated is None:
+        compensated = needs_compensation(num_steps, p.dt.dtype)
     xs = reference_table(model, num_steps, p, noise_key, noisy)
     ref0 = tuple(a[0] for a in xs[:4])
-    carry = initial_carry(values, model, p, ref0)
-    step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy)
+    carry = initial_carry(values, model, p, ref0, compensated)
+    step = make_step(values, model, p, record=record, smooth=smooth, noisy=noisy,
+                     compensated=compensated)
     carry, ys = jax.lax.scan(step, carry, xs, unroll=unroll)
     return finalise(carry, model, num_steps, p), ys
