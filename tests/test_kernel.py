@@ -249,6 +249,10 @@ for controller in ("stsm", "smc", "pid"):
         text = jax.jit(f).trace(v, t.params(), jax.random.key(0)).lower(
             lowering_platforms=("cuda",)).as_text()
         assert "__gpu$xla.gpu.triton" in text, (controller, objective)
+t = make_task(T=2.0, dt=1e-5)  # 200,000 steps: the compensated (Kahan) carry
+f = lambda v, p, k: pallas_rollout(v, p, t.model, t.num_steps(), k, interpret=False).fitness
+jax.jit(f).trace(jnp.zeros((64, 3)), t.params(), jax.random.key(0)).lower(
+    lowering_platforms=("cuda",))
 t = make_task(objective="robust", ensemble=4)
 g = lambda v, p, k: jax.vmap(lambda kk: pallas_rollout(v, p, t.model, t.num_steps(), kk,
                                                        interpret=False).fitness)(
@@ -292,3 +296,16 @@ def test_kernel_equals_scan_in_float64():
             for name in INTEGRALS + ("effort", "max_torque") + SMALL:
                 np.testing.assert_allclose(kernel[name], xla[name], rtol=1e-10, atol=1e-13,
                                            err_msg=name)
+
+
+def test_kernel_compensated_sums_for_long_rollouts():
+    # Above 2^17 float32 steps the plant state and the integrals are Kahan sums (the carry
+    # gains their compensation rows): the kernel steps them exactly as the scan does.
+    from ieho_jax.sim.rollout import needs_compensation
+
+    task = make_task(scenario="scenario1", T=1.5, dt=1e-5)
+    assert needs_compensation(task.num_steps(), jnp.float32)
+    xla, kernel = _both(GAINS[:2], task)
+    for name in INTEGRALS + ("effort", "max_torque", "final_error"):
+        np.testing.assert_allclose(kernel[name], xla[name], rtol=2e-5, atol=1e-9, err_msg=name)
+    assert np.all(np.isnan(kernel["peak_error"]))  # T < 15 s: unavailable, as in the scan
