@@ -133,7 +133,7 @@ def test_rerun_with_another_config_is_an_error(interrupted_then_resumed, capsys)
     before = tune_mod.compile_count()
     assert run_cli(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert "another configuration" in err and "num_generations" in err
+    assert "another configuration" in err and "--num-generations" in err
     assert len(err.splitlines()) == 1 and tune_mod.compile_count() == before
 
 
