@@ -54,7 +54,7 @@ BAD = [
     (["tune", *TINY, "--eval-dt", "10"], "tune", "--eval-dt (10.0) must not exceed the horizon"),
     (["tune", *TINY, "--num-clans", "3"], "tune",
      "--population-size=10 is not divisible by --num-clans=3"),
-    (["tune", *TINY, *CLANS, "--seed", "4294967296"], "tune", "--seed must be in [0, 2**32)"),
+    (["tune", *TINY, *CLANS, "--seed", "4294967296"], "tune", "--seed must be an int in [0, 2**32)"),
     (["tune", *TINY, *CLANS, "--clan-layout", "nope"], "tune", "--clan-layout must be one of"),
     (["tune", *TINY, *CLANS, "--learning-rate", "0.1"], "tune",
      "--learning-rate applies only to the gradient algorithms"),

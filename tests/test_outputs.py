@@ -53,7 +53,7 @@ def test_tune_out_with_a_directory_in_the_way(blocked, tmp_path, capsys):
 def test_refused_tune_leaves_no_new_directory(tmp_path, capsys):
     new = tmp_path / "new" / "deeper"
     refused(["tune", "--algorithm", "ieho", "--num-clans", "3", "--out", str(new), *CLI_SMALL],
-            capsys, "num_clans")
+            capsys, "--num-clans")
     assert not (tmp_path / "new").exists()
     blocker = tmp_path / "file"
     blocker.write_text("x")
