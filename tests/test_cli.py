@@ -207,3 +207,19 @@ def test_real_entry_point_one_line_and_use_cpu_cores():
                           timeout=120, env=clean)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["True", "2", "False"]  # too late once JAX has started
+
+
+def test_abbreviated_flags_are_unknown_flags(capsys, tmp_path):
+    # argparse would take --scenario for --scenarios (and --pop for --population-size)
+    from ieho_jax.cli import main
+
+    for argv in (["sweep", "--scenario", "scenario1", "--out", str(tmp_path / "s.jsonl")],
+                 ["tune", "--pop", "8"]):
+        try:
+            rc = main(argv)
+        except SystemExit as exc:  # argparse exits from inside parse_args
+            rc = exc.code
+        assert rc == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "unrecognized arguments" in err, err
+    assert not (tmp_path / "s.jsonl").exists()

@@ -49,8 +49,14 @@ class Parser(argparse.ArgumentParser):
     """argparse, with every error as one line ``<prog>: error: <message>`` (exit status 2).
 
     Sub-parsers made by ``add_subparsers().add_parser`` are of this class too, so every
-    command reports its own bad flags as ``ieho-jax <command>: error: ...``.
+    command reports its own bad flags as ``ieho-jax <command>: error: ...``. Flags must be
+    spelled out: an abbreviation (``--scenario`` for ``--scenarios``) is an unknown flag,
+    not silently another one.
     """
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str):
         message = one_line(message)

@@ -51,7 +51,7 @@ from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import AXIS, constrain_population, num_devices, population_mesh
 from ieho_jax.sim.kernel import rollout_metrics
-from ieho_jax.sim.limits import guard_rollout
+from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
 from ieho_jax.sim.task import Task
 from ieho_jax.util.checks import check_int
@@ -74,12 +74,27 @@ def chunk_sizes(num_generations: int, target: int = TARGET_CHUNKS) -> tuple[int,
     g = num_generations
     if g <= target:
         return (1,) * g
-    divisors = [d for d in range(1, g + 1) if g % d == 0 and 5 <= g // d <= 20]
-    if divisors:
-        d = min(divisors, key=lambda d: (abs(g // d - target), d))
-        return (d,) * (g // d)
+    # The chunk counts k in 5..20 that divide G (chunk length G / k): O(1), not O(G).
+    counts = [k for k in range(5, 21) if g % k == 0]
+    if counts:
+        k = min(counts, key=lambda k: (abs(k - target), g // k))
+        return (g // k,) * k
     c = math.ceil(g / target)
     return (c,) * (g // c) + ((g % c,) if g % c else ())
+
+
+MAX_GENERATIONS = 2**31 - 1  # the scanned generation loop counts in int32
+
+
+def check_generations(num_generations: int, seeds: int = 1) -> None:
+    """Refuse, before anything compiles, a generation count the int32 loop counter cannot
+    hold or whose best-so-far history ((S, G) floats, on the device and on the host) does
+    not fit in memory."""
+    if num_generations > MAX_GENERATIONS:
+        raise ValueError(f"num_generations={num_generations:,} exceeds {MAX_GENERATIONS:,} (the "
+                         "generation loop counts in int32)")
+    check_memory(12.0 * num_generations * seeds,
+                 f"the history of {num_generations:,} generations x {seeds} seed(s)")
 
 
 class Plan(NamedTuple):
@@ -287,6 +302,7 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     batched = keys.ndim == 1
     ndev = num_devices(plan.mesh)
     robust = plan.task.objective.robust
+    check_generations(plan.num_generations, keys.shape[0] if batched else 1)
     guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
                   plan.params.dt.dtype, noisy=plan.noisy, devices=ndev,
                   seeds=keys.shape[0] if batched else 1, grad=plan.kind == "gradient",
