@@ -109,7 +109,7 @@ def check_step_size(T: float, dt: float, dtype, name: str = "dt") -> None:
         ulp = float(np.spacing(np.asarray(T, dtype)))
         raise ValueError(
             f"{name}={dt:g} s is too small for T={T:g} s in {kind}: {steps:.3g} steps exceed "
-            f"1/eps = {limit:.3g}, where t = n*{name} is held to {ulp:.2g} s (one ulp at T) "
+            f"1/eps = {limit:.3g}, where each time t_n keeps only {ulp:.2g} s (one ulp at T) "
             f"and the torque metrics go wrong; use {name} >= {T / limit:.2g} s{hint}")
 
 
