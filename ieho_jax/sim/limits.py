@@ -8,10 +8,10 @@ With eps the dtype's machine epsilon (float32: 2^-23 ≈ 1.2e-7; float64: 2^-52 
 eps / 2 and N = T / dt steps, three things in an explicit-Euler rollout depend on dt:
 
 1. Sums of N increments: the plant state (x += ẋ dt, ...) and the integral metrics (ISE, IAE,
-   effort). Plain accumulation errs by up to N u |sum| and drops increments below u |sum|
+   effort). Plain accumulation errs by up to N u abs(sum) and drops increments below u abs(sum)
    altogether (dt = 1e-7 s, T = 10 s gave fitness 0.75 instead of 0.5145). Above 2^17 steps
-   the rollout keeps them as compensated (Kahan) sums, whose error 2 u |sum| + N u^2
-   sum|increments| does not grow with N while N u << 1
+   the rollout keeps them as compensated (Kahan) sums, whose error 2 u abs(sum) + N u^2
+   sum(abs(increments)) does not grow with N while N u << 1
    (:func:`ieho_jax.sim.rollout.needs_compensation`). The controllers' own integrals (STSM's
    ∫e, ∫sign S) stay plain: their effect measured below is < 3e-7.
 2. The time grid t_n = n dt. It is formed from the integer step index (never accumulated),
@@ -21,30 +21,30 @@ eps / 2 and N = T / dt steps, three things in an explicit-Euler rollout depend o
    backward differences (u_ref[n] − u_ref[n−1]) / dt of the velocity references (the
    feed-forward; PID's ė) turn the rounding of t_n into torque noise of relative size about
    eps N: positions stay right (the differences telescope) but the torque metrics do not.
-3. The rounding of u_ref itself, ε ≈ 2 u |u_ref| / dt in u̇_ref, whatever T: torque noise
+3. The rounding of u_ref itself, ε ≈ 2 u abs(u_ref) / dt in u̇_ref, whatever T: torque noise
    growing as 1/dt (max_torque) and 1/dt^2 (effort). It dominates at short horizons: T = 1 s,
    dt = 1.25e-7 s (N = 8e6, inside 2.) still errs by 1e-2 in max_torque and effort.
 
 Measured against x64 (default STSM gains, circle), worst relative error of any metric except
 the tiny final_error (m-scale distances near 1e-6 m carry float32's absolute resolution):
 
-====== ======== ========== ============================ ===============================
-T (s)  dt (s)   N          ISE, IAE, fitness            effort / max_torque
-====== ======== ========== ============================ ===============================
-10     1e-5     1e6        < 1e-7 (1.8e-3 uncompensated) 5.0e-5 / 2e-8
-63     1e-5     6.3e6      1.2e-5                       5.7e-4 / 2e-8
-10     1e-6     1e7        3e-7 (1.2e-2 uncompensated)  1.5e-3 / 6.4e-4
-10     5e-7     2e7        5e-6                         6.0e-3 / 2.0e-3
-63     2e-6     3.2e7      1.2e-5                       6.8e-3 / 3.1e-4
-10     2e-7     5e7        2.5e-5                       2.8e-2 / 6.5e-3
-10     1e-7     1e8        1.5e-4                       6.8e-2 / 1.3e-2
-1      1.25e-7  8e6        5.5e-6                       9.5e-3 / 1.0e-2
-====== ======== ========== ============================ ===============================
+===== ======= ===== ============================= ===================
+T (s) dt (s)  N     ISE, IAE, fitness             effort / max_torque
+===== ======= ===== ============================= ===================
+10    1e-5    1e6   < 1e-7 (1.8e-3 uncompensated) 5.0e-5 / 2e-8
+63    1e-5    6.3e6 1.2e-5                        5.7e-4 / 2e-8
+10    1e-6    1e7   3e-7 (1.2e-2 uncompensated)   1.5e-3 / 6.4e-4
+10    5e-7    2e7   5e-6                          6.0e-3 / 2.0e-3
+63    2e-6    3.2e7 1.2e-5                        6.8e-3 / 3.1e-4
+10    2e-7    5e7   2.5e-5                        2.8e-2 / 6.5e-3
+10    1e-7    1e8   1.5e-4                        6.8e-2 / 1.3e-2
+1     1.25e-7 8e6   5.5e-6                        9.5e-3 / 1.0e-2
+===== ======= ===== ============================= ===================
 
 The effort error follows N (not dt alone): about 1e-3 at N = 1 / eps, 1e-2 at 3 / eps.
 
 The rule, in the compute dtype's eps: a rollout is refused when T / dt > 1 / eps (item 2) or
-dt < 8 eps seconds (item 3; the 1 s is the time scale of the references, whose |u_ref| is
+dt < 8 eps seconds (item 3; the 1 s is the time scale of the references, whose abs(u_ref) is
 about 1 m/s). float32 refuses N > 2^23 and dt < 9.5e-7 s, outside which the torque metrics
 would err by more than about 0.1 % (effort by 7 % at the issue's dt = 1e-7 s, T = 10 s;
 both rules refuse it); float64 (``jax.config.update("jax_enable_x64", True)``) has the same
