@@ -127,6 +127,16 @@ def pad_population(x: np.ndarray, multiple: int) -> np.ndarray:
     return np.concatenate([x, np.repeat(x[-1:], extra, axis=0)], axis=0)
 
 
+def per_device(fn, mesh: Mesh, population_arg: int, num_args: int):
+    """``fn`` run on each device's slice of its ``population_arg``-th argument (leading axis;
+    ``jax.shard_map``), the other arguments replicated; the output's leading axis is the
+    population again. For code XLA cannot split over devices by itself, such as a Pallas
+    kernel (one custom call)."""
+    spec, whole = PartitionSpec(AXIS), PartitionSpec()
+    in_specs = tuple(spec if i == population_arg else whole for i in range(num_args))
+    return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=spec, check_vma=False)
+
+
 def constrain_population(x, mesh: Mesh | None):
     """Inside jit: ask XLA to keep the population axis of `x` split over the mesh."""
     if mesh is None:

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.sharding import AXIS, pad_population, population_mesh, population_sharding
+from ieho_jax.sharding import pad_population, per_device, population_mesh, population_sharding
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, pallas_rollout, resolve_backend
 from ieho_jax.sim.limits import guard_rollout
@@ -45,9 +45,7 @@ def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True, backend=
 
     if mesh is None:
         return kernel(values, p, noise_key)
-    spec, whole = jax.sharding.PartitionSpec(AXIS), jax.sharding.PartitionSpec()
-    return jax.shard_map(kernel, mesh=mesh, in_specs=(spec, whole, whole), out_specs=spec,
-                         check_vma=False)(values, p, noise_key)
+    return per_device(kernel, mesh, 0, 3)(values, p, noise_key)
 
 
 @partial(jax.jit, static_argnames=("model", "num_steps", "every", "noisy"))

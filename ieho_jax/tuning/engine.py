@@ -49,7 +49,7 @@ from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
-from ieho_jax.sharding import AXIS, constrain_population, num_devices, population_mesh
+from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
 from ieho_jax.sim.kernel import rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
@@ -255,14 +255,12 @@ def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
 
 
 def per_shard(objective: Callable, mesh) -> Callable:
-    """``objective`` run on each device's slice of the population (``jax.shard_map``): a
-    Pallas kernel is one custom call that XLA cannot split over devices by itself."""
-    spec = jax.sharding.PartitionSpec(AXIS)
-    whole = jax.sharding.PartitionSpec()
+    """``objective`` run on each device's slice of the population
+    (:func:`~ieho_jax.sharding.per_device`): a Pallas kernel is one custom call that XLA
+    cannot split over devices by itself."""
 
     def fitness(key, population, params, num_steps):
-        local = jax.shard_map(lambda k, pop, prm: objective(k, pop, prm, num_steps), mesh=mesh,
-                              in_specs=(whole, spec, whole), out_specs=spec, check_vma=False)
+        local = per_device(lambda k, pop, prm: objective(k, pop, prm, num_steps), mesh, 1, 3)
         return local(key, population, params)
 
     return fitness
