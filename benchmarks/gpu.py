@@ -147,9 +147,7 @@ def measure(args) -> dict:
     backends = ["xla"] + (["pallas"] if gpu or args.interpret else [])
 
     def left() -> bool:
-        if time.perf_counter() - t0 < args.budget_s:
-            return True
-        return False
+        return time.perf_counter() - t0 < args.budget_s
 
     if args.only == "scan":  # an XLA-settings child: the scan at one size, a few unrolls
         out["scan"] = [_generation(args.sizes[0], "xla", args.T, args.reps, unroll=k)

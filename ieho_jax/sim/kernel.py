@@ -98,12 +98,23 @@ def resolve_backend(backend=DEFAULT_BACKEND, *, needs_gradients: bool = False,
     return backend
 
 
+def check_resolved(backend) -> str:
+    """A backend after :func:`resolve_backend`: "xla" or "pallas" ("auto" is not)."""
+    if backend not in ("xla", "pallas"):
+        raise ValueError(f"backend must be resolved to 'xla' or 'pallas' here, got {backend!r}")
+    return backend
+
+
+def _next_pow2(n: int) -> int:
+    return 1 << max(0, math.ceil(math.log2(max(n, 1))))
+
+
 def block_size(num: int, interpret: bool) -> int:
     """Candidates per program: a power of two. Interpret mode runs the programs one after the
     other, so it takes few large blocks; a GPU wants many programs (one per SM at least), so
     small populations get blocks of 32 (one warp) and large ones up to :data:`MAX_BLOCK`."""
     if interpret:
-        return min(1 << max(0, math.ceil(math.log2(max(num, 1)))), 256)
+        return min(_next_pow2(num), 256)
     if num <= 32 * 256:
         return 32
     return 64 if num <= 64 * 512 else MAX_BLOCK
@@ -119,8 +130,7 @@ def _flat_params(p: RolloutParams):
     shapes = [np.shape(leaf) for leaf in leaves]
     flat = [jnp.ravel(jnp.asarray(leaf, dtype)) for leaf in leaves]
     vec = jnp.concatenate(flat) if flat else jnp.zeros((0,), dtype)
-    size = 1 << max(0, math.ceil(math.log2(max(vec.shape[0], 1))))  # Triton: power-of-two refs
-    vec = jnp.pad(vec, (0, size - vec.shape[0]))
+    vec = jnp.pad(vec, (0, _next_pow2(vec.shape[0]) - vec.shape[0]))  # Triton: power-of-two refs
     return vec, tree, shapes
 
 
@@ -228,10 +238,8 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
 def rollout_metrics(values, p: RolloutParams, model: Model, num_steps: int, noise_key=None, *,
                     noisy: bool = True, backend: str = "xla") -> Metrics:
     """The metrics of a rollout on a resolved backend ("xla": the scan; "pallas": the kernel)."""
-    if backend == "pallas":
+    if check_resolved(backend) == "pallas":
         return pallas_rollout(values, p, model, num_steps, noise_key, noisy=noisy)
-    if backend != "xla":
-        raise ValueError(f"backend must be resolved to 'xla' or 'pallas', got {backend!r}")
     return rollout(values, p, model, num_steps, noise_key, noisy=noisy)[0]
 
 
@@ -249,6 +257,7 @@ __all__ = [
     "DEFAULT_BACKEND",
     "block_size",
     "check_backend",
+    "check_resolved",
     "on_gpu",
     "pallas_rollout",
     "pallas_rollout_jit",

@@ -50,7 +50,7 @@ from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
-from ieho_jax.sim.kernel import rollout_metrics
+from ieho_jax.sim.kernel import check_resolved, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
 from ieho_jax.sim.task import Task
@@ -133,7 +133,7 @@ def plan_strategy(algorithm, task: Task, population_size: int, num_generations: 
     return Plan(name, "strategy", strategy, None, hyper, record, task,
                 strategy.population_size, strategy.num_generations, task.num_steps(),
                 task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations),
-                backend=_resolved(backend))
+                backend=check_resolved(backend))
 
 
 def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
@@ -199,12 +199,6 @@ def _accepted_keywords(fn) -> frozenset:
     return frozenset(p.name for p in params) & {"smooth", "noisy", "backend"}
 
 
-def _resolved(backend: str) -> str:
-    if backend not in ("xla", "pallas"):
-        raise ValueError(f"backend must be resolved to 'xla' or 'pallas' here, got {backend!r}")
-    return backend
-
-
 def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True,
                       backend: str = "xla") -> Callable:
     """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective.
@@ -213,7 +207,7 @@ def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True,
     ones do); a user's objective without it is refused in one line."""
     obj, model = task.objective, task.model
     accepted = _accepted_keywords(obj.fitness)
-    if _resolved(backend) != "xla":
+    if check_resolved(backend) != "xla":
         if "backend" not in accepted:
             raise ValueError(f"objective {obj.name!r} does not support backend={backend!r} "
                              "(its fitness takes no backend=... argument): use backend='xla'")
@@ -375,7 +369,7 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
     params = task.params(dt)
     model = task.model
     g = _padded(np.asarray(values, float), params.dt.dtype)
-    backend = _resolved(backend)
+    backend = check_resolved(backend)
     guard_rollout("re-evaluation", num_steps, g.shape[0], params.dt.dtype, noisy=True)
     fn, compile_s = compiled(
         ("metrics", model, num_steps, backend),
