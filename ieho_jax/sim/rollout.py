@@ -42,6 +42,7 @@ from ieho_jax.physics.fastmath import compensated_add, materialise, sincos
 from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
 from ieho_jax.physics.robot import Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario
+from ieho_jax.util.checks import unavailable_as_none
 
 #: The names of the metrics of every evaluation, in order (docs/model.md#metrics).
 METRIC_NAMES = (
@@ -84,16 +85,8 @@ class Metrics:
     def to_dict(self) -> dict[str, Any]:
         """Plain Python floats/bools (or lists for populations), for JSON; an unavailable
         metric (NaN: peak_error when T < 15 s) is None, so JSON holds null, never NaN."""
-        return {name: _none_for_nan(np.asarray(self[name]).tolist())
+        return {name: unavailable_as_none(np.asarray(self[name]).tolist())
                 for name in METRIC_NAMES + ("diverged",)}
-
-
-def _none_for_nan(value):
-    if isinstance(value, list):
-        return [_none_for_nan(v) for v in value]
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
 
 
 @chex.dataclass(frozen=True)

@@ -54,7 +54,7 @@ from ieho_jax.sim.kernel import check_resolved, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
 from ieho_jax.sim.task import Task
-from ieho_jax.util.checks import check_int
+from ieho_jax.util.checks import check_int, unavailable_as_none
 
 EVAL_NOISE_SEED = 2024  # the fixed noise sequence of reported metrics (when noise is on)
 EVAL_BATCH = 8  # winners are re-evaluated in batches padded to a multiple of this
@@ -381,8 +381,7 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
     out = []
     for i in range(values.shape[0]):
         # an unavailable metric (NaN: peak_error when T < 15 s) is None, null in JSON
-        row = {k: float(v[i]) if np.isfinite(v[i]) else None
-               for k, v in columns.items() if k != "diverged"}
+        row = unavailable_as_none({k: float(v[i]) for k, v in columns.items() if k != "diverged"})
         row["diverged"] = bool(columns["diverged"][i])
         out.append(row)
     return out, compile_s

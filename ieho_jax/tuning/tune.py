@@ -30,7 +30,7 @@ from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import engine
-from ieho_jax.util.checks import check_int, check_seed, float_dtype, jsonable
+from ieho_jax.util.checks import check_int, check_seed, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.progress import progress_callback
 
 # Keys of configs written by earlier versions that tune accepts and ignores.
@@ -79,8 +79,7 @@ class TuneResult:
     def to_dict(self) -> dict:
         """Plain JSON-serialisable dict (lists for tuples)."""
         out = dataclasses.asdict(self)
-        out["metrics"] = {k: (None if isinstance(v, float) and not np.isfinite(v) else v)
-                          for k, v in self.metrics.items()}
+        out["metrics"] = unavailable_as_none(dict(self.metrics))
         out["best_gains"] = list(self.best_gains)
         out["history"] = list(self.history)
         out["tuned"] = list(self.tuned)

@@ -118,6 +118,18 @@ def jsonable(value):
     return value
 
 
+def unavailable_as_none(value):
+    """A metric value (or list/dict of them) for JSON: a non-finite float (an unavailable
+    metric, e.g. peak_error when T < 15 s) becomes None, so JSON holds null, never NaN."""
+    if isinstance(value, Mapping):
+        return {k: unavailable_as_none(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [unavailable_as_none(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
     """Human-readable list of the keys whose values differ (nested mappings recursed)."""
     out = []
