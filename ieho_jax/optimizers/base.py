@@ -1,4 +1,21 @@
-"""Shared pieces of every optimiser: the ``Strategy`` interface, the NaN guard, best-so-far, checks.
+"""Shared pieces of every optimiser: the ``Strategy`` interface and the one wrapper that owns
+the rules every strategy obeys, the NaN guard, best-so-far, checks.
+
+A strategy supplies only its own algorithm — ``init``, ``ask`` and ``tell`` on its own state,
+and optionally ``initial`` — and :func:`with_invariants` applies the five rules once, for every
+built-in and user strategy alike:
+
+1. fitness is sanitised before ``tell`` sees it (:func:`sanitize_fitness`: NaN and ±inf are
+   +inf),
+2. so NaN never wins,
+3. the best-so-far (``best_solution``, ``best_fitness``) is updated on strict improvement,
+4. generations are counted (``generation``),
+5. generation 0 evaluates the initial population (``initial``; ``ask`` runs the updates).
+
+The state of a strategy is its own NamedTuple; besides its own fields it declares the three
+the wrapper writes, ``best_solution``, ``best_fitness`` and ``generation`` (give them the
+default None: ``init`` need not set them). The strategy reads them (a schedule reads
+``generation``, PSO's social term ``best_solution``) and never writes them.
 
 Generation convention (the same for every algorithm, so equal ``population_size`` and
 ``num_generations`` mean equal budgets):
@@ -18,13 +35,14 @@ Generation convention (the same for every algorithm, so equal ``population_size`
 
 from __future__ import annotations
 
-from typing import Any, Callable, Mapping, NamedTuple, Sequence
+import inspect
+from typing import Any, Callable, Mapping, NamedTuple, Protocol, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.util.checks import check_choice, check_int, float_dtype
+from ieho_jax.util.checks import float_dtype
 
 #: P of the paper's Table 3, the default of every optimiser and entry point.
 DEFAULT_POPULATION_SIZE = 400
@@ -32,22 +50,17 @@ DEFAULT_POPULATION_SIZE = 400
 DEFAULT_NUM_GENERATIONS = 60
 
 __all__ = [
-    "DEFAULT_NUM_GENERATIONS",
-    "DEFAULT_POPULATION_SIZE",
+    "AskFn",
+    "InitFn",
+    "InitialFn",
     "Range",
     "Strategy",
-    "check_bounds",
-    "check_box",
-    "check_choice",
-    "check_int",
+    "TellFn",
     "clip",
-    "float_dtype",
-    "replace_params",
+    "first_population",
     "sanitize_fitness",
-    "scalar",
-    "uniform_draws",
     "uniform_population",
-    "update_best",
+    "with_invariants",
 ]
 
 
@@ -71,17 +84,41 @@ class Range(NamedTuple):
         return f"{'(' if self.lo_open else '['}{self.lo:g}, {hi}"
 
 
+class InitFn(Protocol):
+    """``init(key, lower (D,), upper (D,), params) -> state``: the strategy's first state."""
+
+    def __call__(self, key: jax.Array, lower: jax.Array, upper: jax.Array, params: Any) -> Any: ...
+
+
+class AskFn(Protocol):
+    """``ask(key, state, params) -> (population (P, D), state)``: one update (generation t >= 1
+    when the strategy gives ``initial``; every generation otherwise)."""
+
+    def __call__(self, key: jax.Array, state: Any, params: Any) -> tuple[jax.Array, Any]: ...
+
+
+class TellFn(Protocol):
+    """``tell(population (P, D), fitness (P,), state, params) -> state``; ``fitness`` is
+    sanitised (NaN and ±inf are +inf) and ``state.best_*`` already hold the new best."""
+
+    def __call__(self, population: jax.Array, fitness: jax.Array, state: Any,
+                 params: Any) -> Any: ...
+
+
+class InitialFn(Protocol):
+    """``initial(key, state, params) -> (population (P, D), state)``: what generation 0
+    evaluates (e.g. the population ``init`` drew: :func:`first_population`)."""
+
+    def __call__(self, key: jax.Array, state: Any, params: Any) -> tuple[jax.Array, Any]: ...
+
+
 class Strategy(NamedTuple):
     """An optimiser built for static sizes (evosax-style, all functions pure).
 
-    ``init(key, lower (D,), upper (D,), params) -> state``
-    ``ask(key, state, params) -> (population (P, D), state)``
-    ``tell(population (P, D), fitness (P,), state, params) -> state``
-
-    Every state holds at least ``best_solution (D,)``, ``best_fitness ()`` (best-so-far, never
-    worse), ``generation ()`` (generations told so far), ``lower (D,)`` and ``upper (D,)``.
-    Params are a NamedTuple of scalar arrays: changing their values never recompiles, and they
-    can be batched with ``vmap``.
+    ``init`` / ``ask`` / ``tell`` (and ``initial``) are the algorithm alone (:class:`InitFn`,
+    :class:`AskFn`, :class:`TellFn`, :class:`InitialFn`); :func:`with_invariants` applies the
+    rules every strategy shares (see the module docstring). Params are a NamedTuple of scalar
+    arrays: changing their values never recompiles, and they can be batched with ``vmap``.
     """
 
     name: str
@@ -89,13 +126,139 @@ class Strategy(NamedTuple):
     num_dims: int
     num_generations: int  # schedule length used by IEHO eq. 6 and GWO's ``a``
     default_params: Any
-    init: Callable[..., Any]
-    ask: Callable[..., Any]
-    tell: Callable[..., Any]
-    options: Mapping[str, Any]  # the static options the strategy was built with
+    init: Callable[..., Any]  # InitFn
+    ask: Callable[..., Any]  # AskFn
+    tell: Callable[..., Any]  # TellFn
+    static_options: Mapping[str, Any] = {}  # the static options the strategy was built with
     # {hyper-parameter: Range} of its meaningful values (checked before anything compiles);
     # None or a missing name: any finite value
     param_ranges: Mapping[str, Range] | None = None
+    initial: Callable[..., Any] | None = None  # InitialFn; None: generation 0 asks too
+
+    @property
+    def options(self) -> Mapping[str, Any]:
+        """The static options (the earlier name of ``static_options``)."""
+        return self.static_options
+
+
+#: The fields of a strategy's state that :func:`with_invariants` writes.
+TRACKED = ("best_solution", "best_fitness", "generation")
+
+
+def first_population(field: str = "population") -> Callable:
+    """An ``initial`` that evaluates the population ``init`` drew, held in ``state.<field>``."""
+
+    def initial(key, state, params):
+        del key, params
+        return getattr(state, field), state
+
+    return initial
+
+
+def with_invariants(strategy: Strategy) -> Strategy:
+    """``strategy`` with the five rules of the module docstring applied around its functions
+    (the run protocol runs this; :func:`check_strategy` checks it first)."""
+    inner = strategy
+
+    def init(key, lower, upper, params):
+        state = inner.init(key, lower, upper, params)
+        best = getattr(state, "best_solution", None)
+        if best is None:
+            best = lower + 0.5 * (upper - lower)
+        return state._replace(best_solution=best,
+                              best_fitness=jnp.full((), jnp.inf, lower.dtype),
+                              generation=jnp.zeros((), jnp.int32))
+
+    def ask(key, state, params):
+        if inner.initial is None:
+            return inner.ask(key, state, params)
+        return jax.lax.cond(state.generation == 0,
+                            lambda: inner.initial(key, state, params),
+                            lambda: inner.ask(key, state, params))
+
+    def tell(population, fitness, state, params):
+        fitness = sanitize_fitness(fitness)
+        best_solution, best_fitness = update_best(state.best_solution, state.best_fitness,
+                                                  population, fitness)
+        generation = state.generation
+        state = state._replace(best_solution=best_solution, best_fitness=best_fitness)
+        state = inner.tell(population, fitness, state, params)
+        return state._replace(best_solution=best_solution, best_fitness=best_fitness,
+                              generation=generation + 1)
+
+    return strategy._replace(init=init, ask=ask, tell=tell, initial=None)
+
+
+def _bind(fn, what: str, name: str, *args) -> None:
+    try:
+        inspect.signature(fn).bind(*args)
+    except TypeError:
+        signature = inspect.signature(fn)
+        raise TypeError(f"strategy {name!r}: {what} must take {_SIGNATURES[what]}, got "
+                        f"{what}{signature}") from None
+    except ValueError:  # pragma: no cover - builtins without a signature
+        return
+
+
+_SIGNATURES = {"init": "(key, lower, upper, params)", "ask": "(key, state, params)",
+               "tell": "(population, fitness, state, params)",
+               "initial": "(key, state, params)"}
+
+
+def check_strategy(strategy: Strategy) -> Strategy:
+    """Check a strategy once, when it is built: its functions' signatures (the Protocols
+    above) and, traced abstractly (``jax.eval_shape``, nothing compiles), what they return —
+    a state with the tracked fields, a population of shape (P, D), the same state structure
+    from every function. One-line errors name the strategy and what is wrong."""
+    if not isinstance(strategy, Strategy):
+        raise TypeError(f"an optimiser factory must return a Strategy, got "
+                        f"{type(strategy).__name__}")
+    name, p, d = strategy.name, strategy.population_size, strategy.num_dims
+    fns = {"init": strategy.init, "ask": strategy.ask, "tell": strategy.tell}
+    if strategy.initial is not None:
+        fns["initial"] = strategy.initial
+    for what, fn in fns.items():
+        if not callable(fn):
+            raise TypeError(f"strategy {name!r}: {what} must be callable, got {fn!r}")
+    _bind(strategy.init, "init", name, 0, 0, 0, 0)
+    _bind(strategy.ask, "ask", name, 0, 0, 0)
+    _bind(strategy.tell, "tell", name, 0, 0, 0, 0)
+    if strategy.initial is not None:
+        _bind(strategy.initial, "initial", name, 0, 0, 0)
+    dtype = float_dtype()
+    key = jax.random.key(0)
+    box = jax.ShapeDtypeStruct((d,), dtype)
+    params = strategy.default_params
+    state = jax.eval_shape(strategy.init, key, box, box, params)
+    missing = [f for f in TRACKED if f not in getattr(state, "_fields", ())]
+    if missing:
+        raise TypeError(f"strategy {name!r}: its state must be a NamedTuple declaring "
+                        f"{', '.join(TRACKED)} (written by the run; give them the default "
+                        f"None), it lacks {', '.join(missing)}")
+    tracked = with_invariants(strategy)
+    state = jax.eval_shape(tracked.init, key, box, box, params)
+    structure = jax.tree.structure(state)
+    for what in ("initial", "ask"):
+        fn = fns.get(what)
+        if fn is None:
+            continue
+        out = jax.eval_shape(fn, key, state, params)
+        if not (isinstance(out, tuple) and len(out) == 2):
+            raise TypeError(f"strategy {name!r}: {what} must return (population, state)")
+        population, new = out
+        if getattr(population, "shape", None) != (p, d):
+            raise ValueError(f"strategy {name!r}: {what} must return a population of shape "
+                             f"({p}, {d}), got {getattr(population, 'shape', population)}")
+        if jax.tree.structure(new) != structure:
+            raise TypeError(f"strategy {name!r}: {what} must return a state of the structure "
+                            f"init returns")
+    population = jax.ShapeDtypeStruct((p, d), dtype)
+    fitness = jax.ShapeDtypeStruct((p,), dtype)
+    new = jax.eval_shape(strategy.tell, population, fitness, state, params)
+    if jax.tree.structure(new) != structure:
+        raise TypeError(f"strategy {name!r}: tell must return a state of the structure init "
+                        "returns")
+    return strategy
 
 
 def sanitize_fitness(fitness: jax.Array) -> jax.Array:

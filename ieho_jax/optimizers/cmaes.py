@@ -81,7 +81,6 @@ from .base import (
     float_dtype,
     sanitize_fitness,
     scalar,
-    update_best,
 )
 
 SIGMA_MIN, SIGMA_MAX = 1e-20, 1e4  # σ stays finite and positive (normalised coordinates)
@@ -115,9 +114,9 @@ class CMAESState(NamedTuple):
     cov: jax.Array  # (D, D) C
     p_sigma: jax.Array  # (D,) conjugate evolution path p_σ
     p_c: jax.Array  # (D,) evolution path p_c
-    best_solution: jax.Array  # (D,) best-so-far (in the box, original coordinates)
-    best_fitness: jax.Array  # () its true fitness
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) best-so-far, in the box, original coords (by the run)
+    best_fitness: jax.Array  # () its true fitness (written by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -261,6 +260,8 @@ def make_cmaes(
         return mean, sigma, cov, p_sigma, p_c, sqrt_cov(cov)
 
     def ask(key, state: CMAESState, params):
+        # No population before the first sample: generation 0 (nothing told yet) samples the
+        # initial distribution, every later one the t-th update's (so initial is None)
         z = sample_noise(key, p, d, state.mean.dtype)
 
         def first():  # generation 0: the initial distribution (C = I)
@@ -281,17 +282,7 @@ def make_cmaes(
 
     def tell(population, fitness, state: CMAESState, params) -> CMAESState:
         del params
-        fitness = sanitize_fitness(fitness)
-        best_solution, best_fitness = update_best(
-            state.best_solution, state.best_fitness, population, fitness
-        )
-        return state._replace(
-            population=population,
-            fitness=fitness,
-            best_solution=best_solution,
-            best_fitness=best_fitness,
-            generation=state.generation + 1,
-        )
+        return state._replace(population=population, fitness=fitness)
 
     return Strategy(
         name="cmaes",
@@ -302,6 +293,5 @@ def make_cmaes(
         init=init,
         ask=ask,
         tell=tell,
-        options={},
         param_ranges=CMAES_RANGES,
     )

@@ -38,11 +38,10 @@ from .base import (
     check_bounds,
     check_int,
     clip,
+    first_population,
     float_dtype,
-    sanitize_fitness,
     scalar,
     uniform_population,
-    update_best,
 )
 
 DE_RANGES = {
@@ -62,9 +61,9 @@ class DEParams(NamedTuple):
 class DEState(NamedTuple):
     population: jax.Array  # (P, D) target vectors (each the best of its line so far)
     fitness: jax.Array  # (P,) their fitness (+inf before the first evaluation)
-    best_solution: jax.Array  # (D,) best-so-far
-    best_fitness: jax.Array  # ()
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) best-so-far (written by the run)
+    best_fitness: jax.Array  # () (written by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -132,32 +131,19 @@ def make_de(
         )
 
     def ask(key, state: DEState, params):
-        def first():
-            return state.population
-
-        def update():
-            x = state.population
-            noise = sample_noise(key, p, d, x.dtype)
-            mutant = x[noise.r1] + params.F * (x[noise.r2] - x[noise.r3])
-            forced = jnp.arange(d)[None] == noise.j_rand[:, None]
-            take = (noise.crossover < params.CR) | forced
-            return clip(jnp.where(take, mutant, x), state.lower, state.upper)
-
-        return jax.lax.cond(state.generation == 0, first, update), state
+        x = state.population
+        noise = sample_noise(key, p, d, x.dtype)
+        mutant = x[noise.r1] + params.F * (x[noise.r2] - x[noise.r3])
+        forced = jnp.arange(d)[None] == noise.j_rand[:, None]
+        take = (noise.crossover < params.CR) | forced
+        return clip(jnp.where(take, mutant, x), state.lower, state.upper), state
 
     def tell(population, fitness, state: DEState, params) -> DEState:
         del params
-        fitness = sanitize_fitness(fitness)
         replace = fitness <= state.fitness  # greedy selection, trial wins ties
-        best_solution, best_fitness = update_best(
-            state.best_solution, state.best_fitness, population, fitness
-        )
         return state._replace(
             population=jnp.where(replace[:, None], population, state.population),
             fitness=jnp.where(replace, fitness, state.fitness),
-            best_solution=best_solution,
-            best_fitness=best_fitness,
-            generation=state.generation + 1,
         )
 
     return Strategy(
@@ -169,6 +155,6 @@ def make_de(
         init=init,
         ask=ask,
         tell=tell,
-        options={},
         param_ranges=DE_RANGES,
+        initial=first_population(),
     )

@@ -39,11 +39,10 @@ from .base import (
     check_choice,
     check_int,
     clip,
-    sanitize_fitness,
+    first_population,
     scalar,
     uniform_draws,
     uniform_population,
-    update_best,
 )
 
 CLAN_LAYOUTS = ("round_robin", "contiguous")
@@ -72,9 +71,9 @@ class ElephantState(NamedTuple):
     fitness: jax.Array  # (P,) its sanitised fitness; +inf before generation 0 is told
     elite_solutions: jax.Array  # (E, D) best E of `population` (E = elitism, may be 0)
     elite_fitness: jax.Array  # (E,)
-    best_solution: jax.Array  # (D,) best-so-far position
-    best_fitness: jax.Array  # () best-so-far fitness (+inf until something finite is told)
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) best-so-far position (written by the run)
+    best_fitness: jax.Array  # () best-so-far fitness, +inf until something finite (by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -206,28 +205,17 @@ def make_elephant_strategy(
         )
 
     def ask(key, state: ElephantState, params):
-        def first():
-            return state.population
-
-        def update():
-            order = jnp.argsort(state.fitness, stable=True)
-            ranked = state.population[order]
-            clans = to_clans(ranked, c, clan_layout)
-            noise = sample_noise(key, c, n, d, ranked.dtype)
-            new = update_clans(
-                clans, ranked[0], noise, state.lower, state.upper, params, state.generation
-            )
-            return from_clans(new, clan_layout)
-
-        population = jax.lax.cond(state.generation == 0, first, update)
-        return population, state
+        order = jnp.argsort(state.fitness, stable=True)
+        ranked = state.population[order]
+        clans = to_clans(ranked, c, clan_layout)
+        noise = sample_noise(key, c, n, d, ranked.dtype)
+        new = update_clans(
+            clans, ranked[0], noise, state.lower, state.upper, params, state.generation
+        )
+        return from_clans(new, clan_layout), state
 
     def tell(population, fitness, state: ElephantState, params) -> ElephantState:
         del params
-        fitness = sanitize_fitness(fitness)
-        best_solution, best_fitness = update_best(
-            state.best_solution, state.best_fitness, population, fitness
-        )
         elite_solutions, elite_fitness = state.elite_solutions, state.elite_fitness
         if e > 0:
             worst = jnp.argsort(fitness, stable=True)[p - e :]  # the E worst, best first
@@ -241,9 +229,6 @@ def make_elephant_strategy(
             fitness=fitness,
             elite_solutions=elite_solutions,
             elite_fitness=elite_fitness,
-            best_solution=best_solution,
-            best_fitness=best_fitness,
-            generation=state.generation + 1,
         )
 
     return Strategy(
@@ -255,8 +240,9 @@ def make_elephant_strategy(
         init=init,
         ask=ask,
         tell=tell,
-        options=options,
+        static_options=options,
         param_ranges=param_ranges,
+        initial=first_population(),
     )
 
 

@@ -37,12 +37,12 @@ Nothing here prints, reads or writes files.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from ieho_jax.optimizers.base import (
@@ -62,6 +62,7 @@ from ieho_jax.optimizers.run import (
     resolve_keys,
 )
 from ieho_jax.util.checks import check_real
+from ieho_jax.util.errors import ParameterError
 
 GRAD_COST = 15.0  # forward-equivalents of one value_and_grad of the rollout (CPU, see below)
 DELTA_FRACTION = 1e-3  # log-space offset as a fraction of the box width
@@ -69,8 +70,6 @@ DEFAULT_LEARNING_RATE = 0.05  # in latent units (log-gain for space="log")
 HYBRID_PREFIX = "ieho+"
 CLI_CHOICES = ("adam", "adamw", "sgd", "ieho+adam")  # accepted by ``ieho-jax tune --algorithm``
 SPACES = ("log", "linear")
-GRADIENT_OPTIONS = ("learning_rate", "space", "smooth_eps", "hybrid_fraction", "refine_top_k",
-                    "grad_cost")
 
 
 # ----------------------------------------------------------------------------------------
@@ -126,16 +125,25 @@ def split_algorithm(algorithm) -> tuple[bool, Any]:
 
 
 def resolve_optimizer(optimizer, learning_rate: float = DEFAULT_LEARNING_RATE):
-    """An ``optax.GradientTransformation`` from a name (``optax.<name>(learning_rate)``) or one."""
+    """An ``optax.GradientTransformation`` from a name (``optax.<name>(learning_rate)``) or one.
+
+    Built once per (name, learning rate): the same transformation object selects the same
+    compiled run, so repeated ``tune("adam", ...)`` calls do not compile again."""
     if isinstance(optimizer, optax.GradientTransformation):
         return optimizer
     _, name = split_algorithm(optimizer)
+    return _named_optimizer(name, float(learning_rate))
+
+
+@functools.lru_cache(maxsize=64)
+def _named_optimizer(name: str, learning_rate: float):
     return getattr(optax, name)(learning_rate)
 
 
-def _check_space(space: str) -> str:
+def check_space(space: str) -> str:
+    """``space`` if it is one of :data:`SPACES` (a one-line error otherwise)."""
     if space not in SPACES:
-        raise ValueError(f"space must be one of {list(SPACES)}, got {space!r}")
+        raise ParameterError(f"{{space}} must be one of {list(SPACES)}, got {space!r}", "space")
     return space
 
 
@@ -219,7 +227,7 @@ def make_gradient_run(fitness_fn: Callable, tx: optax.GradientTransformation, nu
     (differentiated) fitness after each step. ``params`` is unused (the learning rate is
     closed over in ``tx``).
     """
-    _check_space(space)
+    check_space(space)
     s = check_int("num_starts", num_starts, 1)
 
     def f(key, x, data):
@@ -338,44 +346,10 @@ def minimize_gradient(
     grad_cost = check_real("grad_cost", grad_cost, positive=True)
     tx = resolve_optimizer(algorithm, learning_rate)
     keys, batched = resolve_keys(seed, key)
-    gr = make_gradient_run(fitness_fn, tx, population_size, space=_check_space(space),
+    gr = make_gradient_run(fitness_fn, tx, population_size, space=check_space(space),
                            batched=batched)
     carry, history = gr.run_chunk(gr.init(keys, lower, upper), (), num_generations)
     st = carry.state
     n = jnp.round(grad_cost * population_size * st.generation.astype(float_dtype()))
     return OptimizeResult(best_solution=st.best_solution, best_fitness=st.best_fitness,
                           history=history, num_evaluations=n.astype(jnp.int32), state=st)
-
-
-# ----------------------------------------------------------------------------------------
-# Options of gradient tuning (checked before anything compiles)
-
-
-def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
-    """(gradient options, the rest: IEHO hyper-parameters of the hybrid), checked.
-
-    The surrogate width ``smooth_eps`` is a task setting, not an option of the runner.
-    """
-    hp = dict(hp)
-    hp.pop("gradient", None)  # the informational record of an earlier result's config
-    opts = {
-        "learning_rate": check_real("learning_rate", hp.pop("learning_rate",
-                                                             DEFAULT_LEARNING_RATE),
-                                    positive=True),
-        "space": _check_space(hp.pop("space", "log")),
-        "grad_cost": check_real("grad_cost", hp.pop("grad_cost", GRAD_COST), positive=True),
-    }
-    if hybrid:
-        opts["hybrid_fraction"] = check_real("hybrid_fraction", hp.pop("hybrid_fraction", 0.5))
-        opts["refine_top_k"] = check_int("refine_top_k", hp.pop("refine_top_k", 8), 1)
-        if not 0.0 < opts["hybrid_fraction"] < 1.0:
-            raise ValueError(f"hybrid_fraction must be in (0, 1), got {opts['hybrid_fraction']}")
-    for k in ("learning_rate", "grad_cost"):
-        if not np.isfinite(np.asarray(opts[k], float_dtype())):
-            raise ValueError(f"{k} must be finite in {np.dtype(float_dtype()).name}, "
-                             f"got {opts[k]}")
-    if not hybrid and hp:
-        valid = ["learning_rate", "space", "smooth_eps", "grad_cost"]
-        raise ValueError(f"gradient optimisers have no hyper-parameter {', '.join(sorted(hp))};"
-                         f" theirs are {valid}")
-    return opts, hp

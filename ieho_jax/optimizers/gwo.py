@@ -30,8 +30,8 @@ from .base import (
     check_bounds,
     check_int,
     clip,
+    first_population,
     float_dtype,
-    sanitize_fitness,
     uniform_draws,
     uniform_population,
 )
@@ -45,9 +45,9 @@ class GWOState(NamedTuple):
     population: jax.Array  # (P, D) last evaluated positions
     leader_solutions: jax.Array  # (3, D) alpha, beta, delta: best three found so far
     leader_fitness: jax.Array  # (3,) their fitness, ascending (+inf before evaluation)
-    best_solution: jax.Array  # (D,) = leader_solutions[0]
-    best_fitness: jax.Array  # () = leader_fitness[0]
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) = leader_solutions[0] (written by the run)
+    best_fitness: jax.Array  # () = leader_fitness[0] (written by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -104,37 +104,28 @@ def make_gwo(
 
     def ask(key, state: GWOState, params):
         del params
-
-        def first():
-            return state.population
-
-        def update():
-            x = state.population
-            a = gwo_a(state.generation, num_generations)
-            noise = sample_noise(key, p, d, x.dtype)
-            leaders = state.leader_solutions[:, None, :]  # (3, 1, D)
-            big_a = a * (2.0 * noise.r1 - 1.0)
-            big_c = 2.0 * noise.r2
-            dist = jnp.abs(big_c * leaders - x[None])
-            x_k = leaders - big_a * dist  # (3, P, D)
-            return clip(jnp.mean(x_k, axis=0), state.lower, state.upper)
-
-        return jax.lax.cond(state.generation == 0, first, update), state
+        x = state.population
+        a = gwo_a(state.generation, num_generations)
+        noise = sample_noise(key, p, d, x.dtype)
+        leaders = state.leader_solutions[:, None, :]  # (3, 1, D)
+        big_a = a * (2.0 * noise.r1 - 1.0)
+        big_c = 2.0 * noise.r2
+        dist = jnp.abs(big_c * leaders - x[None])
+        x_k = leaders - big_a * dist  # (3, P, D)
+        return clip(jnp.mean(x_k, axis=0), state.lower, state.upper), state
 
     def tell(population, fitness, state: GWOState, params) -> GWOState:
+        # alpha = leaders[0] is the best-so-far the run keeps: the three best of (old leaders
+        # ∪ population), ties to the older leader, whose first is the run's strict-improvement
+        # best
         del params
-        fitness = sanitize_fitness(fitness)
         candidates = jnp.concatenate([state.leader_solutions, population])
         scores = jnp.concatenate([state.leader_fitness, fitness])
         top = jnp.argsort(scores, stable=True)[:3]
-        leaders, leader_fitness = candidates[top], scores[top]
         return state._replace(
             population=population,
-            leader_solutions=leaders,
-            leader_fitness=leader_fitness,
-            best_solution=leaders[0],
-            best_fitness=leader_fitness[0],
-            generation=state.generation + 1,
+            leader_solutions=candidates[top],
+            leader_fitness=scores[top],
         )
 
     return Strategy(
@@ -146,5 +137,5 @@ def make_gwo(
         init=init,
         ask=ask,
         tell=tell,
-        options={},
+        initial=first_population(),
     )

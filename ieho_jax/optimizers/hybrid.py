@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ieho_jax.optimizers.gradient import HYBRID_PREFIX, split_algorithm
-
 FIRST = "ieho"  # the metaheuristic of phase 1
 
 
@@ -32,15 +30,3 @@ def refine_starts(state, k: int) -> np.ndarray:
     order = np.argsort(np.asarray(state.fitness))
     return np.concatenate([np.asarray(state.best_solution)[None],
                            np.asarray(state.population)[order[: k - 1]]])
-
-
-def is_hybrid(algorithm) -> bool:
-    return isinstance(algorithm, str) and algorithm.lower().startswith(HYBRID_PREFIX)
-
-
-def second_phase(algorithm):
-    """The gradient optimiser (optax name) of a hybrid name such as "ieho+adam"."""
-    hybrid, name = split_algorithm(algorithm)
-    if not hybrid:
-        raise ValueError(f"{algorithm!r} is not a hybrid (expected 'ieho+<optax name>')")
-    return name

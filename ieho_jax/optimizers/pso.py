@@ -26,10 +26,9 @@ from .base import (
     check_bounds,
     check_int,
     clip,
-    sanitize_fitness,
+    first_population,
     scalar,
     uniform_draws,
-    update_best,
 )
 
 PSO_RANGES = {
@@ -59,9 +58,9 @@ class PSOState(NamedTuple):
     velocity: jax.Array  # (P, D) their velocities
     pbest_solution: jax.Array  # (P, D) each particle's best evaluated position
     pbest_fitness: jax.Array  # (P,) its fitness (+inf before the first evaluation)
-    best_solution: jax.Array  # (D,) swarm best-so-far
-    best_fitness: jax.Array  # ()
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) swarm best-so-far (written by the run)
+    best_fitness: jax.Array  # () (written by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -117,38 +116,25 @@ def make_pso(
         )
 
     def ask(key, state: PSOState, params):
-        def first():
-            return state.position, state.velocity
-
-        def update():
-            x, v = state.position, state.velocity
-            noise = sample_noise(key, p, d, x.dtype)
-            v = (
-                params.w * v
-                + params.c1 * noise.r1 * (state.pbest_solution - x)
-                + params.c2 * noise.r2 * (state.best_solution[None] - x)
-            )
-            v_max = jnp.broadcast_to(params.vmax_fraction * (state.upper - state.lower), v.shape)
-            v = jnp.clip(v, -v_max, v_max)
-            return clip(x + v, state.lower, state.upper), v
-
-        position, velocity = jax.lax.cond(state.generation == 0, first, update)
-        return position, state._replace(position=position, velocity=velocity)
+        x, v = state.position, state.velocity
+        noise = sample_noise(key, p, d, x.dtype)
+        v = (
+            params.w * v
+            + params.c1 * noise.r1 * (state.pbest_solution - x)
+            + params.c2 * noise.r2 * (state.best_solution[None] - x)
+        )
+        v_max = jnp.broadcast_to(params.vmax_fraction * (state.upper - state.lower), v.shape)
+        v = jnp.clip(v, -v_max, v_max)
+        position = clip(x + v, state.lower, state.upper)
+        return position, state._replace(position=position, velocity=v)
 
     def tell(population, fitness, state: PSOState, params) -> PSOState:
         del params
-        fitness = sanitize_fitness(fitness)
         improved = fitness < state.pbest_fitness
-        best_solution, best_fitness = update_best(
-            state.best_solution, state.best_fitness, population, fitness
-        )
         return state._replace(
             position=population,
             pbest_solution=jnp.where(improved[:, None], population, state.pbest_solution),
             pbest_fitness=jnp.where(improved, fitness, state.pbest_fitness),
-            best_solution=best_solution,
-            best_fitness=best_fitness,
-            generation=state.generation + 1,
         )
 
     return Strategy(
@@ -160,6 +146,6 @@ def make_pso(
         init=init,
         ask=ask,
         tell=tell,
-        options={},
         param_ranges=PSO_RANGES,
+        initial=first_population("position"),
     )

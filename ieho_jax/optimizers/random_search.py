@@ -20,9 +20,8 @@ from .base import (
     Strategy,
     check_bounds,
     check_int,
-    sanitize_fitness,
+    first_population,
     uniform_population,
-    update_best,
 )
 
 
@@ -32,9 +31,9 @@ class RandomSearchParams(NamedTuple):
 
 class RandomSearchState(NamedTuple):
     population: jax.Array  # (P, D) last asked points
-    best_solution: jax.Array  # (D,) best-so-far
-    best_fitness: jax.Array  # () its fitness (+inf before the first evaluation)
-    generation: jax.Array  # () int32, generations told so far
+    best_solution: jax.Array  # (D,) best-so-far (written by the run)
+    best_fitness: jax.Array  # () its fitness, +inf before the first evaluation (by the run)
+    generation: jax.Array  # () int32, generations told so far (written by the run)
     lower: jax.Array  # (D,)
     upper: jax.Array  # (D,)
 
@@ -72,28 +71,12 @@ def make_random_search(
 
     def ask(key, state: RandomSearchState, params):
         del params
-
-        def first():
-            return state.population
-
-        def fresh():
-            return uniform_population(key, state.lower, state.upper, p)
-
-        population = jax.lax.cond(state.generation == 0, first, fresh)
+        population = uniform_population(key, state.lower, state.upper, p)
         return population, state._replace(population=population)
 
     def tell(population, fitness, state: RandomSearchState, params) -> RandomSearchState:
-        del params
-        fitness = sanitize_fitness(fitness)
-        best_solution, best_fitness = update_best(
-            state.best_solution, state.best_fitness, population, fitness
-        )
-        return state._replace(
-            population=population,
-            best_solution=best_solution,
-            best_fitness=best_fitness,
-            generation=state.generation + 1,
-        )
+        del fitness, params  # the only memory is the best-so-far, which the run keeps
+        return state._replace(population=population)
 
     return Strategy(
         name="random",
@@ -104,5 +87,5 @@ def make_random_search(
         init=init,
         ask=ask,
         tell=tell,
-        options={},
+        initial=first_population(),
     )

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from ieho_jax.util.checks import SEED_RULE, check_seed, is_integer_scalar
 
-from .base import Strategy, check_bounds, check_int, sanitize_fitness
+from .base import Strategy, check_bounds, check_int, check_strategy, with_invariants
 
 
 class RunCarry(NamedTuple):
@@ -65,7 +65,8 @@ def make_run(
       fitness_fn: ``(P, D) -> (P,)`` to minimise, jax-traceable; with ``fitness_takes_key``
         it is called ``fitness_fn(key, population)`` with a fresh key each generation (the same
         key for every candidate: common random numbers).
-      strategy: from ``get_optimizer`` or a factory.
+      strategy: from ``get_optimizer`` or a factory; checked (:func:`check_strategy`) and
+        run with the rules every strategy obeys applied (:func:`with_invariants`).
       batched: if True, ``init`` takes keys of shape ``(S,)`` (typed) and everything carries a
         leading seed axis ``S``; params (and data) are shared by all seeds.
       fitness_takes_data: if True, ``run_chunk`` takes a fourth argument ``data`` (any pytree
@@ -83,6 +84,7 @@ def make_run(
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
+    strategy = with_invariants(check_strategy(strategy))
     p = strategy.population_size
 
     def init(key, lower, upper, params) -> RunCarry:
@@ -97,7 +99,7 @@ def make_run(
                 f"fitness_fn must map a ({p}, {strategy.num_dims}) population to shape ({p},), "
                 f"got shape {jnp.shape(fitness)}"
             )
-        return sanitize_fitness(fitness)
+        return fitness
 
     def generation(params, data, carry: RunCarry, _):
         key, k_ask, k_fitness = jax.random.split(carry.key, 3)
@@ -130,8 +132,6 @@ def make_run(
         check_data(fitness_takes_data, data)
         return chunk_jit(carry, params, data, num_steps)
 
-    init_checked.jitted = init_jit  # for inspection (e.g. ``_cache_size()``) in tests
-    run_chunk_checked.jitted = chunk_jit
     return Run(init=init_checked, run_chunk=run_chunk_checked, strategy=strategy)
 
 

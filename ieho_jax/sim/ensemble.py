@@ -28,10 +28,11 @@ Chattering (reported, never tuned) is the total variation of both wheel torques 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from functools import partial
-from typing import Mapping, NamedTuple
+from typing import TYPE_CHECKING, Mapping, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -39,7 +40,12 @@ import numpy as np
 
 from ieho_jax.physics.disturbance import DisturbanceParams
 from ieho_jax.sim.kernel import rollout_metrics
-from ieho_jax.sim.rollout import METRIC_NAMES, Model, RolloutParams, rollout
+from ieho_jax.sim.rollout import METRIC_NAMES, Model, rollout
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.settings import NOT_GIVEN, Flag, fields_of, names_of, resolve, setting
+
+if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
+    from ieho_jax.sim.task import RolloutParams
 
 DISTURBANCE_RANGE_NAMES = ("u_amp", "w_amp", "u_start", "w_start")
 MODEL_RANGE_NAMES = ("m_c", "I_c", "b")  # plant parameters scaled by a drawn factor
@@ -81,22 +87,26 @@ class Realisations(NamedTuple):
 
 def check_ensemble(k, name: str = "ensemble") -> int:
     if isinstance(k, bool) or not isinstance(k, numbers.Integral) or int(k) < 1:
-        raise ValueError(f"{name} (number of realisations K) must be an integer >= 1, got {k!r}")
+        raise ParameterError(f"{{{name}}} (number of realisations K) must be an integer >= 1, "
+                             f"got {k!r}", name)
     return int(k)
 
 
 def check_risk(risk, cvar_alpha) -> tuple[str, float]:
     if risk not in RISKS:
-        raise ValueError(f"unknown risk {risk!r}; choose one of {', '.join(RISKS)}")
+        raise ParameterError(f"unknown {{risk}} {risk!r}; choose one of {', '.join(RISKS)}",
+                             "risk")
     if (isinstance(cvar_alpha, bool) or not isinstance(cvar_alpha, numbers.Real)
             or not math.isfinite(cvar_alpha) or not 0 < cvar_alpha <= 1):
-        raise ValueError(f"cvar_alpha must be a number in (0, 1], got {cvar_alpha!r}")
+        raise ParameterError(f"{{cvar_alpha}} must be a number in (0, 1], got {cvar_alpha!r}",
+                             "cvar_alpha")
     return risk, float(cvar_alpha)
 
 
 def check_uncertainty(uncertainty) -> bool:
     if not isinstance(uncertainty, (bool, np.bool_)):
-        raise TypeError(f"uncertainty must be True or False, got {uncertainty!r}")
+        raise ParameterTypeError(f"{{uncertainty}} must be True or False, got {uncertainty!r}",
+                                 "uncertainty")
     return bool(uncertainty)
 
 
@@ -107,35 +117,39 @@ def check_ranges(ranges, uncertainty: bool = True) -> tuple:
     off (factor ranges (1, 1); giving another factor range is then an error).
     """
     uncertainty = check_uncertainty(uncertainty)
+    if isinstance(ranges, tuple) and all(isinstance(r, tuple) and len(r) == 3 for r in ranges):
+        ranges = {name: (lo, hi) for name, lo, hi in ranges}  # already checked: the held form
     merged = {**DEFAULT_RANGES, **(DEFAULT_MODEL_RANGES if uncertainty else NO_MODEL_RANGES)}
     if ranges is not None:
         if not isinstance(ranges, Mapping):
-            raise TypeError(f"ranges must be a dict {{name: (lo, hi)}} or None, got {ranges!r}")
+            raise ParameterTypeError(f"{{ranges}} must be a dict {{name: (lo, hi)}} or None, got "
+                                     f"{ranges!r}", "ranges")
         unknown = sorted(set(ranges) - set(RANGE_NAMES))
         if unknown:
-            raise ValueError(f"unknown range(s) {', '.join(unknown)}; valid: "
-                             f"{', '.join(RANGE_NAMES)}")
+            raise ParameterError(f"unknown range(s) {', '.join(unknown)}; valid: "
+                             f"{', '.join(RANGE_NAMES)}", "ranges")
         if not uncertainty:
             given = [n for n in MODEL_RANGE_NAMES
                      if n in ranges and tuple(map(float, ranges[n])) != (1.0, 1.0)]
             if given:
-                raise ValueError(f"range(s) {', '.join(given)} perturb the plant, but model "
-                                 "uncertainty is off (uncertainty=False)")
+                raise ParameterError(f"range(s) {', '.join(given)} perturb the plant, but model "
+                                     "uncertainty is off (uncertainty=False)", "ranges")
         merged.update(ranges)
     out = []
     for name in RANGE_NAMES:
         try:
             lo, hi = (float(v) for v in merged[name])
         except (TypeError, ValueError):
-            raise ValueError(
-                f"range {name} must be a pair (lo, hi), got {merged[name]!r}") from None
+            raise ParameterError(
+                f"range {name} must be a pair (lo, hi), got {merged[name]!r}", "ranges") from None
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-            raise ValueError(f"range {name} must be finite with lo <= hi, got {(lo, hi)}")
+            raise ParameterError(f"range {name} must be finite with lo <= hi, got {(lo, hi)}",
+                                 "ranges")
         if name.endswith("_start") and lo < 0:
-            raise ValueError(f"range {name} must be >= 0 s, got {(lo, hi)}")
+            raise ParameterError(f"range {name} must be >= 0 s, got {(lo, hi)}", "ranges")
         if name in MODEL_RANGE_NAMES and lo <= 0:
-            raise ValueError(f"range {name} is a factor of the nominal value and must be > 0, "
-                             f"got {(lo, hi)}")
+            raise ParameterError(f"range {name} is a factor of the nominal value and must be "
+                                 f"> 0, got {(lo, hi)}", "ranges")
         out.append((name, lo, hi))
     return tuple(out)
 
@@ -152,6 +166,122 @@ def ranges_dict(ranges: tuple) -> dict:
 def has_uncertainty(ranges: tuple) -> bool:
     """Whether checked ranges perturb the plant (some factor range is not (1, 1))."""
     return any((lo, hi) != (1.0, 1.0) for name, lo, hi in ranges if name in MODEL_RANGE_NAMES)
+
+
+def _check_count(name):
+    def check(value, resolved):
+        return check_ensemble(value, name)
+
+    return check
+
+
+def _check_risk_name(risk, resolved) -> str:
+    if risk not in RISKS:
+        raise ParameterError(f"unknown {{risk}} {risk!r}; choose one of {', '.join(RISKS)}",
+                             "risk")
+    return risk
+
+
+def _check_alpha(alpha, resolved) -> float:
+    return check_risk("mean", alpha)[1]
+
+
+def _check_ranges_setting(ranges, resolved) -> tuple:
+    return check_ranges(ranges, resolved["uncertainty"])
+
+
+def _ranges_json(ranges: tuple) -> dict:
+    return ranges_dict(ranges)
+
+
+def _risks():
+    return list(RISKS)
+
+
+@dataclasses.dataclass(frozen=True)
+class Ensemble:
+    """The settings of an ensemble objective (the robust objective's): K realisations per
+    generation aggregated by a risk measure, and the fixed held-out ensemble of reports.
+
+    Declared like :class:`ieho_jax.Task`'s settings (each field with its default and check;
+    the keywords, JSON and command-line flags are derived from them); ``Ensemble(...)``
+    checks its values. ``uncertainty`` is written to JSON only when on: a config without it
+    (0.2.0 and older) has it off.
+    """
+
+    ensemble: int = setting(DEFAULT_ENSEMBLE, "robust: realisations per generation (K)",
+                            check=_check_count("ensemble"), written="always",
+                            flag=Flag(kind="int", metavar="K", group="objective"))
+    risk: str = setting("mean", "robust: aggregate over the realisations (mean, worst, cvar)",
+                        check=_check_risk_name, written="always",
+                        flag=Flag(kind="str", choices=_risks, group="objective"))
+    cvar_alpha: float = setting(DEFAULT_CVAR_ALPHA, "robust: worst fraction averaged by "
+                                "risk=cvar", check=_check_alpha, written="always",
+                                flag=Flag(kind="number", group="objective"))
+    uncertainty: bool = setting(
+        True, "robust: realisations perturb the plant too (m_c, I_c x U[0.8, 1.2], b x "
+        "U[0.98, 1.02], the controller keeping its nominal g1, g2)",
+        check=lambda v, r: check_uncertainty(v), written=bool, missing=False,
+        flag=Flag("--no-uncertainty", kind="off", group="objective",
+                  help="robust: realisations perturb noise and disturbance only, not the "
+                  "plant (by default m_c, I_c x U[0.8, 1.2] and b x U[0.98, 1.02], the "
+                  "controller keeping its nominal g1, g2)"))
+    ranges: tuple = setting(
+        None, "robust: {name: (lo, hi)} of the disturbance draws (u_amp, w_amp, u_start, "
+        "w_start) and, with uncertainty, the plant factors (m_c, I_c, b)",
+        check=_check_ranges_setting, reset_with=("uncertainty",), written="always",
+        to_json=_ranges_json, flag=None)
+    heldout: int = setting(DEFAULT_HELDOUT, "robust: size of the fixed held-out report "
+                           "ensemble", check=_check_count("heldout"), written="always",
+                           flag=Flag(kind="int", metavar="N", group="objective"))
+
+    def __post_init__(self):
+        given = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for name, value in resolve(Ensemble, None, given, _ensemble_default).items():
+            object.__setattr__(self, name, value)
+
+    def replace(self, **given) -> "Ensemble":
+        """New settings, checked again; ``ranges`` not given starts from the defaults when
+        ``uncertainty`` changes (factor ranges exist only with model uncertainty)."""
+        unknown = sorted(set(given) - set(names_of(Ensemble)))
+        if unknown:
+            raise TypeError(f"unknown ensemble setting(s) {', '.join(unknown)}")
+        values = resolve(Ensemble, self, given, _ensemble_default)
+        new = object.__new__(Ensemble)
+        for name, value in values.items():
+            object.__setattr__(new, name, value)
+        return new
+
+    @property
+    def has_uncertainty(self) -> bool:
+        """Whether the realisations perturb the plant (some factor range is not (1, 1))."""
+        return has_uncertainty(self.ranges)
+
+    def to_config(self) -> dict:
+        """The settings as JSON (the robust objective's config), in the format 0.2 wrote."""
+        out = {}
+        for f in fields_of(Ensemble):
+            value = getattr(self, f.name)
+            rule = f.setting.written
+            if rule != "always" and not (rule(value) if callable(rule) else True):
+                continue
+            out[f.name] = f.setting.to_json(value) if f.setting.to_json else value
+        return out
+
+    @classmethod
+    def from_config(cls, config: Mapping) -> "Ensemble":
+        """Settings read back from :meth:`to_config` (a missing ``uncertainty`` is off)."""
+        given = {f.name: f.setting.missing for f in fields_of(cls)
+                 if f.setting.missing is not NOT_GIVEN}
+        given.update({k: v for k, v in config.items()})
+        unknown = sorted(set(given) - set(names_of(cls)))
+        if unknown:
+            raise ValueError(f"unknown ensemble setting(s) {', '.join(unknown)} in a config")
+        return cls(**given)
+
+
+def _ensemble_default(field, resolved):
+    return field.default
 
 
 # ----------------------------------------------------------------------------------------

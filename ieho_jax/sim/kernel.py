@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import warnings
 from functools import partial
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -41,7 +42,6 @@ from ieho_jax.physics.fastmath import plain
 from ieho_jax.sim.rollout import (
     Metrics,
     Model,
-    RolloutParams,
     finalise,
     initial_carry,
     make_step_core,
@@ -52,6 +52,9 @@ from ieho_jax.sim.rollout import (
     unstack_carry,
     value_columns,
 )
+
+if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
+    from ieho_jax.sim.task import RolloutParams
 
 #: The rollout backends: "xla" (the ``lax.scan``), "pallas" (the kernel) and "auto".
 BACKENDS = ("auto", "xla", "pallas")

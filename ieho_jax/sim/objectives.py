@@ -1,64 +1,170 @@
-"""Tuning objectives as values (docs/model.md#metrics), and a registry by name.
+"""Tuning objectives as values with declared capabilities (docs/model.md#metrics), and a registry.
 
-An :class:`Objective` is the simulation settings it implies by default (``options``: noise, tau_max,
-rho), its own settings (``settings``; the robust objective's ensemble size, risk, CVaR fraction,
-ranges and held-out count live here, not in ``tune``'s signature) and one pure fitness function::
+An :class:`Objective` is the task settings it supplies when they are not given (``defaults``:
+noise, tau_max, rho), one pure fitness function (:class:`FitnessFn`)::
 
     fitness(key, values (P, D), params: RolloutParams, model: Model, num_steps: int,
-            *, smooth=False, noisy=True) -> (P,)
+            **flags) -> (P,)
 
 called once per generation with a fresh ``key`` (the same key for every candidate: common
-random numbers). ``params`` are traced, so new robot or option values never recompile;
-``model`` and ``num_steps`` are static. ``smooth`` asks for the differentiable surrogate
-(gradient tuning; objectives with ``smooth=False`` refuse it); ``noisy=False`` lets a
-noise-free objective compile without the noise path.
+random numbers) — ``params`` are traced, so new robot or option values never recompile;
+``model`` and ``num_steps`` are static — and what its fitness supports, declared as
+attributes (never inferred from a name):
+
+* ``smooth``: it has a differentiable surrogate, asked for with ``smooth=True`` (gradient
+  tuning);
+* ``backends``: the rollout backends it runs on, asked for with ``backend=...``
+  (``"xla"``, the scan; ``"pallas"``, the kernel of :mod:`ieho_jax.sim.kernel`);
+* ``noise_switch``: it takes ``noisy=False`` to compile without the noise path when the task
+  is noise-free;
+* ``needs_noise_key``: it uses the key even without measurement noise (ensembles);
+* ``ensemble``: an ensemble objective's settings (:class:`~ieho_jax.sim.ensemble.Ensemble`:
+  realisations per generation, risk, ranges, the held-out report ensemble); the engine sizes
+  its memory guard and ``tune`` its held-out report from it;
+* ``configure``: ``(**settings) -> Objective``, how new settings make a new objective (its
+  settings are then keywords of ``make_task``, ``tune``, ... and, for an ensemble, flags).
+
+The flags a fitness is called with are exactly those its declared capabilities allow
+(:meth:`Objective.bind`). A capability left as None is read from the fitness's signature once,
+when the objective is checked (:func:`check_objective`: registering it, or building a task
+with it); a fitness whose signature cannot take the five arguments is refused then, in one
+line.
 
 * ``"paper"`` — eq. 28, f = ISE_x + ISE_y, no noise, no torque limit.
-* ``"realistic"`` — docs/model.md#realistic_objective: Gaussian noise (0.01 m/s, 0.02 rad/s) on the
-  u, ω fed to
-  the controller, ``|τ| ≤ 20`` N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise each generation.
-* ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR) over an
-  ensemble of K noise, disturbance AND plant-mismatch realisations (docs/model.md#robust_objective;
-  ``uncertainty=False`` drops the mismatch) (:mod:`ieho_jax.sim.ensemble`): the generation key draws
-  K realisations, the same for every candidate, and ``jax.vmap`` runs K x P rollouts in one compiled
-  call. :func:`robust_objective` builds (and caches) one per (K, risk, cvar_alpha, ranges, heldout,
-  uncertainty).
+* ``"realistic"`` — docs/model.md#realistic_objective: Gaussian noise (0.01 m/s, 0.02 rad/s) on
+  the u, ω fed to the controller, ``|τ| ≤ 20`` N·m, f = ISE_x + ISE_y + 1e-3·effort; new noise
+  each generation.
+* ``"robust"`` — the realistic options, with f aggregated (``risk``: mean, worst or CVaR) over
+  an ensemble of K noise, disturbance AND plant-mismatch realisations
+  (docs/model.md#robust_objective; ``uncertainty=False`` drops the mismatch)
+  (:mod:`ieho_jax.sim.ensemble`): the generation key draws K realisations, the same for every
+  candidate, and ``jax.vmap`` runs K x P rollouts in one compiled call.
+  :func:`robust_objective` builds (and caches) one per settings.
 
 ``register_objective`` adds a user's objective, available by name everywhere.
 """
 
 from __future__ import annotations
 
+import inspect
 from functools import lru_cache, partial
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping, NamedTuple, Protocol
 
 from ieho_jax.sim import ensemble as _ens
+from ieho_jax.sim.ensemble import Ensemble
 from ieho_jax.sim.kernel import rollout_metrics
-from ieho_jax.sim.rollout import Model, RolloutParams, rollout
+from ieho_jax.sim.rollout import Model, rollout
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.registry import Registry
+from ieho_jax.util.settings import names_of
+
+#: The task settings an objective may supply when they are not given.
+DEFAULTABLE = ("noise", "tau_max", "rho")
+#: The rollout backends a fitness may run on.
+ALL_BACKENDS = ("xla", "pallas")
+
+
+class FitnessFn(Protocol):
+    """The fitness of an objective: ``(P,)`` costs of the population ``values`` (P, D).
+
+    Keywords, passed only as its objective declares (:class:`Objective`): ``smooth=True``
+    (the differentiable surrogate), ``noisy=False`` (no noise path), ``backend="pallas"``.
+    """
+
+    def __call__(self, key, values, params, model: Model, num_steps: int, **flags) -> Any: ...
 
 
 class Objective(NamedTuple):
-    """A tuning objective: its default simulation options, settings and fitness function."""
+    """A tuning objective: the task settings it supplies, its fitness and what it supports
+    (see the module docstring)."""
 
     name: str
     description: str
-    options: Mapping[str, Any]  # task defaults it sets: noise, tau_max, rho
-    fitness: Callable[..., Any]  # (key, values, params, model, num_steps, *, smooth, noisy)
-    settings: Mapping[str, Any] | None = None  # JSON-able settings (robust: ensemble, ...)
-    smooth: bool = True  # has a differentiable surrogate (gradient tuning)
+    defaults: Mapping[str, Any]  # task settings it supplies when not given: noise, tau_max, rho
+    fitness: Callable[..., Any]  # FitnessFn
+    settings: Mapping[str, Any] | None = None  # JSON-able settings, written in configs
+    smooth: bool | None = None  # fitness takes smooth=True (None: read from its signature)
     needs_noise_key: bool = False  # uses the key even without measurement noise (ensembles)
+    backends: tuple | None = None  # backends its fitness runs on (None: from its signature)
+    noise_switch: bool | None = None  # fitness takes noisy=False (None: from its signature)
+    ensemble: Ensemble | None = None  # an ensemble objective's settings
+    configure: Callable[..., "Objective"] | None = None  # (**settings) -> Objective
 
     @property
-    def robust(self) -> Mapping[str, Any] | None:
-        """The robust settings (ensemble, risk, cvar_alpha, ranges, heldout), or None."""
-        return self.settings if self.name == "robust" else None
+    def options(self) -> Mapping[str, Any]:
+        """The task settings the objective supplies (the earlier name of ``defaults``)."""
+        return self.defaults
+
+    @property
+    def setting_names(self) -> tuple[str, ...]:
+        """The settings :meth:`with_settings` takes (an ensemble's: its fields)."""
+        if self.ensemble is not None:
+            return names_of(type(self.ensemble))
+        return tuple(self.settings or ()) if self.configure is not None else ()
+
+    @property
+    def realisations(self) -> int:
+        """Rollouts per candidate per evaluation (K for an ensemble, else 1)."""
+        return self.ensemble.ensemble if self.ensemble is not None else 1
 
     def to_config(self) -> dict:
         return {"name": self.name, **dict(self.settings or {})}
 
+    def with_settings(self, **settings) -> "Objective":
+        """This objective with some settings changed (None values ignored)."""
+        given = {k: v for k, v in settings.items() if v is not None}
+        if not given:
+            return self
+        unknown = [k for k in given if k not in self.setting_names]
+        if unknown:
+            owners = [o.name for o in OBJECTIVES.values() if set(unknown) <= set(o.setting_names)]
+            verb = "applies" if len(unknown) == 1 else "apply"
+            names = ", ".join("{" + k + "}" for k in unknown)
+            if owners:
+                raise ParameterError(f"{names} {verb} only to objective="
+                                     f"{' or '.join(repr(o) for o in owners)}, not "
+                                     f"{self.name!r}", *unknown)
+            raise ParameterTypeError(f"unknown setting(s) {names} of objective {self.name!r} "
+                                     f"(its settings: {', '.join(self.setting_names) or 'none'})",
+                                     *unknown)
+        return self.configure(**given)
 
-def single_rollout_fitness(key, values, params: RolloutParams, model: Model, num_steps: int,
+    def from_config(self, settings: Mapping) -> "Objective":
+        """This objective with the settings of a stored config (an ensemble's missing keys
+        take their stored meaning, e.g. no ``uncertainty``: off)."""
+        if not settings:
+            return self
+        if self.ensemble is not None:
+            return self.with_settings(**type(self.ensemble).from_config(settings).__dict__)
+        return self.with_settings(**settings)
+
+    def bind(self, model: Model, *, smooth: bool = False, noisy: bool = True,
+             backend: str = "xla") -> Callable:
+        """``(key, values, params, num_steps) -> (P,)``: the fitness called with the flags
+        its declared capabilities allow; one-line errors for what it does not support."""
+        if backend not in (self.backends or ("xla",)):
+            raise ParameterError(f"objective {self.name!r} does not support {{backend}}="
+                                 f"{backend!r} (it runs on {', '.join(self.backends or ('xla',))})"
+                                 ": use backend='xla'", "backend")
+        if smooth and not self.smooth:
+            raise ValueError(f"objective {self.name!r} has no smooth surrogate for gradient "
+                             "tuning")
+        flags: dict = {}
+        if smooth:
+            flags["smooth"] = True
+        if not noisy and self.noise_switch:
+            flags["noisy"] = False
+        if backend != "xla":
+            flags["backend"] = backend
+        fitness = self.fitness
+
+        def bound(key, values, params, num_steps):
+            return fitness(key, values, params, model, num_steps, **flags)
+
+        return bound
+
+
+def single_rollout_fitness(key, values, params, model: Model, num_steps: int,
                            *, smooth: bool = False, noisy: bool = True, backend: str = "xla"):
     """One rollout per candidate with the noise drawn from ``key``; its fitness, (P,).
 
@@ -74,6 +180,7 @@ def single_rollout_fitness(key, values, params: RolloutParams, model: Model, num
 
 PAPER_OPTIONS = {"noise": None, "tau_max": None, "rho": 0.0}
 REALISTIC_OPTIONS = {"noise": (0.01, 0.02), "tau_max": 20.0, "rho": 1e-3}
+_SINGLE = dict(smooth=True, backends=ALL_BACKENDS, noise_switch=True)
 
 _BUILT_IN = [
     Objective(
@@ -81,6 +188,7 @@ _BUILT_IN = [
         "ISE_x + ISE_y (eq. 28), no noise, unlimited torque",
         PAPER_OPTIONS,
         single_rollout_fitness,
+        **_SINGLE,
     ),
     Objective(
         "realistic",
@@ -88,37 +196,36 @@ _BUILT_IN = [
         "a 20 N m torque limit (docs/model.md#realistic_objective)",
         REALISTIC_OPTIONS,
         single_rollout_fitness,
+        **_SINGLE,
     ),
 ]
 
-ROBUST_SETTINGS = ("ensemble", "risk", "cvar_alpha", "ranges", "heldout", "uncertainty")
 
-
-def _robust_fitness(key, values, params, model, num_steps, *, smooth=False, noisy=True,
-                    backend="xla", num, ranges, risk, cvar_alpha):
-    del noisy
-    if smooth:
-        raise ValueError("the robust objective has no smooth surrogate")
+def _robust_fitness(key, values, params, model, num_steps, *, backend="xla", num, ranges,
+                    risk, cvar_alpha):
     return _ens.ensemble_fitness(key, values, params, model, num_steps, num=num,
                                  ranges=ranges, risk=risk, cvar_alpha=cvar_alpha,
                                  backend=backend)
 
 
 @lru_cache(maxsize=None)
-def _robust(ensemble: int, risk: str, cvar_alpha: float, ranges: tuple,
-            heldout: int) -> Objective:
-    fitness = partial(_robust_fitness, num=ensemble, ranges=ranges, risk=risk,
-                      cvar_alpha=cvar_alpha)
-    uncertain = _ens.has_uncertainty(ranges)
-    what = "noise, disturbance and model" if uncertain else "noise and disturbance"
-    desc = (f"{risk}{f'(alpha={cvar_alpha:g})' if risk == 'cvar' else ''} of the realistic "
-            f"fitness over K={ensemble} {what} realisations (docs/model.md#robust_objective)")
-    settings = {"ensemble": ensemble, "risk": risk, "cvar_alpha": cvar_alpha,
-                "ranges": _ens.ranges_dict(ranges), "heldout": heldout}
-    if uncertain:  # written only when on: a config without it (0.2.0 and older) has it off
-        settings["uncertainty"] = True
-    return Objective("robust", desc, REALISTIC_OPTIONS, fitness, settings, smooth=False,
-                     needs_noise_key=True)
+def _robust(settings: Ensemble) -> Objective:
+    fitness = partial(_robust_fitness, num=settings.ensemble, ranges=settings.ranges,
+                      risk=settings.risk, cvar_alpha=settings.cvar_alpha)
+    what = ("noise, disturbance and model" if settings.has_uncertainty
+            else "noise and disturbance")
+    risk = settings.risk
+    desc = (f"{risk}{f'(alpha={settings.cvar_alpha:g})' if risk == 'cvar' else ''} of the "
+            f"realistic fitness over K={settings.ensemble} {what} realisations "
+            "(docs/model.md#robust_objective)")
+    return Objective("robust", desc, REALISTIC_OPTIONS, fitness, settings.to_config(),
+                     smooth=False, needs_noise_key=True, backends=ALL_BACKENDS,
+                     noise_switch=False, ensemble=settings,
+                     configure=partial(_configure_robust, settings))
+
+
+def _configure_robust(settings: Ensemble, **given) -> Objective:
+    return _robust(settings.replace(**given))
 
 
 def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
@@ -133,23 +240,49 @@ def robust_objective(ensemble: int = _ens.DEFAULT_ENSEMBLE, risk: str = "mean",
     uncertainty: perturb the plant too (docs/model.md#model_uncertainty, on by default; the
     controller keeps its nominal g1, g2).
     """
-    k = _ens.check_ensemble(ensemble)
-    risk, alpha = _ens.check_risk(risk, cvar_alpha)
-    return _robust(k, risk, alpha, _ens.check_ranges(ranges, uncertainty),
-                   _ens.check_ensemble(heldout, "heldout"))
+    return _robust(Ensemble(ensemble=ensemble, risk=risk, cvar_alpha=cvar_alpha,
+                            ranges=ranges, heldout=heldout, uncertainty=uncertainty))
 
 
+def _takes(parameters: Mapping, name: str) -> bool:
+    return name in parameters or any(p.kind is inspect.Parameter.VAR_KEYWORD
+                                     for p in parameters.values())
 
 
 def check_objective(objective: Objective) -> Objective:
-    """Validate an Objective's fitness and options (the registry checks its type and name)."""
+    """Validate an Objective and return it with every capability declared (the registry
+    checks its type and name): its defaults, that its fitness takes the five arguments, and
+    each capability left as None read from the fitness's signature (once)."""
+    name = objective.name
     if not callable(objective.fitness):
-        raise TypeError(f"objective {objective.name!r}: fitness must be callable")
-    unknown = sorted(set(objective.options) - set(PAPER_OPTIONS))
+        raise TypeError(f"objective {name!r}: fitness must be callable")
+    if not isinstance(objective.defaults, Mapping):
+        raise TypeError(f"objective {name!r}: defaults must be a dict of task settings")
+    unknown = sorted(set(objective.defaults) - set(DEFAULTABLE))
     if unknown:
-        raise ValueError(f"objective {objective.name!r}: unknown option(s) {unknown}; "
-                         f"objectives may set {', '.join(PAPER_OPTIONS)}")
-    return objective
+        raise ValueError(f"objective {name!r}: unknown option(s) {unknown}; objectives may "
+                         f"set {', '.join(DEFAULTABLE)}")
+    if objective.configure is not None and not callable(objective.configure):
+        raise TypeError(f"objective {name!r}: configure must be callable")
+    if None not in (objective.smooth, objective.backends, objective.noise_switch):
+        return objective
+    try:
+        parameters = inspect.signature(objective.fitness).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+        parameters = {}
+    positional = [p for p in parameters.values()
+                  if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    if parameters and len(positional) < 5 and not any(
+            p.kind is p.VAR_POSITIONAL for p in parameters.values()):
+        raise TypeError(f"objective {name!r}: fitness must take (key, values, params, model, "
+                        f"num_steps), got ({', '.join(parameters)})")
+    return objective._replace(
+        smooth=_takes(parameters, "smooth") if objective.smooth is None else objective.smooth,
+        backends=(ALL_BACKENDS if _takes(parameters, "backend") else ("xla",))
+        if objective.backends is None else tuple(objective.backends),
+        noise_switch=_takes(parameters, "noisy") if objective.noise_switch is None
+        else objective.noise_switch,
+    )
 
 
 #: The objectives by name (``paper``, ``realistic``, ``robust`` and any registered with
@@ -162,24 +295,22 @@ register_objective = OBJECTIVES.register
 def get_objective(objective, **settings) -> Objective:
     """A registered objective by name (or an Objective value), with its settings applied.
 
-    settings (None values ignored): ``ensemble, risk, cvar_alpha, ranges, heldout,
-    uncertainty`` configure ``"robust"``; given for another objective they are a ValueError.
+    settings (None values ignored): the objective's own (the robust objective's ``ensemble,
+    risk, cvar_alpha, ranges, heldout, uncertainty``); given for an objective without them
+    they are a :class:`~ieho_jax.util.errors.ParameterError`.
     """
-    given = {k: v for k, v in settings.items() if v is not None}
-    unknown = sorted(set(given) - set(ROBUST_SETTINGS))
-    if unknown:
-        raise TypeError(f"unknown objective setting(s) {', '.join(unknown)}")
-    obj = OBJECTIVES.resolve(objective)
-    if obj.name == "robust" and obj.fitness.__class__ is partial:
-        if not given:
-            return obj
-        current = dict(obj.settings)
-        current["uncertainty"] = current.get("uncertainty", False)
-        if given.get("uncertainty") is False and "ranges" not in given:
-            current["ranges"] = {k: v for k, v in current["ranges"].items()
-                                 if k not in _ens.MODEL_RANGE_NAMES}
-        return robust_objective(**{**current, **given})
-    if given:
-        raise ValueError(f"{', '.join(given)} appl{'ies' if len(given) == 1 else 'y'} only to "
-                         f"objective='robust', not {obj.name!r}")
-    return obj
+    return OBJECTIVES.resolve(objective).with_settings(**settings)
+
+
+def setting_names(objective=None) -> tuple[str, ...]:
+    """The settings of ``objective`` (a name or an Objective), or of every registered one."""
+    if objective is not None:
+        return OBJECTIVES.resolve(objective).setting_names
+    names: dict = {}
+    for obj in OBJECTIVES.values():
+        names.update(dict.fromkeys(obj.setting_names))
+    return tuple(names)
+
+
+__all__ = ["FitnessFn", "Objective", "OBJECTIVES", "get_objective", "register_objective",
+           "robust_objective"]

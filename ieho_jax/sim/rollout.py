@@ -24,7 +24,7 @@ Nothing here validates input: :mod:`ieho_jax.sim.task` does, before anything com
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import chex
 import jax
@@ -37,12 +37,15 @@ from ieho_jax.physics.controllers import (
     ControllerInput,
     wheel_torques,
 )
-from ieho_jax.physics.disturbance import DisturbanceParams, pulses
+from ieho_jax.physics.disturbance import pulses
 from ieho_jax.physics.fastmath import compensated_add, materialise, sincos
 from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
-from ieho_jax.physics.robot import Plant, RobotParams
+from ieho_jax.physics.robot import Plant
 from ieho_jax.physics.scenarios import Scenario
 from ieho_jax.util.checks import unavailable_as_none
+
+if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
+    from ieho_jax.sim.task import RolloutParams
 
 #: The names of the metrics of every evaluation, in order (docs/model.md#metrics).
 METRIC_NAMES = (
@@ -57,7 +60,6 @@ METRIC_NAMES = (
     "final_error",
 )
 PEAK_FROM_S = 15.0  # s; peak distance error is tracked from here on (docs/model.md#metrics)
-RECORDED = ("x", "y", "psi", "u", "omega", "tau_r", "tau_l", "distance_error")
 
 
 @chex.dataclass(frozen=True)
@@ -116,32 +118,16 @@ class Model(NamedTuple):
     tuned: tuple  # names of the columns of the decision values (controller gains, k_x, ...)
 
 
-class RolloutParams(NamedTuple):
-    """Every number of a rollout, as traced arrays: new values never recompile."""
-
-    robot: RobotParams
-    kinematic: KinematicParams
-    disturbance: DisturbanceParams
-    controller: Any  # the controller's constants (its default_params type)
-    gains: jax.Array  # (num gains,) the controller's gain values used where a gain is not tuned
-    dt: jax.Array  # s
-    tau_max: jax.Array  # N m; +inf for no limit
-    start: jax.Array  # (3,) x, y, psi at rest
-    penalty: jax.Array  # fitness of a diverged rollout
-    noise_sigma: jax.Array  # (2,) std of the u (m/s) and ω (rad/s) measurement noise; 0: off
-    rho: jax.Array  # effort weight: fitness = ISE_x + ISE_y + rho * effort
-    smooth_eps: jax.Array  # width of the smooth surrogate (used only by smooth rollouts)
-    mismatch: Any  # factors of the plant's true parameters (robot's type; 1: nominal)
-
-
-def true_robot(p: RolloutParams):
+def true_robot(p: "RolloutParams"):
     """The plant's true parameters: the nominal ones times the mismatch factors
     (docs/model.md#model_uncertainty). The controller keeps the nominal g1, g2 derived from
     ``p.robot``."""
     return type(p.robot)(*(v * f for v, f in zip(p.robot, p.mismatch)))
 
 
-class _Plant(NamedTuple):
+class PlantState(NamedTuple):
+    """The plant's state (x, y, ψ, u, ω), each entry shaped (P,)."""
+
     x: jax.Array
     y: jax.Array
     psi: jax.Array
@@ -152,7 +138,9 @@ class _Plant(NamedTuple):
 COMPENSATED_ACC = ("ise_x", "ise_y", "iae_x", "iae_y", "effort")  # integrals (Kahan sums)
 
 
-class _Acc(NamedTuple):
+class Accumulators(NamedTuple):
+    """The running metrics of a rollout, each shaped (P,)."""
+
     # The integrals first (their rows are Kahan sums, COMPENSATED_ACC), then the maxima.
     ise_x: jax.Array
     ise_y: jax.Array
@@ -235,7 +223,7 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0, compensated: boo
     num = value_columns(values)[0].shape[0]
     dtype = p.dt.dtype
     full = lambda v: jnp.full((num,), v, dtype)  # noqa: E731
-    plant = _Plant(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
+    plant = PlantState(full(p.start[0]), full(p.start[1]), full(p.start[2]), full(0.0), full(0.0))
     # The backward differences of u_ref, ω_ref are 0 at the first step
     # (docs/model.md#stsm_controller): start the "previous" references at the first step's own
     # references.
@@ -246,7 +234,7 @@ def initial_carry(values, model: Model, p: RolloutParams, ref0, compensated: boo
     u_ref0, w_ref0 = body_references(v_x, v_y, c, s, kp.a)
     ctrl_state = jax.tree.leaves(model.controller.init((num,), dtype))
     ctrl = [u_ref0, w_ref0, *ctrl_state]
-    acc = _Acc(*(full(0.0) for _ in _Acc._fields))
+    acc = Accumulators(*(full(0.0) for _ in Accumulators._fields))
     zeros = [full(0.0) for _ in COMPENSATED_ACC] if compensated else []
     return jnp.stack([*plant, *zeros]), jnp.stack(ctrl), jnp.stack([*acc, *zeros])
 
@@ -309,7 +297,7 @@ def make_step_core(values, model: Model, p: RolloutParams, *, record: bool = Fal
 
     def core(state, xs):
         plant_rows, ctrl, acc_rows = state
-        plant, acc = _Plant(*plant_rows[:5]), _Acc(*acc_rows[:7])
+        plant, acc = PlantState(*plant_rows[:5]), Accumulators(*acc_rows[:7])
         prev_u_ref, prev_w_ref = ctrl[0], ctrl[1]
         ctrl_state = jax.tree.unflatten(state_tree, list(ctrl[2:]))
         if noisy:
@@ -376,7 +364,7 @@ def finalise(carry, model: Model, num_steps: int, p: RolloutParams) -> Metrics:
 
     See docs/model.md#metrics.
     """
-    plant, acc = _Plant(*carry[0][:5]), _Acc(*carry[2][:7])
+    plant, acc = PlantState(*carry[0][:5]), Accumulators(*carry[2][:7])
     t_end = num_steps * p.dt
     x_d, y_d, _, _ = model.scenario.reference(t_end)
     final_error = jnp.sqrt((x_d - plant.x) ** 2 + (y_d - plant.y) ** 2)

@@ -1,28 +1,34 @@
-"""A tuning task as one value: the model, the simulation settings and what is tuned.
+"""A tuning task as one declarative value: the model, the simulation settings and what is tuned.
 
-A :class:`Task` holds
+:class:`Task` declares every setting once, as a field with its default, unit and check
+(:func:`ieho_jax.util.settings.setting`): the model's values (plant, controller, scenario,
+objective), what is tuned (names, bounds, the values of the gains that are not) and the
+simulation settings (steps, horizon, robot and kinematic constants, disturbance, torque limit,
+noise, effort weight, start pose, divergence penalty, smooth-surrogate width, plant mismatch).
+Everything that needs the list of settings is derived from these fields:
 
-* the model's values: the **plant** (:data:`~ieho_jax.physics.robot.ROBOT`), the
-  **controller** (e.g. ``stsm``), the **scenario** (reference and start) and the **objective**
-  (paper, realistic, robust — with the robust settings);
-* the simulation settings: dt (tuning step), T (horizon), eval_dt (step of reported metrics),
-  robot and kinematic constants, disturbance, torque limit, measurement noise, effort weight,
-  start pose, divergence penalty, smooth-surrogate width, the controller's constants;
-* the tuple of **tuned** parameter names (docs/model.md#tuned_parameters: the controller's gains by
-  default; kinematic constants k_x, k_y, l_x, l_y may be added) with their bounds, and the values of
-  the parameters that are not tuned.
+* the keyword options of :func:`make_task` (and of ``evaluate``, ``simulate``, ``tune``,
+  ``compare``, ``sweep``): :func:`option_names`;
+* the traced numbers of a rollout, :class:`RolloutParams` (the fields declaring ``traced``);
+* the JSON of :meth:`Task.to_config` and :func:`from_config`;
+* the command-line flags (``ieho_jax.cli``) and the settings table of the documentation.
 
-:func:`make_task` is the one validator: every public entry point (``evaluate``, ``simulate``,
-``tune``, ``compare``, ``sweep``, the CLI) builds its task with it, so bad input fails in one
-line before anything compiles. A task round-trips through JSON: ``Task.to_config()`` /
-:func:`from_config` (which also reads the flat configs written before tasks existed).
+So adding a setting is adding one field here, plus its use in the rollout.
+
+:func:`make_task` is the one validator: every public entry point builds its task with it, so
+bad input fails in one line (a :class:`~ieho_jax.util.errors.ParameterError` naming the
+parameter) before anything compiles. Settings an objective supplies (noise, tau_max, rho; e.g.
+the realistic objective's 20 N·m limit) take the objective's value when not given, and a
+setting left at its objective's value follows the objective when it changes
+(``task.replace(objective="paper")``); a value the user gave is kept.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -33,202 +39,48 @@ from ieho_jax.physics.kinematic import KinematicParams, resolve_kinematic
 from ieho_jax.physics.robot import ROBOT, Plant, RobotParams
 from ieho_jax.physics.scenarios import Scenario, get_scenario
 from ieho_jax.sim import limits
-from ieho_jax.sim.objectives import ROBUST_SETTINGS, Objective, get_objective
-from ieho_jax.sim.rollout import Model, RolloutParams
+from ieho_jax.sim.objectives import OBJECTIVES, Objective, get_objective, setting_names
+from ieho_jax.sim.rollout import Model
 from ieho_jax.util.checks import check_real, float_dtype, jsonable
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.settings import Field, Flag, fields_of, names_of, resolve, setting, table
 
-# Every default of the simulation, defined once.
+# Every default of the simulation, defined once (the fields below hold them).
 DEFAULT_DT = 5e-3  # s, tuning step (docs/model.md#discretisation)
 DEFAULT_T = 63.0  # s, horizon
 EVAL_DT = 1e-3  # s, step of reported metrics, tables and figures
 DEFAULT_PENALTY = 1e6  # fitness of a diverged rollout (docs/model.md#metrics)
 DEFAULT_SMOOTH_EPS = 1e-2  # width of the smooth surrogate of the STSM law
 FORMAT = "ieho_jax.task/1"
+HORIZON_RTOL = 1e-6  # T must be N dt to this relative tolerance
 
-# Settings a task holds (beyond the model's values), in the order of to_config.
-SETTINGS = ("dt", "T", "eval_dt", "robot", "kinematic", "disturbance", "tau_max", "noise", "rho",
-            "start", "penalty", "smooth_eps", "mismatch")
-# Every keyword make_task accepts besides ``task``.
-OPTION_NAMES = ("plant", "controller", "scenario", "objective", "tuned", "bounds", "gains",
-                "controller_params", "literal_k2_sign") + SETTINGS + ROBUST_SETTINGS
-# The settings an objective supplies when they are not given.
-OBJECTIVE_DEFAULTS = ("noise", "tau_max", "rho")
-
-
-@dataclasses.dataclass(frozen=True)
-class Task:
-    """A validated tuning task (see the module docstring); build it with :func:`make_task`."""
-
-    plant: Plant
-    controller: Controller
-    scenario: Scenario
-    objective: Objective
-    tuned: tuple  # names of the decision values, in order
-    lower: tuple  # (D,) bounds of the tuned names
-    upper: tuple
-    gains: tuple  # values of every controller gain where it is not tuned, in gain order
-    controller_params: Any  # the controller's constants (its default_params type)
-    dt: float
-    T: float
-    eval_dt: float
-    robot: RobotParams
-    kinematic: KinematicParams
-    disturbance: DisturbanceParams
-    tau_max: float | None
-    noise: tuple | None
-    rho: float
-    start: tuple | None  # None: the scenario's own start pose
-    penalty: float
-    smooth_eps: float
-    mismatch: Any  # factors of the plant's true parameters (the robot's type; all 1: none)
-    # The objective-default settings the user set (kept when the objective changes).
-    explicit: frozenset = dataclasses.field(default=frozenset(), compare=False)
-
-    # ------------------------------------------------------------------ derived values
-    @property
-    def model(self) -> Model:
-        """The static structure of the rollout (selects the compiled program)."""
-        return Model(self.plant, self.controller, self.scenario, self.tuned)
-
-    @property
-    def num_dims(self) -> int:
-        return len(self.tuned)
-
-    @property
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lower (D,), upper (D,)) float64 NumPy arrays."""
-        return np.asarray(self.lower, float), np.asarray(self.upper, float)
-
-    @property
-    def noisy(self) -> bool:
-        """Whether the measurement noise is on (selects the compiled noise path)."""
-        return self.noise is not None and any(v > 0 for v in self.noise)
-
-    def num_steps(self, dt: float | None = None) -> int:
-        return num_steps_for(self.T, self.dt if dt is None else dt,
-                             "dt" if dt is None or dt == self.dt else "eval_dt")
-
-    def params(self, dt: float | None = None) -> RolloutParams:
-        """Every number as arrays of JAX's default float dtype (traced by the rollout).
-
-        Checked after the cast (every call, so a task built under x64 and run in float32 is
-        checked again): each number finite in that dtype (``penalty=1e39`` overflows
-        float32) and T / dt within :func:`ieho_jax.sim.limits.max_resolved_steps`.
-        """
-        # NumPy arrays: jit takes them without per-leaf dispatch (building ~30 device scalars
-        # one by one costs ~10 ms, as much as a small rollout).
-        f = np.dtype(float_dtype())
-        step = self.dt if dt is None else dt
-        limits.check_step_size(self.T, step, f,
-                               "dt" if dt is None or dt == self.dt else "eval_dt")
-        as_arr = lambda tree: type(tree)(*(np.asarray(v, f) for v in tree))  # noqa: E731
-        start = self.scenario.start if self.start is None else self.start
-        with np.errstate(over="ignore"):  # overflow is reported below, in one line
-            params = self._params(f, as_arr, start, step)
-        _check_cast(params, f, unlimited_torque=self.tau_max is None)
-        return params
-
-    def _params(self, f, as_arr, start, step) -> RolloutParams:
-        return RolloutParams(
-            robot=as_arr(self.robot),
-            kinematic=as_arr(self.kinematic),
-            disturbance=as_arr(self.disturbance),
-            controller=as_arr(self.controller_params) if self.controller_params else (),
-            gains=np.asarray(self.gains, f),
-            dt=np.asarray(step, f),
-            tau_max=np.asarray(np.inf if self.tau_max is None else self.tau_max, f),
-            start=np.asarray(start, f),
-            penalty=np.asarray(self.penalty, f),
-            noise_sigma=np.asarray((0.0, 0.0) if self.noise is None else self.noise, f),
-            rho=np.asarray(self.rho, f),
-            smooth_eps=np.asarray(self.smooth_eps, f),
-            mismatch=as_arr(self.mismatch),
-        )
-
-    def replace(self, **changes) -> "Task":
-        """A new task with some options changed (validated again by :func:`make_task`)."""
-        return make_task(self, **changes)
-
-    # ------------------------------------------------------------------ JSON
-    def to_config(self) -> dict:
-        """A JSON-serialisable dict; :func:`from_config` rebuilds an equal task."""
-        ctrl_params = self.controller_params
-        mismatch = {k: v for k, v in self.mismatch._asdict().items() if v != 1.0}
-        return jsonable({
-            "format": FORMAT,
-            "plant": self.plant.name,
-            "controller": self.controller.name,
-            "controller_params": ctrl_params._asdict() if ctrl_params else {},
-            "scenario": self.scenario.name,
-            "objective": self.objective.to_config(),
-            "tuned": list(self.tuned),
-            "bounds": {n: [lo, hi] for n, lo, hi in zip(self.tuned, self.lower, self.upper)},
-            "gains": dict(zip(self.controller.gain_names, self.gains)),
-            "dt": self.dt,
-            "T": self.T,
-            "eval_dt": self.eval_dt,
-            "robot": self.robot._asdict(),
-            "kinematic": self.kinematic._asdict(),
-            "disturbance": self.disturbance._asdict(),
-            "tau_max": self.tau_max,
-            "noise": None if self.noise is None else list(self.noise),
-            "rho": self.rho,
-            "start": None if self.start is None else list(self.start),
-            "penalty": self.penalty,
-            "smooth_eps": self.smooth_eps,
-            # only when set: configs (and their hashes) of tasks without one are unchanged
-            **({"mismatch": mismatch} if mismatch else {}),
-        })
+_DOMAIN_WORDS = {"positive": "> 0", "nonnegative": ">= 0", "real": "real"}
 
 
 # ----------------------------------------------------------------------------------------
-# Validation
-
-HORIZON_RTOL = 1e-6  # T must be N dt to this relative tolerance
+# The checks of the fields: check(value, resolved) -> the value held
 
 
-def _check_cast(params: RolloutParams, dtype, unlimited_torque: bool) -> None:
-    """Every traced number finite after the cast to the compute dtype (one line naming it)."""
-    for group, value in params._asdict().items():
-        leaves = value._asdict().items() if hasattr(value, "_asdict") else [("", value)]
-        for name, leaf in leaves:
-            arr = np.asarray(leaf)
-            if group == "tau_max" and unlimited_torque:
-                continue  # +inf: no torque limit
-            if arr.size and not np.all(np.isfinite(arr)):
-                label = f"{group} {name}".strip() if name else group
-                raise ValueError(f"{label} overflows {np.dtype(dtype).name} (largest "
-                                 f"{np.finfo(dtype).max:.3g}); use a smaller value"
-                                 + (" or enable float64" if np.dtype(dtype) == np.float32
-                                    else ""))
+def _check_plant(plant, resolved) -> Plant:
+    if not isinstance(plant, Plant):
+        raise ParameterTypeError(f"{{plant}} must be a Plant value, got {plant!r}", "plant")
+    return plant
 
 
-def num_steps_for(T: float, dt: float, dt_name: str = "dt") -> int:
-    """N = T / dt, after checking 0 < dt <= T and that dt divides T.
-
-    A horizon that dt does not divide is refused rather than rounded: every integral metric
-    (ISE, IAE, effort) grows with the simulated time, so a silently shorter or longer run
-    (T = 1 s with dt = 0.4 s would simulate 0.8 s) changes the numbers the user asked for.
-    """
-    T = check_real("T", T, positive=True, unit="s")
-    dt = check_real(dt_name, dt, positive=True, unit="s")
-    if dt > T:
-        raise ValueError(f"{dt_name} ({dt!r}) must not exceed the horizon T ({T!r})")
-    ratio = T / dt
-    if not math.isfinite(ratio) or ratio > limits.MAX_STEPS:
-        limits.check_num_steps(math.inf if not math.isfinite(ratio) else int(ratio),
-                               f"T / {dt_name}")
-    n = int(round(ratio))
-    if abs(n * dt - T) > HORIZON_RTOL * T:
-        lo, hi = max(n, 1) * dt, (max(n, 1) + (1 if n * dt < T else -1)) * dt
-        near = sorted({float(f"{lo:.12g}"), float(f"{hi:.12g}")})
-        raise ValueError(f"T={T:g} s is not a multiple of {dt_name}={dt:g} s ({ratio:.6g} "
-                         f"steps); use T = {' or '.join(f'{v:g}' for v in near if v > 0)} s "
-                         f"or a {dt_name} that divides T")
-    return n
+def _check_controller(value, resolved) -> Controller:
+    return get_controller(value)
 
 
-def _check_tuned(tuned, controller: Controller) -> tuple:
+def _check_scenario(value, resolved) -> Scenario:
+    return get_scenario(value)
+
+
+def _check_objective(value, resolved) -> Objective:
+    return get_objective(value)
+
+
+def _check_tuned(tuned, resolved) -> tuple:
+    controller = resolved["controller"]
     if tuned is None:
         return controller.gain_names
     if isinstance(tuned, str):
@@ -236,20 +88,18 @@ def _check_tuned(tuned, controller: Controller) -> tuple:
     try:
         tuned = tuple(tuned)
     except TypeError:
-        raise TypeError(f"tuned must be a sequence of parameter names, got {tuned!r}") from None
+        raise ParameterTypeError(f"{{tuned}} must be a sequence of parameter names, got "
+                                 f"{tuned!r}", "tuned") from None
     valid = controller.gain_names + tuple(_kin.TUNABLE)
     for name in tuned:
         if not isinstance(name, str) or name not in valid:
-            raise ValueError(f"unknown tuned parameter {name!r} for controller "
-                             f"{controller.name!r}; valid: {', '.join(valid)}")
+            raise ParameterError(f"unknown {{tuned}} parameter {name!r} for controller "
+                                 f"{controller.name!r}; valid: {', '.join(valid)}", "tuned")
     if not tuned:
-        raise ValueError("tuned must name at least one parameter")
+        raise ParameterError("{tuned} must name at least one parameter", "tuned")
     if len(set(tuned)) != len(tuned):
-        raise ValueError(f"tuned repeats a name: {list(tuned)}")
+        raise ParameterError(f"{{tuned}} repeats a name: {list(tuned)}", "tuned")
     return tuned
-
-
-_DOMAIN_WORDS = {"positive": "> 0", "nonnegative": ">= 0", "real": "real"}
 
 
 def _gain(name: str, controller: Controller):
@@ -258,15 +108,16 @@ def _gain(name: str, controller: Controller):
 
 
 def _default_bounds(name: str, controller: Controller) -> tuple[float, float]:
-    for g in controller.gains:
-        if g.name == name:
-            return float(g.lower), float(g.upper)
+    gain = _gain(name, controller)
+    if gain is not None:
+        return float(gain.lower), float(gain.upper)
     lo, hi, _ = _kin.TUNABLE[name]
     return lo, hi
 
 
-def _check_bounds(bounds, tuned: tuple, controller: Controller) -> tuple[tuple, tuple]:
+def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
     """None | {name: (lo, hi)} overrides | (lower (D,), upper (D,)) -> (lower, upper)."""
+    tuned, controller = resolved["tuned"], resolved["controller"]
     lower = [_default_bounds(n, controller)[0] for n in tuned]
     upper = [_default_bounds(n, controller)[1] for n in tuned]
     if bounds is None:
@@ -274,13 +125,13 @@ def _check_bounds(bounds, tuned: tuple, controller: Controller) -> tuple[tuple, 
     elif isinstance(bounds, Mapping):
         for name, pair in bounds.items():
             if name not in tuned:
-                raise ValueError(f"bounds given for {name!r}, which is not tuned "
-                                 f"(tuned: {', '.join(tuned)})")
+                raise ParameterError(f"{{bounds}} given for {name!r}, which is not tuned "
+                                     f"(tuned: {', '.join(tuned)})", "bounds")
             try:
                 lo, hi = (float(v) for v in pair)
             except (TypeError, ValueError):
-                raise ValueError(f"bounds of {name} must be a pair (lower, upper), "
-                                 f"got {pair!r}") from None
+                raise ParameterError(f"{{bounds}} of {name} must be a pair (lower, upper), "
+                                     f"got {pair!r}", "bounds") from None
             i = tuned.index(name)
             lower[i], upper[i] = lo, hi
     else:
@@ -288,78 +139,100 @@ def _check_bounds(bounds, tuned: tuple, controller: Controller) -> tuple[tuple, 
             lo_seq, hi_seq = bounds
             lo_arr, hi_arr = np.asarray(lo_seq, dtype=float), np.asarray(hi_seq, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"bounds must be a pair (lower, upper) of {len(tuned)} values "
-                             f"({', '.join(tuned)}) or a dict {{name: (lower, upper)}}") from None
+            raise ParameterError(f"{{bounds}} must be a pair (lower, upper) of {len(tuned)} "
+                                 f"values ({', '.join(tuned)}) or a dict {{name: (lower, "
+                                 "upper)}", "bounds") from None
         if lo_arr.shape != (len(tuned),) or hi_arr.shape != (len(tuned),):
-            raise ValueError(f"bounds must be two arrays of shape ({len(tuned)},) for "
-                             f"({', '.join(tuned)}), got {lo_arr.shape} and {hi_arr.shape}")
+            raise ParameterError(f"{{bounds}} must be two arrays of shape ({len(tuned)},) for "
+                                 f"({', '.join(tuned)}), got {lo_arr.shape} and {hi_arr.shape}",
+                                 "bounds")
         lower, upper = lo_arr.tolist(), hi_arr.tolist()
     for name, lo, hi in zip(tuned, lower, upper):
         if not (math.isfinite(lo) and math.isfinite(hi)):
-            raise ValueError(f"bounds of {name} must be finite, got ({lo}, {hi})")
+            raise ParameterError(f"{{bounds}} of {name} must be finite, got ({lo}, {hi})",
+                                 "bounds")
         if not lo < hi:
-            raise ValueError(f"bounds of {name} need lower < upper, got ({lo}, {hi})")
+            raise ParameterError(f"{{bounds}} of {name} need lower < upper, got ({lo}, {hi})",
+                                 "bounds")
         if name in _kin.TUNABLE and lo <= 0:
-            raise ValueError(f"bounds of {name} must be > 0 (the kinematic law divides by "
-                             f"it or needs a positive gain), got ({lo}, {hi})")
+            raise ParameterError(f"{{bounds}} of {name} must be > 0 (the kinematic law divides "
+                                 f"by it or needs a positive gain), got ({lo}, {hi})", "bounds")
         gain = _gain(name, controller)
         if gain is not None and not gain.accepts(lo):
-            raise ValueError(f"bounds of {name} must be {_DOMAIN_WORDS[gain.domain]} (the "
-                             f"{controller.name} law needs it), got ({lo}, {hi})")
+            raise ParameterError(f"{{bounds}} of {name} must be {_DOMAIN_WORDS[gain.domain]} "
+                                 f"(the {controller.name} law needs it), got ({lo}, {hi})",
+                                 "bounds")
     return tuple(float(v) for v in lower), tuple(float(v) for v in upper)
 
 
-def _check_gains(gains, controller: Controller, base: tuple | None) -> tuple:
-    values = list(base) if base is not None else [g.value for g in controller.gains]
+def _merge_gains(given, prior, resolved):
+    """Gains given as a dict update the base task's gains (the same controller)."""
+    if isinstance(given, Mapping) and prior is not None:
+        return {**dict(zip(resolved["controller"].gain_names, prior)), **given}
+    return given
+
+
+def _check_gains(gains, resolved) -> tuple:
+    controller = resolved["controller"]
+    values = [g.value for g in controller.gains]
     if gains is None:
         return tuple(values)
+    if isinstance(gains, tuple) and len(gains) == len(values):  # the held form
+        gains = dict(zip(controller.gain_names, gains))
     if not isinstance(gains, Mapping):
-        raise TypeError(f"gains must be a dict {{gain name: value}} of the values used where a "
-                        f"gain is not tuned, got {gains!r}")
+        raise ParameterTypeError(f"{{gains}} must be a dict {{gain name: value}} of the values "
+                                 f"used where a gain is not tuned, got {gains!r}", "gains")
     names = controller.gain_names
     for name, value in gains.items():
         if name not in names:
-            raise ValueError(f"unknown gain {name!r} of controller {controller.name!r}; "
-                             f"its gains: {', '.join(names)}")
-        values[names.index(name)] = check_real(f"gain {name}", value)
+            raise ParameterError(f"unknown {{gains}} entry {name!r}: controller "
+                                 f"{controller.name!r} has the gains {', '.join(names)}",
+                                 "gains")
         gain = controller.gains[names.index(name)]
+        values[names.index(name)] = check_real(f"gain {name}", value)
         if not gain.accepts(values[names.index(name)]):
-            raise ValueError(f"gain {name} of controller {controller.name!r} must be "
-                             f"{_DOMAIN_WORDS[gain.domain]}, got {value!r}")
+            raise ParameterError(f"gain {name} of controller {controller.name!r} must be "
+                                 f"{_DOMAIN_WORDS[gain.domain]}, got {value!r}", "gains")
     return tuple(float(v) for v in values)
 
 
-def _check_controller_params(controller: Controller, given, literal_k2_sign, base):
+def _merge_controller_params(given, prior, resolved):
+    if isinstance(given, Mapping) and prior is not None and prior:
+        return prior._replace(**{k: v for k, v in given.items() if k in prior._fields}) \
+            if set(given) <= set(prior._fields) else given
+    return given
+
+
+def _check_controller_params(given, resolved):
+    controller = resolved["controller"]
     defaults = controller.default_params
-    params = base if base is not None and type(base) is type(defaults) else defaults
-    if given:
-        if not isinstance(given, Mapping):
-            if type(given) is type(defaults):
-                params = given
-            else:
-                raise TypeError(f"controller_params must be a dict, got {given!r}")
+    params = defaults
+    if given is not None and not (isinstance(given, Mapping) and not given):
+        if type(given) is type(defaults):
+            params = given
+        elif not isinstance(given, Mapping):
+            raise ParameterTypeError(f"{{controller_params}} must be a dict, got {given!r}",
+                                     "controller_params")
         else:
             fields = getattr(defaults, "_fields", ())
             unknown = sorted(set(given) - set(fields))
             if unknown:
-                raise ValueError(f"controller {controller.name!r} has no constant(s) "
-                                 f"{', '.join(unknown)}; its constants: "
-                                 f"{', '.join(fields) or 'none'}")
+                raise ParameterError(f"controller {controller.name!r} has no constant(s) "
+                                     f"{', '.join(unknown)}; its constants: "
+                                     f"{', '.join(fields) or 'none'}", "controller_params")
             params = params._replace(**given)
-    if literal_k2_sign is not None:
-        if not isinstance(literal_k2_sign, (bool, np.bool_)):
-            raise TypeError(f"literal_k2_sign must be a bool, got {literal_k2_sign!r}")
-        if "k2_sign" not in getattr(defaults, "_fields", ()):
-            if literal_k2_sign:
-                raise ValueError(f"literal_k2_sign applies to the stsm controller, not "
-                                 f"{controller.name!r}")
-        else:
-            params = params._replace(k2_sign=-1.0 if literal_k2_sign else 1.0)
     if params:
         for name, v in params._asdict().items():
             check_real(f"controller constant {name}", v)
         params = type(params)(*(float(v) for v in params))
     return params
+
+
+def _positive(name: str, unit: str = "") -> Callable:
+    def check(value, resolved):
+        return check_real(name, value, positive=True, unit=unit)
+
+    return check
 
 
 def _finite_floats(value, size: int) -> tuple | None:
@@ -373,43 +246,434 @@ def _finite_floats(value, size: int) -> tuple | None:
     return tuple(float(v) for v in arr)
 
 
-def _check_noise(noise) -> tuple | None:
+def _check_tau_max(tau_max, resolved):
+    if tau_max is None:
+        return None
+    return check_real("tau_max", tau_max, positive=True, unit="N m")
+
+
+def _check_noise(noise, resolved) -> tuple | None:
     if noise is None:
         return None
     sigma = _finite_floats(noise, 2)
     if sigma is None or min(sigma) < 0:
-        raise ValueError(
-            f"noise must be None or (sigma_u, sigma_omega), two finite values >= 0, got {noise!r}"
-        )
+        raise ParameterError(f"{{noise}} must be None or (sigma_u, sigma_omega), two finite "
+                             f"values >= 0, got {noise!r}", "noise")
     return sigma
 
 
-def _check_start(start) -> tuple | None:
+def _check_rho(rho, resolved) -> float:
+    return check_real("rho (effort weight)", 0.0 if rho is None else rho, minimum=0.0)
+
+
+def _check_start(start, resolved) -> tuple | None:
     if start is None:
         return None
     pose = _finite_floats(start, 3)
     if pose is None:
-        raise ValueError(f"start must be a finite (x, y, psi) triple, got {start!r}")
+        raise ParameterError(f"{{start}} must be a finite (x, y, psi) triple, got {start!r}",
+                             "start")
     return pose
 
 
-def _check_mismatch(mismatch, params_type, base):
-    """None | {parameter: factor} -> the plant's factors (params_type of floats, 1 = nominal)."""
+def _check_mismatch(mismatch, resolved):
+    """None | {parameter: factor} -> the plant's factors (robot's type of floats, 1 = nominal)."""
+    params_type = type(resolved["robot"])
+    fields = params_type._fields
     if mismatch is None:
-        return base if base is not None else params_type(*(1.0 for _ in params_type._fields))
+        return params_type(*(1.0 for _ in fields))
     if isinstance(mismatch, params_type):
         mismatch = mismatch._asdict()
     if not isinstance(mismatch, Mapping):
-        raise TypeError(f"mismatch must be a dict {{plant parameter: factor}}, got {mismatch!r}")
-    fields = params_type._fields
+        raise ParameterTypeError(f"{{mismatch}} must be a dict {{plant parameter: factor}}, got "
+                                 f"{mismatch!r}", "mismatch")
     unknown = sorted(set(mismatch) - set(fields))
     if unknown:
-        raise ValueError(f"mismatch names unknown plant parameter(s) {', '.join(unknown)}; "
-                         f"valid: {', '.join(fields)}")
+        raise ParameterError(f"{{mismatch}} names unknown plant parameter(s) "
+                             f"{', '.join(unknown)}; valid: {', '.join(fields)}", "mismatch")
     factors = {name: 1.0 for name in fields}
     for name, value in mismatch.items():
-        factors[name] = check_real(f"mismatch factor of {name}", value, positive=True)
+        factors[name] = check_real(f"mismatch factor of {name}", value, positive=True,
+                                   param="mismatch")
     return params_type(**factors)
+
+
+# ----------------------------------------------------------------------------------------
+# JSON and traced forms of the fields that need one
+
+
+def _names(value) -> str:
+    return value.name
+
+
+def _as_dict(value) -> dict:
+    return value._asdict() if value else {}
+
+
+def _plant_from_json(name):
+    if name != ROBOT.name:
+        raise ParameterError(f"unknown {{plant}} {name!r}; this version has {ROBOT.name!r}",
+                             "plant")
+    return ROBOT
+
+
+def _unlimited(value, resolved):
+    return np.inf if value is None else value
+
+
+def _no_noise(value, resolved):
+    return (0.0, 0.0) if value is None else value
+
+
+def _scenario_start(value, resolved):
+    return resolved["scenario"].start if value is None else value
+
+
+def _unmismatched(value) -> bool:
+    return any(v != 1.0 for v in value)
+
+
+def _registry_choices(registry) -> Callable[[], list]:
+    return lambda: sorted(registry)
+
+
+def _scenario_names():
+    from ieho_jax.physics.scenarios import SCENARIOS
+
+    return sorted(SCENARIOS)
+
+
+def _controller_names():
+    from ieho_jax.physics.controllers import CONTROLLERS
+
+    return sorted(CONTROLLERS)
+
+
+# ----------------------------------------------------------------------------------------
+# The task
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    """A validated tuning task: the model's values, what is tuned and the simulation settings.
+
+    Build it with :func:`make_task` (or ``Task(**settings)``, the same checks); every setting
+    below is a keyword of ``make_task``, ``evaluate``, ``simulate``, ``tune``, ``compare`` and
+    ``sweep``, round-trips through :meth:`to_config`, and (where it has one) has a flag on the
+    command line. Noise, torque limit and effort weight left unset take the objective's values.
+
+    The settings (generated from the fields):
+
+    {settings}
+    """
+
+    plant: Plant = setting(
+        ROBOT, "the plant (the paper's differential-drive robot)", check=_check_plant,
+        written="always", to_json=_names, from_json=_plant_from_json, flag=None)
+    controller: Controller = setting(
+        "stsm", "the dynamic controller: a registered name or a Controller",
+        check=_check_controller, written="always", to_json=_names,
+        flag=Flag(kind="str", choices=_controller_names))
+    controller_params: Any = setting(
+        None, "the controller's constants (stsm: k2_sign; None: the controller's defaults)",
+        check=_check_controller_params, reset_with=("controller",), traced="controller",
+        written="always", to_json=_as_dict, flag=None)
+    scenario: Scenario = setting(
+        "scenario1", "the reference to track: a registered name or a Scenario",
+        check=_check_scenario, written="always", to_json=_names,
+        flag=Flag(kind="str", choices=_scenario_names))
+    objective: Objective = setting(
+        "paper", "the tuning objective: a registered name or an Objective",
+        check=_check_objective, written="always",
+        to_json=lambda obj: obj.to_config(),
+        flag=Flag(kind="str", group="objective", choices=_registry_choices(OBJECTIVES)))
+    tuned: tuple = setting(
+        None, "names of the tuned parameters in order (None: the controller's gains; the "
+        "kinematic constants k_x, k_y, l_x, l_y may be added)", check=_check_tuned,
+        reset_with=("controller",), written="always", to_json=list,
+        flag=Flag("--tune", kind="names", metavar="NAMES"))
+    bounds: tuple = setting(
+        None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
+        "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
+        reset_with=("controller", "tuned"), written="always",
+        flag=Flag(kind="pairs", metavar="NAME=LO,HI"))
+    gains: tuple = setting(
+        None, "{gain name: value} of the controller gains used where a gain is not tuned",
+        check=_check_gains, reset_with=("controller",), traced="gains", written="always",
+        flag=None)
+    dt: float = setting(DEFAULT_DT, "tuning (explicit-Euler) step", unit="s",
+                        check=_positive("dt", "s"), traced="dt", written="always")
+    T: float = setting(DEFAULT_T, "horizon", unit="s", check=_positive("T", "s"),
+                       written="always")
+    eval_dt: float = setting(EVAL_DT, "step of the re-evaluation whose metrics are reported",
+                             unit="s", check=_positive("eval_dt", "s"), written="always")
+    robot: RobotParams = setting(
+        None, "robot parameters: None (preset dhaouadi), a preset name, a RobotParams or a "
+        "dict of overrides", check=lambda v, r: r["plant"].resolve(v), reset_with=("plant",),
+        traced="robot", written="always", to_json=_as_dict, flag=None)
+    kinematic: KinematicParams = setting(
+        None, "kinematic-law constants (a, k_x, k_y, l_x, l_y): None, a KinematicParams or a "
+        "dict of overrides", check=lambda v, r: resolve_kinematic(v), traced="kinematic",
+        written="always", to_json=_as_dict, flag=None)
+    disturbance: DisturbanceParams = setting(
+        True, "True (the pulses of docs/model.md#disturbance), False (none), a "
+        "DisturbanceParams or a dict", check=lambda v, r: resolve_disturbance(v),
+        traced="disturbance", written="always", to_json=_as_dict,
+        flag=Flag("--no-disturbance", kind="off"))
+    tau_max: float | None = setting(
+        None, "wheel-torque limit (None: the objective's; paper: unlimited)", unit="N m",
+        check=_check_tau_max, follows="objective", traced="tau_max", to_param=_unlimited,
+        written="always", flag=Flag(kind="number"))
+    noise: tuple | None = setting(
+        None, "measurement-noise std (sigma_u m/s, sigma_omega rad/s) on u, omega (None: the "
+        "objective's)", check=_check_noise, follows="objective", traced="noise_sigma",
+        to_param=_no_noise, written="always", to_json=lambda v: None if v is None else list(v),
+        flag=Flag(kind="numbers", nargs=2, metavar=("SU", "SW"), group="objective"))
+    rho: float = setting(
+        None, "effort weight: fitness = ISE_x + ISE_y + rho effort (None: the objective's)",
+        check=_check_rho, follows="objective", traced="rho", written="always",
+        flag=Flag(kind="number", group="objective"))
+    start: tuple | None = setting(
+        None, "start pose (x, y, psi) replacing the scenario's (None: the scenario's own)",
+        unit="m, m, rad", check=_check_start, reset_with=("scenario",), none_is_value=True,
+        traced="start", to_param=_scenario_start, written="always",
+        to_json=lambda v: None if v is None else list(v), flag=None)
+    penalty: float = setting(DEFAULT_PENALTY, "finite fitness of a diverged rollout",
+                             check=_positive("penalty"), traced="penalty", written="always")
+    smooth_eps: float = setting(DEFAULT_SMOOTH_EPS, "width of the smooth surrogate used by "
+                                "gradient tuning", check=_positive("smooth_eps"),
+                                traced="smooth_eps", written="always")
+    mismatch: Any = setting(
+        None, "{plant parameter: factor}: the plant's true parameters are the nominal ones "
+        "times these, the controller keeping the nominal g1, g2", check=_check_mismatch,
+        reset_with=("plant",), traced="mismatch", written=_unmismatched,
+        to_json=lambda v: {k: f for k, f in v._asdict().items() if f != 1.0},
+        flag=Flag(kind="factors", metavar="NAME=FACTOR"))
+
+    def __post_init__(self):
+        for name, value in _resolve_task(None, {f.name: getattr(self, f.name)
+                                                for f in dataclasses.fields(self)}).items():
+            object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def model(self) -> Model:
+        """The static structure of the rollout (selects the compiled program)."""
+        return Model(self.plant, self.controller, self.scenario, self.tuned)
+
+    @property
+    def num_dims(self) -> int:
+        return len(self.tuned)
+
+    @property
+    def lower(self) -> tuple:
+        """(D,) lower bounds of the tuned names."""
+        return self.bounds[0]
+
+    @property
+    def upper(self) -> tuple:
+        """(D,) upper bounds of the tuned names."""
+        return self.bounds[1]
+
+    @property
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (D,), upper (D,)) float64 NumPy arrays."""
+        return np.asarray(self.lower, float), np.asarray(self.upper, float)
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the measurement noise is on (selects the compiled noise path)."""
+        return self.noise is not None and any(v > 0 for v in self.noise)
+
+    def num_steps(self, dt: float | None = None) -> int:
+        return num_steps_for(self.T, self.dt if dt is None else dt,
+                             "dt" if dt is None or dt == self.dt else "eval_dt")
+
+    def params(self, dt: float | None = None) -> "RolloutParams":
+        """Every traced number (the fields declaring ``traced``) as arrays of JAX's default
+        float dtype, with the step ``dt`` (default: the tuning step).
+
+        Checked after the cast (every call, so a task built under x64 and run in float32 is
+        checked again): each number finite in that dtype (``penalty=1e39`` overflows
+        float32) and T / dt within :func:`ieho_jax.sim.limits.max_resolved_steps`.
+        """
+        # NumPy arrays: jit takes them without per-leaf dispatch (building ~30 device scalars
+        # one by one costs ~10 ms, as much as a small rollout).
+        f = np.dtype(float_dtype())
+        step = self.dt if dt is None else dt
+        limits.check_step_size(self.T, step, f,
+                               "dt" if dt is None or dt == self.dt else "eval_dt")
+        values = {field.name: getattr(self, field.name) for field in fields_of(Task)}
+        values["dt"] = step
+        with np.errstate(over="ignore"):  # overflow is reported below, in one line
+            leaves = {}
+            for field in _TRACED:
+                s = field.setting
+                value = values[field.name]
+                if s.to_param is not None:
+                    value = s.to_param(value, values)
+                leaves[s.traced] = _as_arrays(value, f)
+        params = RolloutParams(**leaves)
+        _check_cast(params, f, unlimited_torque=self.tau_max is None)
+        return params
+
+    def replace(self, **changes) -> "Task":
+        """A new task with some settings changed (validated again by :func:`make_task`)."""
+        return make_task(self, **changes)
+
+    def __eq__(self, other):
+        if not isinstance(other, Task):
+            return NotImplemented
+        return all(_same_value(getattr(self, n), getattr(other, n)) for n in FIELD_NAMES)
+
+    __hash__ = None
+
+    # ------------------------------------------------------------------ JSON
+    def to_config(self) -> dict:
+        """A JSON-serialisable dict; :func:`from_config` rebuilds an equal task.
+
+        Every field declared ``written="always"`` is written; a newer setting only when it
+        differs from its default, so configs (and the run ids hashed from them) of tasks that
+        leave it at its default stay as earlier versions wrote them.
+        """
+        out: dict = {"format": FORMAT}
+        values = {f.name: getattr(self, f.name) for f in fields_of(Task)}
+        for field in fields_of(Task):
+            value = values[field.name]
+            if not _written(field, value):
+                continue
+            out[field.name] = _field_json(field, value, values)
+        return jsonable(out)
+
+
+def _same_value(a, b) -> bool:
+    if a is b:
+        return True
+    try:
+        return bool(a == b)
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def _as_arrays(value, dtype):
+    """A field's traced form: NamedTuples of numbers field by field, the rest as one array."""
+    if hasattr(value, "_fields"):
+        return type(value)(*(np.asarray(v, dtype) for v in value)) if value else ()
+    return np.asarray(value, dtype)
+
+
+def _written(field: Field, value) -> bool:
+    rule = field.setting.written
+    if rule == "always":
+        return True
+    if rule == "when_set":
+        return not _same_value(value, _field_default(field))
+    return bool(rule(value))
+
+
+def _field_default(field: Field):
+    return field.default
+
+
+def _field_json(field: Field, value, values: Mapping):
+    if field.name == "bounds":
+        return {n: [lo, hi] for n, lo, hi in zip(values["tuned"], *value)}
+    if field.name == "gains":
+        return dict(zip(values["controller"].gain_names, value))
+    return field.setting.to_json(value) if field.setting.to_json is not None else value
+
+
+FIELD_NAMES = names_of(Task)
+_TRACED = tuple(f for f in fields_of(Task) if f.setting.traced)
+
+#: Every number of a rollout, as traced arrays (new values never recompile): one leaf per
+#: setting of :class:`Task` that declares ``traced`` (``noise`` is ``noise_sigma`` here, the
+#: controller's constants ``controller``), in the order of the task's fields.
+RolloutParams = NamedTuple("RolloutParams", [(f.setting.traced, Any) for f in _TRACED])
+RolloutParams.__doc__ = ("Every number of a rollout, as traced arrays: new values never "
+                         "recompile. One leaf per traced setting of :class:`Task`: "
+                         + ", ".join(f.setting.traced for f in _TRACED) + ".")
+RolloutParams.__module__ = __name__
+
+
+def _default_text(field: Field) -> str:
+    if field.setting.follows == "objective":
+        return "the objective's"
+    value = field.default
+    if isinstance(value, str):
+        return f'``"{value}"``'
+    if hasattr(value, "name"):
+        return f"``{value.name}``"
+    return f"``{value!r}``"
+
+
+Task.__doc__ = Task.__doc__.replace("{settings}", table(Task, _default_text).replace(
+    "\n", "\n    "))
+
+
+# ----------------------------------------------------------------------------------------
+# Building a task
+
+
+def _default_of(field: Field, resolved: Mapping):
+    if field.setting.follows == "objective":
+        return resolved["objective"].defaults.get(field.name)
+    return field.default
+
+
+def _resolve_task(base: Task | None, given: Mapping) -> dict:
+    values = resolve(Task, base, given, _default_of, merge=_MERGE)
+    _check_steps(values)
+    return values
+
+
+_MERGE = {"gains": _merge_gains, "controller_params": _merge_controller_params}
+
+
+def _check_steps(values: Mapping) -> None:
+    """The horizon and both steps together: N = T / dt whole, within the dtype's limits."""
+    T, dt, eval_dt = values["T"], values["dt"], values["eval_dt"]
+    num_steps_for(T, dt)
+    num_steps_for(T, eval_dt, "eval_dt")
+    limits.check_step_size(T, dt, float_dtype())
+    limits.check_step_size(T, eval_dt, float_dtype(), "eval_dt")
+
+
+def _literal_k2_sign(task: Task, value) -> Task:
+    """``literal_k2_sign=True``: the printed −k2 of eq. 22 (stsm's ``k2_sign = -1``)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ParameterTypeError(f"{{literal_k2_sign}} must be a bool, got {value!r}",
+                                 "literal_k2_sign")
+    params = task.controller_params
+    if "k2_sign" not in getattr(params, "_fields", ()):
+        if value:
+            raise ParameterError(f"{{literal_k2_sign}} applies to the stsm controller, not "
+                                 f"{task.controller.name!r}", "literal_k2_sign")
+        return task
+    return _with(task, controller_params=params._replace(k2_sign=-1.0 if value else 1.0))
+
+
+def _with(task: Task, **values) -> Task:
+    """``task`` with checked values set (no second validation)."""
+    new = object.__new__(Task)
+    for name in FIELD_NAMES:
+        object.__setattr__(new, name, values.get(name, getattr(task, name)))
+    return new
+
+
+#: Options of :func:`make_task` that are not fields: name -> (task, value) -> task, with the
+#: flag each has on the command line.
+ALIASES: dict[str, Callable] = {"literal_k2_sign": _literal_k2_sign}
+ALIAS_FLAGS: dict[str, Flag] = {
+    "literal_k2_sign": Flag(kind="on", help="stsm: use the −k2 printed in the paper's eq. 22 "
+                            "instead of the derived +k2"),
+}
+
+
+def option_names(objective=None) -> tuple[str, ...]:
+    """Every keyword :func:`make_task` accepts: the fields of :class:`Task`, the aliases, and
+    the settings of ``objective`` (default: of every registered objective)."""
+    return FIELD_NAMES + tuple(ALIASES) + setting_names(objective)
 
 
 def make_task(task=None, **options) -> Task:
@@ -417,146 +681,119 @@ def make_task(task=None, **options) -> Task:
 
     Args:
       task: None (defaults), a Task to modify, or a config dict (:func:`from_config`).
-      plant: the plant value (default :data:`~ieho_jax.physics.robot.ROBOT`).
-      controller: a registered name ("stsm", the default) or a Controller.
-      scenario: a registered name ("scenario1", the default) or a Scenario.
-      objective: a registered name ("paper", the default) or an Objective; the robust
-        objective's settings ``ensemble, risk, cvar_alpha, ranges, heldout`` may be given here
-        too (they configure the objective).
-      tuned: names of the tuned parameters (default: the controller's gains);
-        docs/model.md#tuned_parameters allows k_x, k_y, l_x, l_y besides.
-      bounds: None (defaults), {name: (lower, upper)} overrides, or (lower (D,), upper (D,)).
-      gains: {gain name: value} used where a controller gain is not tuned.
-      controller_params: {name: value} of the controller's constants (stsm: k2_sign);
-        ``literal_k2_sign=True`` is the printed −k2 of eq. 22 (stsm).
-      dt, T, eval_dt: tuning step, horizon and reporting step, s (5e-3, 63, 1e-3).
-      robot: None (preset "dhaouadi"), a preset name, a RobotParams or a dict of overrides.
-      kinematic: None, a KinematicParams or a dict of overrides (a, k_x, k_y, l_x, l_y).
-      disturbance: True (the pulses of docs/model.md#disturbance), False (none), a
-        DisturbanceParams or a dict.
-      tau_max, noise, rho: torque limit N·m, (σ_u m/s, σ_ω rad/s), effort weight; None takes
-        the objective's value (paper: none, none, 0; realistic: 20, (0.01, 0.02), 1e-3).
-      start: (x, y, ψ) replacing the scenario's start pose; None: the scenario's own.
-      penalty: finite fitness of a diverged rollout (1e6).
-      smooth_eps: width of the smooth surrogate used by gradient tuning (1e-2).
-      mismatch: {plant parameter: factor}: the plant's true parameters are the nominal ones
-        (``robot``) times these factors, while the controller keeps the nominal g1, g2
-        (docs/model.md#model_uncertainty; e.g. ``{"m_c": 1.2}`` is a 20 % payload the controller
-        does not know).
+      **options: any setting of :class:`Task` (see its table): ``controller``, ``scenario``,
+        ``objective``, ``tuned``, ``bounds``, ``gains``, ``controller_params``, ``dt``, ``T``,
+        ``eval_dt``, ``robot``, ``kinematic``, ``disturbance``, ``tau_max``, ``noise``,
+        ``rho``, ``start``, ``penalty``, ``smooth_eps``, ``mismatch``, ...;
+        ``literal_k2_sign=True`` (the printed −k2 of eq. 22, stsm); and the settings of the
+        objective (the robust objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``,
+        ``heldout``, ``uncertainty``).
 
     Every option given as None is taken as not given (the base task's value, else the
-    default); only ``start=None`` is a value (the scenario's own start pose).
+    default); only ``start=None`` is a value (the scenario's own start pose). A new
+    controller starts from its own tuned names, bounds and gains, a new scenario from its own
+    start pose, and a setting left at its objective's value follows a new objective.
 
     Returns:
-      Task. Raises ValueError / TypeError with a one-line message for bad input.
+      Task. Raises :class:`~ieho_jax.util.errors.ParameterError` (a ValueError) or
+      :class:`~ieho_jax.util.errors.ParameterTypeError` (a TypeError) with a one-line message
+      for bad input.
     """
-    unknown = sorted(set(options) - set(OPTION_NAMES))
-    if unknown:
-        raise TypeError(f"unknown task option(s) {', '.join(unknown)}; valid: "
-                        f"{', '.join(OPTION_NAMES)}")
     if isinstance(task, Mapping):
         task = from_config(task)
     if task is not None and not isinstance(task, Task):
         raise TypeError(f"task must be a Task, a task config dict or None, got {task!r}")
-    base = task
+    fields = {k: v for k, v in options.items() if k in FIELD_NAMES}
+    aliases = {k: v for k, v in options.items() if k in ALIASES and v is not None}
+    rest = {k: v for k, v in options.items() if k not in FIELD_NAMES and k not in ALIASES}
+    objective = fields.get("objective")
+    if objective is None:
+        objective = task.objective if task is not None else _field("objective").default
+    objective = get_objective(objective)
+    unknown = sorted(set(rest) - set(option_names()) - set(setting_names(objective)))
+    if unknown:
+        raise TypeError(f"unknown task option(s) {', '.join(unknown)}; valid: "
+                        f"{', '.join(option_names())}")
+    settings = {k: v for k, v in rest.items() if v is not None}
+    if settings:
+        fields["objective"] = get_objective(objective, **settings)
+    new = _with(task if task is not None else _EMPTY, **_resolve_task(task, fields))
+    for name, value in aliases.items():
+        new = ALIASES[name](new, value)
+    return new
 
-    def pick(name, default):
-        if name in options and options[name] is not None:
-            return options[name]
-        return getattr(base, name) if base is not None else default
 
-    plant = pick("plant", ROBOT)
-    if not isinstance(plant, Plant):
-        raise TypeError(f"plant must be a Plant value, got {plant!r}")
-    controller = get_controller(pick("controller", "stsm"))
-    same_controller = base is not None and controller is base.controller
-    scenario = get_scenario(pick("scenario", "scenario1"))
-    robust = {k: options.get(k) for k in ROBUST_SETTINGS}
-    objective = get_objective(pick("objective", "paper"), **robust)
+def _field(name: str) -> Field:
+    return next(f for f in fields_of(Task) if f.name == name)
 
-    # What is tuned, and its bounds (a new controller starts from its own gains).
-    tuned_given = options.get("tuned")
-    if tuned_given is None and same_controller:
-        tuned = base.tuned
-    else:
-        tuned = _check_tuned(tuned_given, controller)
-    bounds = options.get("bounds")
-    if bounds is None and same_controller and tuned == base.tuned:
-        lower, upper = base.lower, base.upper
-    else:
-        lower, upper = _check_bounds(bounds, tuned, controller)
-    gains = _check_gains(options.get("gains"), controller, base.gains if same_controller else None)
-    controller_params = _check_controller_params(
-        controller, options.get("controller_params"), options.get("literal_k2_sign"),
-        base.controller_params if same_controller else None)
 
-    # Simulation settings.
-    T = check_real("T", pick("T", DEFAULT_T), positive=True, unit="s")
-    dt = check_real("dt", pick("dt", DEFAULT_DT), positive=True, unit="s")
-    eval_dt = check_real("eval_dt", pick("eval_dt", EVAL_DT), positive=True, unit="s")
-    num_steps_for(T, dt)
-    num_steps_for(T, eval_dt, "eval_dt")
-    limits.check_step_size(T, dt, float_dtype())
-    limits.check_step_size(T, eval_dt, float_dtype(), "eval_dt")
-    robot = plant.resolve(pick("robot", None))
-    kinematic = resolve_kinematic(pick("kinematic", None))
-    disturbance = resolve_disturbance(pick("disturbance", True))
+_EMPTY = object.__new__(Task)
 
-    explicit = set(base.explicit) if base is not None else set()
-    resolved = {}
-    for name in OBJECTIVE_DEFAULTS:
-        if options.get(name) is not None:
-            explicit.add(name)
-            resolved[name] = options[name]
-        elif base is not None and name in base.explicit:
-            resolved[name] = getattr(base, name)
-        else:
-            resolved[name] = objective.options.get(name)
-    tau_max = resolved["tau_max"]
-    if tau_max is not None:
-        tau_max = check_real("tau_max", tau_max, positive=True, unit="N m")
-    noise = _check_noise(resolved["noise"])
-    rho = check_real("rho (effort weight)", 0.0 if resolved["rho"] is None else resolved["rho"],
-                     minimum=0.0)
-    if "start" in options:
-        start = _check_start(options["start"])
-    else:
-        start = base.start if base is not None and base.scenario is scenario else None
-    penalty = check_real("penalty", pick("penalty", DEFAULT_PENALTY), positive=True)
-    smooth_eps = check_real("smooth_eps", pick("smooth_eps", DEFAULT_SMOOTH_EPS), positive=True)
-    mismatch = _check_mismatch(options.get("mismatch"), type(robot),
-                               base.mismatch if base is not None else None)
-    return Task(
-        plant=plant, controller=controller, scenario=scenario, objective=objective,
-        tuned=tuned, lower=lower, upper=upper, gains=gains, controller_params=controller_params,
-        dt=dt, T=T, eval_dt=eval_dt, robot=robot, kinematic=kinematic,
-        disturbance=disturbance, tau_max=tau_max, noise=noise, rho=rho, start=start,
-        penalty=penalty, smooth_eps=smooth_eps, mismatch=mismatch,
-        explicit=frozenset(explicit),
-    )
+
+# ----------------------------------------------------------------------------------------
+# Validation helpers
+
+
+def _check_cast(params, dtype, unlimited_torque: bool) -> None:
+    """Every traced number finite after the cast to the compute dtype (one line naming it)."""
+    for group, value in params._asdict().items():
+        leaves = value._asdict().items() if hasattr(value, "_asdict") else [("", value)]
+        for name, leaf in leaves:
+            arr = np.asarray(leaf)
+            if group == "tau_max" and unlimited_torque:
+                continue  # +inf: no torque limit
+            if arr.size and not np.all(np.isfinite(arr)):
+                param = _PARAM_OF.get(group, group)
+                label = f"{{{param}}} {name}".strip() if name else f"{{{param}}}"
+                raise ParameterError(
+                    f"{label} overflows {np.dtype(dtype).name} (largest "
+                    f"{np.finfo(dtype).max:.3g}); use a smaller value"
+                    + (" or enable float64" if np.dtype(dtype) == np.float32 else ""), param)
+
+
+_PARAM_OF = {f.setting.traced: f.name for f in _TRACED}
+
+
+def num_steps_for(T: float, dt: float, dt_name: str = "dt") -> int:
+    """N = T / dt, after checking 0 < dt <= T and that dt divides T.
+
+    A horizon that dt does not divide is refused rather than rounded: every integral metric
+    (ISE, IAE, effort) grows with the simulated time, so a silently shorter or longer run
+    (T = 1 s with dt = 0.4 s would simulate 0.8 s) changes the numbers the user asked for.
+    """
+    T = check_real("T", T, positive=True, unit="s")
+    dt = check_real(dt_name, dt, positive=True, unit="s")
+    if dt > T:
+        raise ParameterError(f"{{{dt_name}}} ({dt!r}) must not exceed the horizon {{T}} ({T!r})",
+                             dt_name, "T")
+    ratio = T / dt
+    if not math.isfinite(ratio) or ratio > limits.MAX_STEPS:
+        limits.check_num_steps(math.inf if not math.isfinite(ratio) else int(ratio),
+                               f"T / {dt_name}")
+    n = int(round(ratio))
+    if abs(n * dt - T) > HORIZON_RTOL * T:
+        lo, hi = max(n, 1) * dt, (max(n, 1) + (1 if n * dt < T else -1)) * dt
+        near = sorted({float(f"{lo:.12g}"), float(f"{hi:.12g}")})
+        raise ParameterError(
+            f"{{T}}={T:g} s is not a multiple of {{{dt_name}}}={dt:g} s ({ratio:.6g} steps); "
+            f"use {{T}} = {' or '.join(f'{v:g}' for v in near if v > 0)} s or a "
+            f"{{{dt_name}}} that divides {{T}}", "T", dt_name)
+    return n
 
 
 # ----------------------------------------------------------------------------------------
 # JSON
 
-# The flat rollout options of configs written before tasks existed (format 0).
-LEGACY_KEYS = ("scenario", "objective", "dt", "eval_dt", "bounds", "T", "robot", "kinematic",
-               "disturbance", "tau_max", "literal_k2_sign", "start", "penalty", "noise", "rho",
-               "ensemble", "risk", "cvar_alpha", "ranges", "heldout")
 
-
-def legacy_options(config: Mapping) -> dict:
-    """make_task options from a flat config of the earlier format (no "format" key)."""
-    out = {k: config[k] for k in LEGACY_KEYS if k in config}
-    if "tuning_scenario" in config:  # compare configs
-        out["scenario"] = config["tuning_scenario"]
-    if out.get("objective") == "robust":  # written before model uncertainty existed
-        out["uncertainty"] = False
-    return out
+#: Readers of task configs written by earlier versions (configs without a "format" key):
+#: each maps such a config to make_task options, or returns None when it cannot read it.
+#: :mod:`ieho_jax.tuning.compat` (where all compatibility code lives) registers its reader.
+EARLIER_FORMATS: list[Callable[[Mapping], dict | None]] = []
 
 
 def from_config(config: Mapping) -> Task:
-    """Rebuild a task from :meth:`Task.to_config` output (or an earlier flat config).
+    """Rebuild a task from :meth:`Task.to_config` output (or a config an earlier version
+    wrote, through :data:`EARLIER_FORMATS`).
 
     Controllers, scenarios and objectives are looked up by name: a user-defined one must be
     registered (``register_controller`` ...) before its config can be read back.
@@ -564,25 +801,33 @@ def from_config(config: Mapping) -> Task:
     if not isinstance(config, Mapping):
         raise TypeError(f"a task config must be a dict, got {type(config).__name__}")
     if config.get("format") is None:
-        return make_task(**legacy_options(config))
+        for reader in EARLIER_FORMATS:
+            options = reader(config)
+            if options is not None:
+                return make_task(**options)
+        raise ValueError("a task config without a 'format' was written by an earlier version "
+                         "that this one does not read")
     if config["format"] != FORMAT:
         raise ValueError(f"unknown task config format {config['format']!r} (this version "
                          f"reads {FORMAT!r})")
-    if config.get("plant", ROBOT.name) != ROBOT.name:
-        raise ValueError(f"unknown plant {config['plant']!r}; this version has {ROBOT.name!r}")
-    obj = dict(config.get("objective") or {"name": "paper"})
-    name = obj.pop("name", "paper")
-    if name == "robust":  # "uncertainty" is written only when on (absent in 0.2.0 configs)
-        obj.setdefault("uncertainty", False)
-    options = {k: config[k] for k in SETTINGS if k in config}
-    return make_task(
-        controller=config.get("controller", "stsm"),
-        scenario=config.get("scenario", "scenario1"),
-        objective=name, tuned=config.get("tuned"), bounds=config.get("bounds"),
-        gains=config.get("gains"), controller_params=config.get("controller_params") or None,
-        **{k: v for k, v in obj.items() if k in ROBUST_SETTINGS},
-        **options,
-    )
+    unknown = sorted(set(config) - set(FIELD_NAMES) - {"format"})
+    if unknown:
+        raise ValueError(f"the task config holds unknown setting(s) {', '.join(unknown)} "
+                         "(written by a newer version?)")
+    options: dict = {}
+    for field in fields_of(Task):
+        if field.name not in config:
+            continue
+        value = config[field.name]
+        if field.setting.from_json is not None:
+            value = field.setting.from_json(value)
+        options[field.name] = value
+    objective = dict(config.get("objective") or {"name": "paper"})
+    name = objective.pop("name", "paper")
+    options["objective"] = get_objective(name).from_config(objective)
+    if options.get("controller_params") == {}:
+        options["controller_params"] = None
+    return make_task(**options)
 
 
 def check_values(values, task: Task) -> np.ndarray:
@@ -618,9 +863,12 @@ def check_values(values, task: Task) -> np.ndarray:
     return arr
 
 
-def task_options(kwargs: dict) -> tuple[dict, dict]:
+def task_options(kwargs: Mapping) -> tuple[dict, dict]:
     """Split keyword arguments into (make_task options, the rest)."""
-    opts = {k: v for k, v in kwargs.items() if k in OPTION_NAMES}
-    rest = {k: v for k, v in kwargs.items() if k not in OPTION_NAMES}
+    names = set(option_names())
+    opts = {k: v for k, v in kwargs.items() if k in names}
+    rest = {k: v for k, v in kwargs.items() if k not in names}
     return opts, rest
 
+
+__all__ = ["Task", "RolloutParams", "make_task", "from_config", "option_names"]

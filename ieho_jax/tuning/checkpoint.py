@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax.tuning import compat
 from ieho_jax.util import schema
 from ieho_jax.util.checks import differences
 from ieho_jax.util.files import atomic_write_bytes, check_out_file
@@ -260,40 +261,6 @@ def tune_fingerprint(plan, seed: int) -> dict:
     }))
 
 
-def legacy_tune_fingerprint(plan, seed: int) -> dict | None:
-    """The fingerprint version 0.1.0 wrote for the same run (STSM gains only), or None."""
-    task = plan.task
-    if task.controller.name != "stsm" or task.tuned != ("k1", "lam", "k2"):
-        return None
-    obj = task.objective
-    robust = None
-    if obj.robust is not None:
-        robust = {k: obj.settings[k] for k in ("ensemble", "risk", "cvar_alpha", "ranges")}
-    rollout = {
-        "T": task.T, "robot": task.robot._asdict(), "kinematic": task.kinematic._asdict(),
-        "disturbance": task.disturbance._asdict(), "tau_max": task.tau_max,
-        "literal_k2_sign": bool(task.controller_params.k2_sign < 0),
-        "start": None if task.start is None else list(task.start), "penalty": task.penalty,
-        "noise": None if task.noise is None else list(task.noise), "rho": task.rho,
-    }
-    lower, upper = task.bounds
-    return json.loads(json.dumps({
-        "objective_robust": robust,
-        "algorithm": plan.algorithm,
-        "scenario": task.scenario.name,
-        "objective": obj.name,
-        "population_size": plan.population_size,
-        "num_generations": plan.num_generations,
-        "seed": int(seed),
-        "dt": float(plan.params.dt),
-        "num_steps": int(plan.num_steps),
-        "bounds": [lower.tolist(), upper.tolist()],
-        "hyperparams": dict(plan.hyper_record),
-        "chunks": list(plan.chunks),
-        "rollout": rollout,
-    }))
-
-
 def for_tune(path, every, plan, seed: int) -> RunCheckpoint | None:
     """The RunCheckpoint of a tune call (None when path is None)."""
     if path is None:
@@ -301,4 +268,4 @@ def for_tune(path, every, plan, seed: int) -> RunCheckpoint | None:
             raise ValueError("checkpoint_every given without checkpoint=PATH")
         return None
     return RunCheckpoint(path, every, tune_fingerprint(plan, seed),
-                         legacy_tune_fingerprint(plan, seed))
+                         compat.legacy_tune_fingerprint(plan, seed))

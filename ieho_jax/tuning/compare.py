@@ -4,7 +4,7 @@ Each algorithm's seeds run as ONE compiled, seed-vmapped call (:func:`engine.run
 its winners are then evaluated (batched) on the fixed point and every evaluation scenario at
 the task's eval_dt. The setup's ``config`` (format ``ieho_jax.compare/2``) holds the task's
 config; a compare directory written before tasks existed (a flat config) is read through
-:func:`upgrade_compare_config`.
+:func:`ieho_jax.tuning.compat.upgrade_compare_config`.
 """
 
 from __future__ import annotations
@@ -15,25 +15,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 from ieho_jax.optimizers.gradient import is_gradient_algorithm
 from ieho_jax.optimizers.registry import OPTIMIZERS, algorithm_name, get_factory
 from ieho_jax.physics.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.api import simulate
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
-from ieho_jax.sim.task import (
-    OPTION_NAMES,
-    Task,
-    from_config,
-    legacy_options,
-    make_task,
-    task_options,
-)
+from ieho_jax.sim.task import Task, make_task, option_names, task_options
 from ieho_jax.tuning import engine
-from ieho_jax.util.checks import check_seed, jsonable
+from ieho_jax.tuning.budget import Budget
+from ieho_jax.util.checks import jsonable
+from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.progress import progress_callback
-from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.compare/2"
 FIXED_POINT = "fixed_point"
@@ -69,35 +62,6 @@ def check_algorithms(algorithms) -> tuple:
     return algorithms
 
 
-MAX_SEED_COUNT = 2**20  # seeds of one call: each is a whole population run in the same batch
-
-
-def check_seeds(seeds) -> tuple:
-    """A count N (seeds 0..N-1) or a sequence of int seeds, non-empty, none repeated.
-
-    At most :data:`MAX_SEED_COUNT` seeds: all of them run in one batched call, and a count
-    beyond that (a typo such as ``--seeds 99999999999``) is refused before the list is built.
-    """
-    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
-        if seeds < 1:
-            raise ValueError(f"seeds must be a count N >= 1 (seeds 0..N-1) or a list of int "
-                             f"seeds, got {seeds}")
-        seeds = range(int(seeds))
-    if isinstance(seeds, range) and len(seeds) > MAX_SEED_COUNT:
-        raise ValueError(f"seeds: {len(seeds)} seeds are more than one batched call takes "
-                         f"(at most {MAX_SEED_COUNT}); split them over several calls")
-    if isinstance(seeds, (str, bytes, bool)) or not isinstance(seeds, Iterable) or (
-            isinstance(seeds, np.ndarray) and seeds.ndim != 1):
-        raise TypeError(f"seeds must be a count N (seeds 0..N-1) or a list of int seeds, got "
-                        f"{type(seeds).__name__} {seeds!r}")
-    out = tuple(check_seed(s) for s in seeds)
-    if not out:
-        raise ValueError("seeds must hold at least one seed")
-    if len(set(out)) != len(out):
-        raise ValueError(f"seeds must not repeat, got {list(out)}")
-    return out
-
-
 def check_scenarios(scenarios) -> tuple:
     if isinstance(scenarios, str) or not isinstance(scenarios, Iterable):
         scenarios = (scenarios,)
@@ -123,12 +87,9 @@ def prepare_compare(
     seeds: Iterable[int] | int = range(5),
     *,
     tuning_scenario=None,
-    objective=None,
-    population_size: int = DEFAULT_POPULATION_SIZE,
-    num_generations: int = DEFAULT_NUM_GENERATIONS,
-    dt: float | None = None,
-    eval_dt: float | None = None,
-    bounds=None,
+    population_size: int | None = None,
+    num_generations: int | None = None,
+    budget: Budget | None = None,
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     devices=None,
     task=None,
@@ -138,32 +99,34 @@ def prepare_compare(
     """Check every input of :func:`compare` (nothing compiles) and return its setup."""
     algorithms = check_algorithms(algorithms)
     backend = resolve_backend(backend)
+    budget = Budget.of(budget, population_size=population_size,
+                       num_generations=num_generations, seeds=seeds)
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for compare; task "
-                        f"options are {', '.join(OPTION_NAMES)}")
+                        f"options are {', '.join(option_names())}")
     if opts.get("start") is not None:
-        raise ValueError("compare evaluates several scenarios: each starts from its own pose")
+        raise ParameterError("compare evaluates several scenarios: each starts from its own "
+                             "pose ({start} not allowed)", "start")
     if "scenario" in opts:  # the task's own spelling (e.g. from an earlier config)
         given = opts.pop("scenario")
         if tuning_scenario is not None and given is not None:
             raise ValueError("give the tuning scenario once: tuning_scenario= (or scenario=)")
         tuning_scenario = given if tuning_scenario is None else tuning_scenario
-    the_task = make_task(task, scenario=tuning_scenario, objective=objective, dt=dt,
-                          bounds=bounds, eval_dt=eval_dt, **opts)
+    the_task = make_task(task, scenario=tuning_scenario, **opts)
     if the_task.start is not None:
-        raise ValueError("compare evaluates several scenarios: each starts from its own pose")
+        raise ParameterError("compare evaluates several scenarios: each starts from its own "
+                             "pose ({start} not allowed)", "start")
     scenarios = check_scenarios(scenarios)
     eval_scenarios = (FIXED_POINT,) + tuple(s for s in dict.fromkeys(scenarios)
                                             if s != FIXED_POINT)
-    seeds = check_seeds(seeds)
     hyperparams = dict(hyperparams or {})
     names = [algorithm_name(a) for a in algorithms]
     stray = sorted(set(hyperparams) - set(names))
     if stray:
         raise ValueError(f"hyper-parameters given for algorithm(s) not compared: {stray}")
     plans = {
-        name: engine.plan_strategy(a, the_task, population_size, num_generations,
+        name: engine.plan_strategy(a, the_task, budget.population_size, budget.num_generations,
                                    hyperparams.get(name), devices, backend)
         for a, name in zip(algorithms, names)
     }
@@ -172,31 +135,13 @@ def prepare_compare(
         "format": FORMAT,
         "algorithms": names,
         "scenarios": list(scenarios),
-        "seeds": list(seeds),
+        "seeds": list(budget.seeds),
         "population_size": first.population_size,
         "num_generations": first.num_generations,
         "hyperparams": {a: p.hyper_record for a, p in plans.items()},
         "task": the_task.to_config(),
     })
-    return CompareSetup(plans, seeds, eval_scenarios, the_task, config)
-
-
-def upgrade_compare_config(old: Mapping) -> dict:
-    """The current config of the comparison an earlier (flat) compare config describes."""
-    if not isinstance(old, Mapping):
-        raise ValueError("a compare config must be a JSON object")
-    if old.get("format") == FORMAT:
-        return dict(old)
-    old = shortest_float32(dict(old))  # stored float32-rounded: the values the user gave
-    try:
-        setup = prepare_compare(
-            old["algorithms"], old["scenarios"], old["seeds"],
-            population_size=old["population_size"], num_generations=old["num_generations"],
-            hyperparams=old.get("hyperparams"), **legacy_options(old),
-        )
-    except (KeyError, TypeError, AttributeError) as exc:
-        raise ValueError(f"not a compare config of an earlier version ({exc})") from None
-    return setup.config
+    return CompareSetup(plans, budget.seeds, eval_scenarios, the_task, config)
 
 
 def run_compare(
@@ -280,11 +225,12 @@ def compare(
         compiled call (vmap).
       done: records of an earlier, interrupted call with the same arguments: skipped.
       progress, on_batch: see :func:`run_compare`.
-      **kwargs: tuning_scenario ("scenario1"), objective ("paper"), population_size,
-        num_generations, dt, eval_dt, bounds, hyperparams ({algorithm: {name: value}}),
-        devices, backend ("auto", "xla" or "pallas", as in :func:`tune`; an
-        execution choice, not part of the config), task, and the task options of
-        :func:`tune` (controller, tuned, T, robot, ... except start).
+      **kwargs: tuning_scenario (the scenario tuned on, "scenario1"), population_size,
+        num_generations (or budget=, a :class:`~ieho_jax.tuning.budget.Budget`),
+        hyperparams ({algorithm: {name: value}}), devices, backend ("auto", "xla" or
+        "pallas", as in :func:`tune`; an execution choice, not part of the config), task,
+        and every setting of :class:`~ieho_jax.Task` (objective, dt, eval_dt, bounds,
+        controller, tuned, T, robot, ... except start).
 
     Returns:
       Tidy records, one dict per (algorithm, seed): ``algorithm, seed, tuned, best_gains,
@@ -297,9 +243,7 @@ def compare(
 
 def config_task(config: Mapping) -> Task:
     """The task of a tune or compare config (either format)."""
-    if "task" in config:
-        return make_task(config["task"])
-    return from_config(config)
+    return make_task(config["task"] if "task" in config else config)
 
 
 def simulate_config(config: Mapping, gains, scenario, *, every: int = 10):

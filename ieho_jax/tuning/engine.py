@@ -11,9 +11,10 @@ rollout of the whole population:
 robot, disturbance or option values reuse the compiled run; only the sizes (population P,
 generations per chunk, rollout steps N, seeds S), the algorithm's static options, the model
 (plant, controller, scenario, tuned names) and the objective select a compiled program.
-Compiled programs are cached for the life of the process (the cache key holds the objects
-themselves, so a key can never be reused by another object), and compilation is timed apart
-from running (ahead-of-time ``jit(...).lower(...).compile()``).
+Compiled programs are cached (the cache key holds the objects themselves, so a key can never
+be reused by another object; the least recently used of more than :data:`CACHE_SIZE` programs
+is dropped), and compilation is timed apart from running (ahead-of-time
+``jit(...).lower(...).compile()``).
 
 Generations run in chunks of equal length (about ten per run) so the host can report
 progress between them; chunked runs equal one long scan bitwise (``make_run``'s guarantee).
@@ -26,7 +27,8 @@ device count (up to float rounding).
 
 Backends: a plan's ``backend`` ("xla": the scan of :func:`~ieho_jax.sim.rollout.rollout`;
 "pallas": the kernel of :mod:`ieho_jax.sim.kernel`) goes to the objective's fitness as
-``backend=``; with several devices the kernel runs on each device's slice (``shard_map``).
+``backend=`` when the objective declares it (:meth:`~ieho_jax.Objective.bind`); with several
+devices the kernel runs on each device's slice (``shard_map``).
 It selects a compiled program but is not part of a run's config: both backends compute the
 same fitness to float32 rounding.
 
@@ -35,8 +37,7 @@ Nothing here prints, reads or writes files (the report layer and the CLI do).
 
 from __future__ import annotations
 
-import functools
-import inspect
+import collections
 import math
 import time
 from typing import Any, Callable, NamedTuple
@@ -52,8 +53,8 @@ from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
 from ieho_jax.sim.kernel import check_resolved, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
-from ieho_jax.sim.rollout import METRIC_NAMES, RolloutParams
-from ieho_jax.sim.task import Task
+from ieho_jax.sim.rollout import METRIC_NAMES
+from ieho_jax.sim.task import RolloutParams, Task
 from ieho_jax.util.checks import check_int, unavailable_as_none
 
 EVAL_NOISE_SEED = 2024  # the fixed noise sequence of reported metrics (when noise is on)
@@ -152,13 +153,9 @@ def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
 # ----------------------------------------------------------------------------------------
 # Compilation cache (ahead of time, so compile time is measured apart from run time)
 
-_COMPILED: dict = {}
-_COUNTS = {"compiles": 0}
-
-
-def compile_count() -> int:
-    """How many programs tune/compare/sweep have compiled in this process (for tests)."""
-    return _COUNTS["compiles"]
+#: The most compiled programs the cache keeps (the least recently used is dropped).
+CACHE_SIZE = 256
+_COMPILED: collections.OrderedDict = collections.OrderedDict()
 
 
 def _signature(args) -> tuple:
@@ -175,12 +172,14 @@ def compiled(name: tuple, fn: Callable, *args):
     key = (name, _signature(args), bool(jax.config.jax_enable_x64))
     hit = _COMPILED.get(key)
     if hit is not None:
+        _COMPILED.move_to_end(key)
         return hit, 0.0
     start = time.perf_counter()
     program = jax.jit(fn).lower(*args).compile()
     seconds = time.perf_counter() - start
     _COMPILED[key] = program
-    _COUNTS["compiles"] += 1
+    while len(_COMPILED) > CACHE_SIZE:
+        _COMPILED.popitem(last=False)
     return program, seconds
 
 
@@ -188,44 +187,12 @@ def _mesh_id(mesh) -> tuple:
     return () if mesh is None else tuple(d.id for d in mesh.devices.flat)
 
 
-@functools.lru_cache(maxsize=None)
-def _accepted_keywords(fn) -> frozenset:
-    try:
-        params = inspect.signature(fn).parameters.values()
-    except (TypeError, ValueError):  # pragma: no cover - builtins
-        return frozenset()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return frozenset({"smooth", "noisy", "backend"})
-    return frozenset(p.name for p in params) & {"smooth", "noisy", "backend"}
-
-
 def objective_fitness(task: Task, *, smooth: bool = False, noisy: bool = True,
                       backend: str = "xla") -> Callable:
-    """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective.
-
-    backend "pallas" needs an objective whose fitness takes ``backend=...`` (the built-in
-    ones do); a user's objective without it is refused in one line."""
-    obj, model = task.objective, task.model
-    accepted = _accepted_keywords(obj.fitness)
-    if check_resolved(backend) != "xla":
-        if "backend" not in accepted:
-            raise ValueError(f"objective {obj.name!r} does not support backend={backend!r} "
-                             "(its fitness takes no backend=... argument): use backend='xla'")
-    if smooth and "smooth" not in accepted:
-        raise ValueError(f"objective {obj.name!r} has no smooth surrogate (its fitness takes "
-                         "no smooth=... argument)")
-    kwargs = {}
-    if smooth:
-        kwargs["smooth"] = True
-    if not noisy and "noisy" in accepted:
-        kwargs["noisy"] = False
-    if backend != "xla":
-        kwargs["backend"] = backend
-
-    def fitness(key, values, params, num_steps):
-        return obj.fitness(key, values, params, model, num_steps, **kwargs)
-
-    return fitness
+    """``(key, values (P, D), params, num_steps) -> (P,)`` of the task's objective, called
+    with the flags its declared capabilities allow (:meth:`~ieho_jax.Objective.bind`)."""
+    return task.objective.bind(task.model, smooth=smooth, noisy=noisy,
+                               backend=check_resolved(backend))
 
 
 def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
@@ -293,12 +260,11 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     """
     batched = keys.ndim == 1
     ndev = num_devices(plan.mesh)
-    robust = plan.task.objective.robust
     check_generations(plan.num_generations, keys.shape[0] if batched else 1)
     guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
                   plan.params.dt.dtype, noisy=plan.noisy, devices=ndev,
                   seeds=keys.shape[0] if batched else 1, grad=plan.kind == "gradient",
-                  realisations=robust["ensemble"] if robust else 1)
+                  realisations=plan.task.objective.realisations)
     name = _run_name(plan, batched)
     dtype = plan.params.dt.dtype
     lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
@@ -395,9 +361,8 @@ def exact_fitness(values: np.ndarray, task: Task):
     params = task.params()
     num_steps = task.num_steps()
     g = _padded(np.asarray(values, float), params.dt.dtype)
-    robust = task.objective.robust
     guard_rollout("exact re-score", num_steps, g.shape[0], params.dt.dtype, noisy=True,
-                  realisations=robust["ensemble"] if robust else 1)
+                  realisations=task.objective.realisations)
     objective = objective_fitness(task)
     fn, compile_s = compiled(
         ("exact", task.model, task.objective.name, task.objective.fitness, num_steps),

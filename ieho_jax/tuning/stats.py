@@ -6,9 +6,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from ieho_jax.tuning.compat import GAIN_NAMES  # records written before "tuned" existed
 from ieho_jax.util.paper import TABLE5_METRICS
-
-GAIN_NAMES = ("k1", "lam", "k2")  # the tuned names of records written before "tuned" existed
 
 
 def representative_seed(records: Sequence[Mapping]) -> int:

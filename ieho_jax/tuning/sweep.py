@@ -36,18 +36,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 from ieho_jax.optimizers.registry import (
     algorithm_name,
-    build_strategy,
     get_optimizer,
     static_option_names,
 )
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
-from ieho_jax.sim.task import OPTION_NAMES, from_config, make_task, task_options
+from ieho_jax.sim.task import make_task, option_names, task_options
 from ieho_jax.tuning import engine
-from ieho_jax.tuning.compare import check_algorithms, check_scenarios, check_seeds
+from ieho_jax.tuning.budget import Budget
+from ieho_jax.tuning.compare import check_algorithms, check_scenarios
+from ieho_jax.tuning.compat import upgrade_run_config
 from ieho_jax.tuning.tune import tune_config
 from ieho_jax.util import schema
 from ieho_jax.util.checks import jsonable
@@ -245,20 +245,6 @@ def run_id(config: Mapping) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
-def upgrade_run_config(config: Mapping) -> dict:
-    """The current config of a run whose config an earlier version wrote (flat, no "task")."""
-    if "task" in config:
-        return dict(config)
-    config = shortest_float32(dict(config))  # stored float32-rounded: the values given
-    task = from_config(config)
-    name, strategy, _, record = build_strategy(
-        config["algorithm"], config["population_size"], task.num_dims,
-        config["num_generations"], config.get("hyperparams"))
-    return jsonable({"algorithm": name, "population_size": strategy.population_size,
-                     "num_generations": strategy.num_generations, "seed": config["seed"],
-                     "hyperparams": record, "task": task.to_config()})
-
-
 def record_ids(record: Mapping) -> list[str]:
     """The ids a stored record answers to: its own and, for an earlier format, the current one."""
     ids = [record.get("run_id")]
@@ -347,12 +333,9 @@ def prepare_sweep(
     scenarios: Sequence = ("scenario1",),
     seeds: int | Iterable[int] = 1,
     *,
-    objective=None,
-    population_size: int = DEFAULT_POPULATION_SIZE,
-    num_generations: int = DEFAULT_NUM_GENERATIONS,
-    dt: float | None = None,
-    eval_dt: float | None = None,
-    bounds=None,
+    population_size: int | None = None,
+    num_generations: int | None = None,
+    budget: Budget | None = None,
     hyperparams: Mapping[str, Mapping[str, Any]] | None = None,
     devices=None,
     part: tuple[int, int] | None = None,
@@ -374,7 +357,9 @@ def prepare_sweep(
     scenarios = check_scenarios(scenarios)
     if len(set(scenarios)) != len(scenarios):
         raise ValueError(f"scenarios must not repeat, got {list(scenarios)}")
-    seeds = check_seeds(seeds)
+    budget = Budget.of(budget, population_size=population_size,
+                       num_generations=num_generations, seeds=seeds)
+    seeds = budget.seeds
     if part is not None:
         try:
             index, count = (int(v) for v in part)
@@ -385,11 +370,10 @@ def prepare_sweep(
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for sweep; task "
-                        f"options are {', '.join(OPTION_NAMES)}")
+                        f"options are {', '.join(option_names())}")
     if "scenario" in opts:
         raise TypeError("sweep tunes on every scenario of scenarios=[...]; scenario= is not used")
-    the_task = make_task(task, objective=objective, dt=dt, bounds=bounds, eval_dt=eval_dt,
-                          scenario=scenarios[0], **opts)
+    the_task = make_task(task, scenario=scenarios[0], **opts)
     names = [algorithm_name(a) for a in algorithms]
     fixed = dict(hyperparams or {})
     stray = sorted(set(fixed) - set(names))
@@ -404,8 +388,9 @@ def prepare_sweep(
                 raise ValueError(f"{name}: {sorted(overlap)} both fixed and swept")
             hp = {**fixed.get(name, {}), **point}
             for sc in scenarios:
-                plan = engine.plan_strategy(a, the_task.replace(scenario=sc), population_size,
-                                            num_generations, hp, devices, backend)
+                plan = engine.plan_strategy(a, the_task.replace(scenario=sc),
+                                            budget.population_size, budget.num_generations, hp,
+                                            devices, backend)
                 configs, ids = {}, {}
                 for s in seeds:
                     configs[s] = tune_config(plan, s)
@@ -425,7 +410,8 @@ def prepare_sweep(
     read_records(out, repair=False, warn=False)
     common = jsonable({"algorithms": names, "grid": dict(grid or {}),
                        "scenarios": list(scenarios), "seeds": list(seeds),
-                       "population_size": population_size, "num_generations": num_generations,
+                       "population_size": budget.population_size,
+                       "num_generations": budget.num_generations,
                        "part": None if part is None else [index, count],
                        "task": the_task.to_config()})
     return SweepSetup(out, tuple(batches), seeds, the_task, common)
@@ -562,11 +548,12 @@ def sweep(
         at ``eval_dt``.
       seeds: a count N (seeds 0..N-1) or a list of ints.
       progress, on_batch: see :func:`run_sweep`.
-      **kwargs: objective, population_size, num_generations, dt, eval_dt, bounds,
-        hyperparams ({algorithm: {name: value}} held fixed), devices, backend ("auto",
-        "xla" or "pallas", as in :func:`~ieho_jax.tuning.tune.tune`), part (see
-        :func:`prepare_sweep`), task, and the task options of :func:`ieho_jax.tune`
-        (controller, tuned, T, robot, ...).
+      **kwargs: population_size, num_generations (or budget=, a
+        :class:`~ieho_jax.tuning.budget.Budget`), hyperparams ({algorithm: {name: value}}
+        held fixed), devices, backend ("auto", "xla" or "pallas", as in
+        :func:`~ieho_jax.tuning.tune.tune`), part (see :func:`prepare_sweep`), task, and
+        every setting of :class:`~ieho_jax.Task` (objective, dt, eval_dt, bounds,
+        controller, tuned, T, robot, ...).
 
     Returns:
       One record per run (also the lines of ``out``): ``run_id, algorithm, scenario, seed,

@@ -22,31 +22,31 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers import hybrid as _hybrid
-from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
-from ieho_jax.tuning import engine
-from ieho_jax.util.checks import check_int, check_seed, float_dtype, jsonable, unavailable_as_none
+from ieho_jax.tuning import compat, engine
+from ieho_jax.tuning.budget import Budget
+from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
+from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.progress import progress_callback
-
-# Keys of configs written by earlier versions that tune accepts and ignores.
-INFORMATIONAL_KEYS = ("gradient",)
 
 
 @dataclasses.dataclass(frozen=True)
 class TuneResult:
     """Outcome of :func:`tune`.
 
-    ``best_gains`` holds one value per tuned parameter, in ``tuned`` order (for the default STSM
-    task (k1, λ, k2)). ``metrics`` are the metrics (docs/model.md#metrics) of ``best_gains``
-    re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning scenario with the objective's
-    options; ``peak_error`` is None (null in JSON) when T < 15 s. ``wall_time_s`` is the whole
-    call; ``compile_time_s`` the part spent compiling (0 when every program came from the
-    cache); ``run_time_s`` the generations alone. ``config`` holds every argument needed to
+    ``best_solution`` holds one value per tuned parameter, in ``tuned`` order (for the default
+    STSM task the gains (k1, λ, k2); with ``tuned=(..., "k_x")`` a kinematic constant too;
+    ``best_gains`` is its earlier name). ``metrics`` are the metrics (docs/model.md#metrics)
+    of ``best_solution`` re-evaluated at the task's ``eval_dt`` (1e-3 s) on the tuning
+    scenario with the objective's options; ``peak_error`` is None (null in JSON) when
+    T < 15 s. ``wall_time_s`` is the whole call; ``compile_time_s`` the part spent compiling
+    (0 when every program came from the cache); ``run_time_s`` the generations alone.
+    ``config`` holds every argument needed to
     rerun: ``tune(**result.config)``.
     """
 
@@ -54,7 +54,7 @@ class TuneResult:
     scenario: str
     objective: str
     seed: int
-    best_gains: tuple  # one value per tuned name
+    best_solution: tuple  # one value per tuned name
     best_fitness: float  # best-so-far fitness at the tuning dt
     history: tuple  # (G,) best-so-far fitness after each generation, non-increasing
     metrics: dict  # metric name -> float (diverged -> bool)
@@ -74,13 +74,21 @@ class TuneResult:
     @property
     def best_values(self) -> dict:
         """The best point as a dict ``{tuned name: value}``."""
-        return dict(zip(self.tuned, self.best_gains))
+        return dict(zip(self.tuned, self.best_solution))
+
+    @property
+    def best_gains(self) -> tuple:
+        """The earlier name of :attr:`best_solution` (it holds kinematic constants too when
+        they are tuned)."""
+        return self.best_solution
 
     def to_dict(self) -> dict:
-        """Plain JSON-serialisable dict (lists for tuples)."""
+        """Plain JSON-serialisable dict (lists for tuples); the best point under the key
+        ``best_gains``, as every earlier version wrote it."""
         out = dataclasses.asdict(self)
         out["metrics"] = unavailable_as_none(dict(self.metrics))
-        out["best_gains"] = list(self.best_gains)
+        out = {("best_gains" if k == "best_solution" else k): v for k, v in out.items()}
+        out["best_gains"] = list(self.best_solution)
         out["history"] = list(self.history)
         out["tuned"] = list(self.tuned)
         return out
@@ -100,27 +108,28 @@ def tune_config(plan: engine.Plan, seed: int, **extra) -> dict:
 
 
 def _split_options(options: Mapping, hyperparams) -> tuple[dict, dict]:
+    """(task options, hyper-parameters) of tune's keywords: the task's settings, and every
+    other name a hyper-parameter of the algorithm."""
     task_opts, rest = task_options(dict(options))
-    for key in INFORMATIONAL_KEYS:
-        rest.pop(key, None)
     hp = dict(hyperparams or {})
     overlap = set(hp) & set(rest)
     if overlap:
         raise ValueError(f"hyper-parameter(s) {sorted(overlap)} given twice")
     hp.update(rest)
-    return task_opts, hp
+    return compat.tune_options(task_opts, hp)
 
 
 def tune(
     algorithm="ieho",
     scenario=None,
     objective=None,
-    population_size: int = DEFAULT_POPULATION_SIZE,
-    num_generations: int = DEFAULT_NUM_GENERATIONS,
-    seed: int = 0,
+    population_size: int | None = None,
+    num_generations: int | None = None,
+    seed: int | None = None,
     dt: float | None = None,
     bounds=None,
     *,
+    budget: Budget | None = None,
     task=None,
     eval_dt: float | None = None,
     hyperparams: Mapping[str, Any] | None = None,
@@ -145,7 +154,9 @@ def tune(
         (docs/model.md#realistic_objective), "robust" (the realistic fitness over an ensemble of
         noise/disturbance realisations), a registered name or an Objective.
       population_size: P (Table 3: 400); num_generations: G (60). Cost: P·G rollouts.
-      seed: int seed of the run (initial population, updates, per-generation noise keys).
+      seed: int seed of the run (initial population, updates, per-generation noise keys; 0).
+      budget: a :class:`~ieho_jax.tuning.budget.Budget` (P, G and the seed as one value);
+        population_size, num_generations and seed given as well override it.
       dt: tuning Euler step, s (5e-3).
       bounds: None (the defaults of docs/model.md#search_space), {name: (lower, upper)}
         overrides, or (lower (D,), upper (D,)) in ``tuned`` order.
@@ -168,12 +179,10 @@ def tune(
         interpret mode, slow) or "auto" (default: pallas on a GPU, xla elsewhere and for
         gradient algorithms, which need the scan). An execution choice: it is not part of
         ``config``, and the result records it in ``backend``.
-      **options: :func:`~ieho_jax.sim.task.make_task` options — ``controller`` (name or
-        Controller), ``tuned`` (names, docs/model.md#tuned_parameters), ``T``, ``robot``,
-        ``kinematic``, ``disturbance``, ``tau_max``, ``literal_k2_sign``, ``start``, ``penalty``,
-        ``noise``, ``rho`` (noise, tau_max and rho left as None take the objective's values), the
-        robust objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``, ``heldout`` — and
-        hyper-parameters of the algorithm (any other name).
+      **options: every setting of :class:`~ieho_jax.Task` (``controller``, ``tuned``, ``T``,
+        ``tau_max``, ``noise``, ``rho``, ... and the objective's own settings, e.g. the robust
+        objective's ``ensemble``; see the Task's table) — and hyper-parameters of the
+        algorithm (any other name).
 
     Returns:
       TuneResult. All input is checked before anything compiles. Noise (if any) is drawn
@@ -182,20 +191,23 @@ def tune(
     """
     t0 = time.perf_counter()
     task_opts, hp = _split_options(options, hyperparams)
-    smooth_eps = hp.pop("smooth_eps", None)  # a task setting, accepted here for old configs
-    if smooth_eps is not None:
-        task_opts.setdefault("smooth_eps", smooth_eps)
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
-    seed = check_seed(seed)
+    budget = Budget.of(budget, population_size=population_size,
+                       num_generations=num_generations,
+                       seeds=None if seed is None else (seed,))
+    if len(budget.seeds) != 1:
+        raise ParameterError(f"tune runs one seed; the {{budget}} holds {len(budget.seeds)} "
+                             "(compare and sweep run several)", "budget")
+    seed = budget.seed
     backend = resolve_backend(backend, needs_gradients=_grad.is_gradient_algorithm(algorithm))
     if _grad.is_gradient_algorithm(algorithm):
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")
-        return _tune_gradient(algorithm, the_task, population_size, num_generations, seed, hp,
-                              progress, t0)
-    plan = engine.plan_strategy(algorithm, the_task, population_size, num_generations, hp,
-                                devices, backend)
+        return _tune_gradient(algorithm, the_task, budget.population_size,
+                              budget.num_generations, seed, hp, progress, t0)
+    plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
+                                budget.num_generations, hp, devices, backend)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
     callback, close = progress_callback(progress, f"{plan.algorithm} {the_task.scenario.name}")
     try:
@@ -213,14 +225,14 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
             devices, config) -> TuneResult:
     task = plan.task
     (metrics,), eval_compile_s = engine.evaluate_values(best[None], task, backend=plan.backend)
-    robust = task.objective.robust
-    robust_metrics = robust_report(best, task) if robust is not None else None
+    ensemble = task.objective.ensemble
+    robust_metrics = robust_report(best, task) if ensemble is not None else None
     return TuneResult(
         algorithm=plan.algorithm,
         scenario=task.scenario.name,
         objective=task.objective.name,
         seed=seed,
-        best_gains=tuple(float(v) for v in best),
+        best_solution=tuple(float(v) for v in best),
         best_fitness=best_fitness,
         history=tuple(float(v) for v in history),
         metrics=metrics,
@@ -238,16 +250,17 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
 
 
 def robust_report(best, task: Task) -> dict:
-    """Mean, worst and CVaR of every metric of ``best`` over the fixed held-out ensemble."""
-    robust = task.objective.robust
-    per = evaluate_ensemble(best, task=task, dt=task.eval_dt,
-                            num_realisations=robust["heldout"], ranges=robust["ranges"],
-                            uncertainty=robust.get("uncertainty", False))
-    alpha = robust["cvar_alpha"]
-    out = {"heldout": robust["heldout"], "risk": robust["risk"], "cvar_alpha": alpha,
-           "eval_dt": task.eval_dt, "uncertainty": robust.get("uncertainty", False)}
+    """Mean, worst and CVaR of every metric of ``best`` over the fixed held-out ensemble of
+    the task's ensemble objective (its ``Objective.ensemble`` settings)."""
+    ens = task.objective.ensemble
+    uncertainty = ens.has_uncertainty
+    per = evaluate_ensemble(best, task=task, dt=task.eval_dt, num_realisations=ens.heldout,
+                            ranges=ens.to_config()["ranges"], uncertainty=uncertainty)
+    alpha = ens.cvar_alpha
+    out = {"heldout": ens.heldout, "risk": ens.risk, "cvar_alpha": alpha,
+           "eval_dt": task.eval_dt, "uncertainty": uncertainty}
     out.update(_ens.summarize(per, alpha))
-    out["objective"] = float(np.asarray(_ens.aggregate(per["fitness"], robust["risk"], alpha)))
+    out["objective"] = float(np.asarray(_ens.aggregate(per["fitness"], ens.risk, alpha)))
     return out
 
 
@@ -267,7 +280,7 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
                                                        else "optax")
     population_size = check_int("population_size", population_size, 2 if hybrid else 1)
     num_generations = check_int("num_generations", num_generations, 2 if hybrid else 1)
-    opts, ieho_hp = _grad.gradient_options(hp, hybrid)
+    opts, ieho_hp = gradient_options(hp, hybrid)
     tx = _grad.resolve_optimizer(opt_name, opts["learning_rate"])
     key = jax.random.key(seed)
     compile_s = run_s = 0.0
@@ -295,7 +308,7 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
     else:
         steps, num_starts = num_generations, population_size
         k_starts, key = jax.random.split(key)
-        lower, upper = task.bounds
+        lower, upper = task.box
         u = np.asarray(jax.random.uniform(k_starts, (num_starts, task.num_dims), float_dtype()))
         starts = lower[None] + (upper - lower)[None] * u  # uniform, like the metaheuristics
     record.update(opts, smooth_eps=task.smooth_eps)
@@ -327,3 +340,39 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
     config = tune_config(config_plan, seed, gradient=info)
     return _result(config_plan, seed, cand[i], float(exact[i]), np.asarray(history), compile_s,
                    run_s, t0, evaluations, 1, config)
+
+
+# ----------------------------------------------------------------------------------------
+# Options of gradient tuning (checked before anything compiles)
+
+GRADIENT_HYPERPARAMETERS = ("learning_rate", "space", "smooth_eps", "grad_cost")
+
+
+def gradient_options(hp: dict, hybrid: bool) -> tuple[dict, dict]:
+    """(gradient options, the rest: IEHO hyper-parameters of the hybrid), checked.
+
+    The surrogate width ``smooth_eps`` is a task setting, not an option of the runner.
+    """
+    hp = dict(hp)
+    opts = {
+        "learning_rate": check_real("learning_rate", hp.pop("learning_rate",
+                                                             _grad.DEFAULT_LEARNING_RATE),
+                                    positive=True),
+        "space": _grad.check_space(hp.pop("space", "log")),
+        "grad_cost": check_real("grad_cost", hp.pop("grad_cost", _grad.GRAD_COST),
+                                positive=True),
+    }
+    if hybrid:
+        opts["hybrid_fraction"] = check_real("hybrid_fraction", hp.pop("hybrid_fraction", 0.5))
+        opts["refine_top_k"] = check_int("refine_top_k", hp.pop("refine_top_k", 8), 1)
+        if not 0.0 < opts["hybrid_fraction"] < 1.0:
+            raise ParameterError(f"{{hybrid_fraction}} must be in (0, 1), got "
+                                 f"{opts['hybrid_fraction']}", "hybrid_fraction")
+    for k in ("learning_rate", "grad_cost"):
+        if not np.isfinite(np.asarray(opts[k], float_dtype())):
+            raise ParameterError(f"{{{k}}} must be finite in {np.dtype(float_dtype()).name}, "
+                                 f"got {opts[k]}", k)
+    if not hybrid and hp:
+        raise ValueError(f"gradient optimisers have no hyper-parameter {', '.join(sorted(hp))};"
+                         f" theirs are {list(GRADIENT_HYPERPARAMETERS)}")
+    return opts, hp

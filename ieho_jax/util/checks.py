@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 import numbers
+import re
 from typing import Any, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 
 def float_dtype():
@@ -16,40 +19,64 @@ def float_dtype():
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
-def check_int(name: str, value, minimum: int) -> int:
-    """A Python int ``>= minimum`` (bools rejected)."""
+def labelled(label: str, param: str | None = None) -> tuple[str, tuple]:
+    """(message template, parameters) naming ``label``: the parameter ``param`` (default:
+    ``label`` itself when it is a Python name) becomes the placeholder ``{param}``
+    (:class:`~ieho_jax.util.errors.ParameterError`), e.g. ``("{rho} (effort weight)",
+    ("rho",))``; a label that names no parameter (``"gain k1"``) is plain text."""
+    if param is None:
+        param = label if label.isidentifier() else None
+    if param is None:
+        return label, ()
+    pattern = rf"(?<![\w.]){re.escape(param)}(?![\w])"
+    if not re.search(pattern, label):
+        return label, ()
+    return re.sub(pattern, "{" + param + "}", label, count=1), (param,)
+
+
+def check_int(name: str, value, minimum: int, *, param: str | None = None) -> int:
+    """A Python int ``>= minimum`` (bools rejected); errors name the parameter ``param``
+    (default ``name``) as data (:class:`~ieho_jax.util.errors.ParameterError`)."""
+    label, params = labelled(name, param)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+        raise ParameterTypeError(f"{label} must be an int, got {type(value).__name__} "
+                                 f"{value!r}", *params)
     value = int(value)
     if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+        raise ParameterError(f"{label} must be >= {minimum}, got {value}", *params)
     return value
 
 
-def check_choice(name: str, value, choices: Sequence[Any]):
+def check_choice(name: str, value, choices: Sequence[Any], *, param: str | None = None):
     """``value`` must be one of ``choices``."""
     if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+        label, params = labelled(name, param)
+        raise ParameterError(f"{label} must be one of {list(choices)}, got {value!r}", *params)
     return value
 
 
 def check_real(name: str, value, *, minimum: float | None = None, positive: bool = False,
-               unit: str = "") -> float:
-    """A finite real number (bools rejected); optionally > 0 or >= ``minimum``."""
+               unit: str = "", param: str | None = None) -> float:
+    """A finite real number (bools rejected); optionally > 0 or >= ``minimum``. Errors name
+    the parameter ``param`` (default: ``name`` when it is a Python name) as data."""
+    label, params = labelled(name, param)
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, jax.Array)):
-        raise TypeError(f"{name} must be a number{f' ({unit})' if unit else ''}, got {value!r}")
+        raise ParameterTypeError(f"{label} must be a number{f' ({unit})' if unit else ''}, "
+                                 f"got {value!r}", *params)
     if np.ndim(value) != 0:
-        raise TypeError(f"{name} must be a number, got an array of shape {np.shape(value)}")
+        raise ParameterTypeError(f"{label} must be a number, got an array of shape "
+                                 f"{np.shape(value)}", *params)
     if isinstance(value, (np.ndarray, jax.Array)) and not (
             np.issubdtype(value.dtype, np.floating) or np.issubdtype(value.dtype, np.integer)):
-        raise TypeError(f"{name} must be a real number, got a 0-d array of dtype {value.dtype}")
+        raise ParameterTypeError(f"{label} must be a real number, got a 0-d array of dtype "
+                                 f"{value.dtype}", *params)
     v = float(value)
     if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ParameterError(f"{label} must be finite, got {value!r}", *params)
     if positive and v <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise ParameterError(f"{label} must be > 0, got {value!r}", *params)
     if minimum is not None and v < minimum:
-        raise ValueError(f"{name} must be >= {minimum:g}, got {value!r}")
+        raise ParameterError(f"{label} must be >= {minimum:g}, got {value!r}", *params)
     return v
 
 
@@ -71,11 +98,13 @@ def check_seed(seed, name: str = "seed") -> int:
     int): an int (Python, NumPy or a 0-d integer array; not a bool) in [0, 2**32). JAX folds
     larger or negative seeds onto this range silently (2**40 and 0 give the same key), so they
     are refused rather than repeated."""
+    label, params = labelled(name, "seed" if name == "every seed" else None)
     if not is_integer_scalar(seed):
-        raise TypeError(f"{name} must be {SEED_RULE}, got {type(seed).__name__} {seed!r}")
+        raise ParameterTypeError(f"{label} must be {SEED_RULE}, got {type(seed).__name__} "
+                                 f"{seed!r}", *params)
     value = int(seed)
     if not 0 <= value < 2**32:
-        raise ValueError(f"{name} must be {SEED_RULE}, got {value}")
+        raise ParameterError(f"{label} must be {SEED_RULE}, got {value}", *params)
     return value
 
 

@@ -12,6 +12,13 @@ from typing import Callable, Generic, TypeVar
 T = TypeVar("T")
 
 
+def _same(a, b) -> bool:
+    try:
+        return a is b or bool(a == b)
+    except Exception:  # noqa: BLE001 - values whose == is not a bool
+        return False
+
+
 class Registry(dict, Generic[T]):
     """name -> value, for values of ``value_type`` that have a ``name``."""
 
@@ -24,7 +31,8 @@ class Registry(dict, Generic[T]):
             self[value.name] = value
 
     def validate(self, value: T) -> T:
-        """The registry's type and a non-empty name, then the kind's own ``check``."""
+        """The registry's type and a non-empty name, then the kind's own ``check`` (which
+        returns the value as the package holds it, e.g. with its capabilities declared)."""
         article = "an" if self.kind[0] in "aeiou" else "a"
         if not isinstance(value, self.value_type):
             raise TypeError(f"{self.kind} must be a name or an ieho_jax "
@@ -35,9 +43,9 @@ class Registry(dict, Generic[T]):
 
     def register(self, value: T, *, replace: bool = False) -> T:
         """Make ``value`` available by its name wherever a name of this kind is accepted."""
-        self.validate(value)
+        value = self.validate(value)
         existing = super().get(value.name)
-        if existing is not None and not replace and existing is not value:
+        if existing is not None and not replace and not _same(existing, value):
             raise ValueError(f"a {self.kind} named {value.name!r} is already registered "
                              "(pass replace=True to replace it)")
         self[value.name] = value
