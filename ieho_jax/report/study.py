@@ -33,7 +33,8 @@ from ieho_jax.report.files import (
     read_config,
     save_records,
 )
-from ieho_jax.report.tables import _csv, _g, _iqr, _md, _run_description, smallest_p
+from ieho_jax.report.tables import run_description, smallest_p
+from ieho_jax.report.text import csv_table, markdown_table, median_iqr_text, number_text
 from ieho_jax.tuning import study as _study
 from ieho_jax.util import schema
 from ieho_jax.util.files import (
@@ -158,20 +159,20 @@ def study_table(summary: Mapping, setup) -> tuple[str, str]:
         rows = []
         for algorithm, per_c in cells.items():
             for c, cell in per_c.items():
-                rows.append([display_name(algorithm), c] + [_iqr(cell[q]) for q in qs])
+                rows.append([display_name(algorithm), c] + [median_iqr_text(cell[q]) for q in qs])
         title = {"tuning": "Tuning fitness (the objective, on the tuning scenario)",
                  _study.HELDOUT: f"Held-out robust ensemble ({setup.heldout} realisations of "
                  "noise, disturbance pulses and model uncertainty; realistic conditions; "
                  "mean over the realisations)"}.get(
                      evaluation, f"{evaluation} at eval_dt, tuning conditions")
-        sections.append(f"## {title}\n\n" + _md(header, rows))
+        sections.append(f"## {title}\n\n" + markdown_table(header, rows))
     s = len(config["seeds"])
     extra = setup.extra_tuned
     md = (
         "# Controller study: median [IQR] over seeds\n\n"
         f"Controllers {', '.join(setup.controllers)}, each tuned "
         f"({'its gains' + (' + ' + ', '.join(extra) if extra else '')}) by every algorithm "
-        f"over {s} seeds; {_run_description(config)}. Lower is better everywhere. Chattering "
+        f"over {s} seeds; {run_description(config)}. Lower is better everywhere. Chattering "
         "is the total variation of both wheel torques over the run.\n\n" + "\n".join(sections))
     csv_rows = []
     for algorithm, per_c in cells.items():
@@ -179,8 +180,8 @@ def study_table(summary: Mapping, setup) -> tuple[str, str]:
             for q in summary["quantities"]:
                 v = cell[q]
                 csv_rows.append([algorithm, c, q, v["median"], v["q25"], v["q75"], v["n"]])
-    csv_text = _csv(csv_rows, ["algorithm", "controller", "quantity", "median", "q25", "q75",
-                               "n"])
+    csv_text = csv_table(csv_rows, ["algorithm", "controller", "quantity", "median", "q25",
+                                    "q75", "n"])
     return md, csv_text
 
 
@@ -190,12 +191,12 @@ def gains_table(summary: Mapping, setup) -> tuple[str, str]:
     for algorithm, per_c in summary["gains"].items():
         for c, cell in per_c.items():
             rows.append([display_name(algorithm), c,
-                         ", ".join(f"{n} = {_iqr(v)}" for n, v in cell.items())])
+                         ", ".join(f"{n} = {median_iqr_text(v)}" for n, v in cell.items())])
             for n, v in cell.items():
                 csv_rows.append([algorithm, c, n, v["median"], v["q25"], v["q75"]])
     md = ("# Tuned values, median [IQR] over seeds\n\n"
-          + _md(["algorithm", "controller", "values"], rows))
-    return md, _csv(csv_rows, ["algorithm", "controller", "name", "median", "q25", "q75"])
+          + markdown_table(["algorithm", "controller", "values"], rows))
+    return md, csv_table(csv_rows, ["algorithm", "controller", "name", "median", "q25", "q75"])
 
 
 def study_ranksum_table(summary: Mapping, setup) -> tuple[str, str]:
@@ -205,18 +206,20 @@ def study_ranksum_table(summary: Mapping, setup) -> tuple[str, str]:
     keys = set(KEY_QUANTITIES) | {q for q in summary["quantities"] if q.endswith("/ise")}
     header = ["algorithm", "quantity", "A", "B", "median A", "median B", "U", "p"]
     rows = [[display_name(t["algorithm"]), _quantity_label(t["quantity"]), t["a"], t["b"],
-             _g(t["median_a"]), _g(t["median_b"]), _g(t["U"]), _g(t["p_value"])]
+             number_text(t["median_a"]), number_text(t["median_b"]), number_text(t["U"]),
+             number_text(t["p_value"])]
             for t in tests if t["quantity"] in keys]
     md = ("# Rank-sum tests between controllers at the same algorithm\n\n"
           f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
           f"controller (lower is better); with {s} seeds each, complete separation gives "
-          f"p = {_g(smallest_p(s))}. ISE per scenario, the tuning and held-out "
+          f"p = {number_text(smallest_p(s))}. ISE per scenario, the tuning and held-out "
           "fitness and the held-out chattering here; study_ranksum.csv has every quantity."
-          "\n\n" + _md(header, rows))
-    csv_text = _csv([[t["algorithm"], t["quantity"], t["a"], t["b"], t["median_a"],
-                      t["median_b"], t["n_a"], t["n_b"], t["U"], t["p_value"]] for t in tests],
-                    ["algorithm", "quantity", "a", "b", "median_a", "median_b", "n_a", "n_b",
-                     "U", "p_value"])
+          "\n\n" + markdown_table(header, rows))
+    csv_text = csv_table([[t["algorithm"], t["quantity"], t["a"], t["b"], t["median_a"],
+                           t["median_b"], t["n_a"], t["n_b"], t["U"], t["p_value"]]
+                          for t in tests],
+                         ["algorithm", "quantity", "a", "b", "median_a", "median_b", "n_a",
+                          "n_b", "U", "p_value"])
     return md, csv_text
 
 

@@ -9,14 +9,13 @@ task (scenario, objective, tuned names, dt, ...), or a flat config of the earlie
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from ieho_jax.report.text import csv_table, markdown_table, median_iqr_text, number_text
 from ieho_jax.util.files import atomic_write_text
 from ieho_jax.util.paper import TABLE4, TABLE5, TABLE5_METRICS, display_name
 
@@ -40,16 +39,19 @@ def task_section(config: Mapping) -> Mapping:
 
 
 def tuning_scenario(config: Mapping) -> str:
+    """The name of the scenario a config tunes on."""
     task = task_section(config)
     return task["tuning_scenario"] if "tuning_scenario" in task else task["scenario"]
 
 
 def objective_name(config: Mapping) -> str:
+    """The name of a config's tuning objective (a name, or a dict with a ``"name"``)."""
     objective = task_section(config)["objective"]
     return objective["name"] if isinstance(objective, Mapping) else objective
 
 
 def tuned_names(config: Mapping) -> list[str]:
+    """The names a config tunes, in order (the paper's k1, λ, k2 when it names none)."""
     return list(task_section(config).get("tuned", _PAPER_TUNED))
 
 
@@ -57,36 +59,8 @@ def _label(name: str) -> str:
     return GAIN_LABELS.get(name, name)
 
 
-# ----------------------------------------------------------------------------------------
-# Formatting
-
-
-def _g(v) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    return f"{v:.5g}"
-
-
-def _iqr(cell: Mapping) -> str:
-    return f"{_g(cell['median'])} [{_g(cell['q25'])}, {_g(cell['q75'])}]"
-
-
-def _csv(rows: Iterable[Sequence], header: Sequence[str]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow(["" if v is None else v for v in row])
-    return buf.getvalue()
-
-
-def _md(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def _run_description(config: Mapping) -> str:
+def run_description(config: Mapping) -> str:
+    """How a run was tuned and evaluated, in words (scenario, objective, P, G, dt, T, eval_dt)."""
     task = task_section(config)
     return (
         f"tuned on {tuning_scenario(config)} with the {objective_name(config)!r} objective, "
@@ -134,13 +108,13 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
         seed = summary["representative"][a]
         row = [display_name(a), str(seed)]
         for i, q in enumerate(tuned):
-            row += [_g(g[q]["ours"]), _iqr(g[q])]
+            row += [number_text(g[q]["ours"]), median_iqr_text(g[q])]
             if with_paper:
-                row.append(_g(paper[i]) if paper else "–")
+                row.append(number_text(paper[i]) if paper else "–")
             csv_rows.append([a, q, seed, g[q]["ours"], g[q]["median"], g[q]["q25"],
                              g[q]["q75"], paper[i] if paper else None])
         f = g["fitness"]
-        row += [_g(f["ours"]), _iqr(f)]
+        row += [number_text(f["ours"]), median_iqr_text(f)]
         csv_rows.append([a, "fitness", seed, f["ours"], f["median"], f["q25"], f["q75"], None])
         rows.append(row)
     if with_paper:
@@ -156,11 +130,11 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
         paper_note = ""
     md = (
         f"# Table 4 — {title}\n\n"
-        f"Ours: {_run_description(config)}. {_representative_note(config)}. Fitness is the "
-        f"tuning objective at the tuning dt.{paper_note}\n\n" + _md(header, rows)
+        f"Ours: {run_description(config)}. {_representative_note(config)}. Fitness is the "
+        f"tuning objective at the tuning dt.{paper_note}\n\n" + markdown_table(header, rows)
     )
-    csv_text = _csv(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
-                               "median", "q25", "q75", "paper"])
+    csv_text = csv_table(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
+                                    "median", "q25", "q75", "paper"])
     return md, csv_text
 
 
@@ -169,7 +143,7 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
     algorithms = [a for a in config["algorithms"] if a in summary["gains"]]
     intro = (
         "# Table 5 — tracking errors and computation time of the tuned controllers\n\n"
-        f"Ours: {_run_description(config)}. {_representative_note(config)}. C_T is our "
+        f"Ours: {run_description(config)}. {_representative_note(config)}. C_T is our "
         "tuning time per seed (the batched run of all seeds divided by their number, "
         "compilation excluded, on this machine) — the paper's C_T is a MATLAB/Simulink time "
         "and not comparable. ISE in m² s, IAE in m s, over the whole run with the "
@@ -189,13 +163,13 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
             for a in algorithms:
                 cell = per_alg[a][metric]
                 paper = TABLE5.get(sc, {}).get(a, {}).get(metric)
-                row += [_g(cell["ours"]), _iqr(cell), _g(paper)]
+                row += [number_text(cell["ours"]), median_iqr_text(cell), number_text(paper)]
                 csv_rows.append([sc, a, metric, summary["representative"][a], cell["ours"],
                                  cell["median"], cell["q25"], cell["q75"], paper])
             rows.append(row)
-        parts.append(f"\n## {sc}\n\n" + _md(header, rows))
-    csv_text = _csv(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
-                               "ours", "median", "q25", "q75", "paper"])
+        parts.append(f"\n## {sc}\n\n" + markdown_table(header, rows))
+    csv_text = csv_table(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
+                                    "ours", "median", "q25", "q75", "paper"])
     return "".join(parts), csv_text
 
 
@@ -213,7 +187,8 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
     s = len(config["seeds"])
     header = ["quantity", "reference", "other", "reference median", "other median", "U", "p"]
     rows = [[t["quantity"], display_name(t["reference"]), display_name(t["other"]),
-             _g(t["reference_median"]), _g(t["other_median"]), _g(t["U"]), _g(t["p_value"])]
+             number_text(t["reference_median"]), number_text(t["other_median"]),
+             number_text(t["U"]), number_text(t["p_value"])]
             for t in tests]
     md = (
         "# Rank-sum tests of IEHO against each other algorithm\n\n"
@@ -221,9 +196,10 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
         "algorithm: lower is better for every quantity; p is the probability of a rank "
         "separation at least this large if both algorithms' results came from the same "
         f"distribution. With {s} seeds each, complete separation gives p = "
-        f"{_g(smallest_p(s))}. {_run_description(config)}.\n\n" + _md(header, rows)
+        f"{number_text(smallest_p(s))}. {run_description(config)}.\n\n"
+        + markdown_table(header, rows)
     )
-    csv_text = _csv(
+    csv_text = csv_table(
         [[t["quantity"], t["reference"], t["other"], t["reference_median"], t["other_median"],
           t["n_reference"], t["n_other"], t["U"], t["p_value"]] for t in tests],
         ["quantity", "reference", "other", "reference_median", "other_median", "n_reference",
