@@ -55,7 +55,7 @@ CONFIG_FILE = "config.json"
 # Compare directory: config and finished records
 
 
-def _normalise(obj):
+def json_round_trip(obj):
     """The value as it reads back from JSON (tuples -> lists, NumPy -> Python numbers)."""
     return json.loads(json.dumps(jsonable(obj)))
 
@@ -85,7 +85,7 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
     Numbers an earlier version stored after a float32 round trip (0.8999999761581421) count
     as the value the user gave (0.9).
     """
-    old = shortest_float32(_normalise(old))
+    old = shortest_float32(json_round_trip(old))
     lacks = [k for k in config if k not in old]
     if lacks:
         raise ValueError(
@@ -225,7 +225,7 @@ def open_compare_dir(out: str, config: Mapping,
     found in ``records/<algorithm>.json``; a corrupt file or record is reported
     (:class:`~ieho_jax.util.files.FileWarning`) and left out, so its runs are redone.
     """
-    config = _normalise(config)
+    config = json_round_trip(config)
     check_out_dir(out, compare_outputs(config) if outputs is None else outputs)
     records_dir = os.path.join(out, RECORDS_DIR)
     config_path = os.path.join(out, CONFIG_FILE)
@@ -233,7 +233,7 @@ def open_compare_dir(out: str, config: Mapping,
         old = read_config(config_path)
         if "format" not in old and callable(upgrade):
             try:
-                old = _normalise(upgrade(shortest_float32(old)))
+                old = json_round_trip(upgrade(shortest_float32(old)))
             except (ValueError, TypeError) as exc:
                 raise ValueError(
                     f"cannot read the earlier-format {config_path}: {_one_line(exc)}"
@@ -265,7 +265,7 @@ def save_records(out: str, algorithm: str, records: Sequence[Mapping],
         config = read_config(os.path.join(out, CONFIG_FILE))
     with warnings.catch_warnings():  # open_compare_dir reported the file's problems already
         warnings.simplefilter("ignore", FileWarning)
-        existing = read_records_file(path, _normalise(config), algorithm)
+        existing = read_records_file(path, json_round_trip(config), algorithm)
     seeds = {r["seed"] for r in records}
     merged = [r for r in existing if r["seed"] not in seeds] + list(records)
     merged.sort(key=lambda r: r["seed"])

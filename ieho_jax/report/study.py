@@ -27,8 +27,8 @@ from collections.abc import Mapping, Sequence
 from ieho_jax.report.files import (
     CONFIG_FILE,
     RECORDS_DIR,
-    _normalise,
     check_same_config,
+    json_round_trip,
     open_compare_dir,
     read_config,
     save_records,
@@ -77,7 +77,7 @@ def open_study_dir(out: str, setup) -> dict:
     """
     check_out_dir(out, study_outputs(setup))
     path = os.path.join(out, CONFIG_FILE)
-    config = _normalise(setup.config)
+    config = json_round_trip(setup.config)
     if os.path.exists(path):
         old = read_config(path)
         if old.get("format") != _study.FORMAT:
