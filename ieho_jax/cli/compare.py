@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
                           "representative": summary["representative"],
                           "ranksum": summary["ranksum"], "wall_time_s": wall}))
         return 0
-    from ieho_jax.report.tables import console, gains_table, ranksum_terminal, sig
+    from ieho_jax.report.terminal import console, gains_table, ranksum_terminal, sig
 
     con = console()
     tuned, controller = setup.task.tuned, setup.task.controller.name

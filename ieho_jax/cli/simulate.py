@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(metrics))
         return 0
-    from ieho_jax.report.tables import console, gains_table, metrics_table
+    from ieho_jax.report.terminal import console, gains_table, metrics_table
 
     con = console()
     con.print(f"Simulated {task.scenario.name} under the {task.controller.name} controller: "

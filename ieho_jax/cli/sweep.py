@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
                                                    "grid", "best_gains", "best_fitness")},
                           "wall_time_s": wall}))
         return 0
-    from ieho_jax.report.tables import console, gains_table, sig
+    from ieho_jax.report.terminal import console, gains_table, sig
 
     con = console()
     con.print(f"sweep of {len(records)} runs: {len(ran)} ran, {len(records) - len(ran)} "

@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
 
 def print_report(result, files) -> None:
     """What was tuned, how, and what came out: rich tables on stdout."""
-    from ieho_jax.report.tables import (
+    from ieho_jax.report.terminal import (
         console,
         fitness_formula,
         gains_table,
