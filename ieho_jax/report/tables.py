@@ -1,10 +1,16 @@
 """Markdown and CSV tables of a comparison: Table 4 (tuned values), Table 5 (errors), rank sums.
 
-Every builder takes the summary of :func:`ieho_jax.tuning.summarize` and the comparison's
-config and returns ``(markdown, csv)`` text; :func:`write_compare_tables` writes them
-(atomically). A config is the ``ieho_jax.compare/2`` dict, whose ``"task"`` holds the tuning
-task (scenario, objective, tuned names, dt, ...), or a flat config of the earlier format
+The tables written to files. Every builder takes the summary of
+:func:`ieho_jax.tuning.summarize` and the comparison's config and returns
+``(markdown, csv)`` text; :func:`write_compare_tables` writes them (atomically). The
+readers of a config (:func:`task_section`, :func:`tuning_scenario`, :func:`objective_name`,
+:func:`tuned_names`, :func:`run_description`) and the fitness axis label live here too.
+A config is the ``ieho_jax.compare/2`` dict, whose ``"task"`` holds the tuning task
+(scenario, objective, tuned names, dt, ...), or a flat config of the earlier format
 (``"tuning_scenario"``, ``"objective"``, ``"dt"``, ... at the top level): both are read.
+
+The cells are formatted by :mod:`ieho_jax.report.text`; the tables the commands print on
+the terminal are :mod:`ieho_jax.report.terminal`.
 """
 
 from __future__ import annotations
