@@ -1,22 +1,24 @@
 """Markdown and CSV tables of a comparison: Table 4 (tuned values), Table 5 (errors), rank sums.
 
-Every builder takes the summary of :func:`ieho_jax.tuning.summarize` and the comparison's
-config and returns ``(markdown, csv)`` text; :func:`write_compare_tables` writes them
-(atomically). A config is the ``ieho_jax.compare/2`` dict, whose ``"task"`` holds the tuning
-task (scenario, objective, tuned names, dt, ...), or a flat config of the earlier format
+The tables written to files. Every builder takes the summary of
+:func:`ieho_jax.tuning.summarize` and the comparison's config and returns
+``(markdown, csv)`` text; :func:`write_compare_tables` writes them (atomically). The
+readers of a config (:func:`task_section`, :func:`tuning_scenario`, :func:`objective_name`,
+:func:`tuned_names`, :func:`run_description`) and the fitness axis label live here too.
+A config is the ``ieho_jax.compare/2`` dict, whose ``"task"`` holds the tuning task
+(scenario, objective, tuned names, dt, ...), or a flat config of the earlier format
 (``"tuning_scenario"``, ``"objective"``, ``"dt"``, ... at the top level): both are read.
+
+The cells are formatted by :mod:`ieho_jax.report.text`; the tables the commands print on
+the terminal are :mod:`ieho_jax.report.terminal`.
 """
 
 from __future__ import annotations
 
-import csv
-import io
-import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping
 
-import numpy as np
-
+from ieho_jax.report.text import csv_table, markdown_table, median_iqr_text, number_text
 from ieho_jax.util.files import atomic_write_text
 from ieho_jax.util.paper import TABLE4, TABLE5, TABLE5_METRICS, display_name
 
@@ -40,16 +42,19 @@ def task_section(config: Mapping) -> Mapping:
 
 
 def tuning_scenario(config: Mapping) -> str:
+    """The name of the scenario a config tunes on."""
     task = task_section(config)
     return task["tuning_scenario"] if "tuning_scenario" in task else task["scenario"]
 
 
 def objective_name(config: Mapping) -> str:
+    """The name of a config's tuning objective (a name, or a dict with a ``"name"``)."""
     objective = task_section(config)["objective"]
     return objective["name"] if isinstance(objective, Mapping) else objective
 
 
 def tuned_names(config: Mapping) -> list[str]:
+    """The names a config tunes, in order (the paper's k1, λ, k2 when it names none)."""
     return list(task_section(config).get("tuned", _PAPER_TUNED))
 
 
@@ -57,36 +62,8 @@ def _label(name: str) -> str:
     return GAIN_LABELS.get(name, name)
 
 
-# ----------------------------------------------------------------------------------------
-# Formatting
-
-
-def _g(v) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "–"
-    return f"{v:.5g}"
-
-
-def _iqr(cell: Mapping) -> str:
-    return f"{_g(cell['median'])} [{_g(cell['q25'])}, {_g(cell['q75'])}]"
-
-
-def _csv(rows: Iterable[Sequence], header: Sequence[str]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(header)
-    for row in rows:
-        w.writerow(["" if v is None else v for v in row])
-    return buf.getvalue()
-
-
-def _md(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
-
-
-def _run_description(config: Mapping) -> str:
+def run_description(config: Mapping) -> str:
+    """How a run was tuned and evaluated, in words (scenario, objective, P, G, dt, T, eval_dt)."""
     task = task_section(config)
     return (
         f"tuned on {tuning_scenario(config)} with the {objective_name(config)!r} objective, "
@@ -134,13 +111,13 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
         seed = summary["representative"][a]
         row = [display_name(a), str(seed)]
         for i, q in enumerate(tuned):
-            row += [_g(g[q]["ours"]), _iqr(g[q])]
+            row += [number_text(g[q]["ours"]), median_iqr_text(g[q])]
             if with_paper:
-                row.append(_g(paper[i]) if paper else "–")
+                row.append(number_text(paper[i]) if paper else "–")
             csv_rows.append([a, q, seed, g[q]["ours"], g[q]["median"], g[q]["q25"],
                              g[q]["q75"], paper[i] if paper else None])
         f = g["fitness"]
-        row += [_g(f["ours"]), _iqr(f)]
+        row += [number_text(f["ours"]), median_iqr_text(f)]
         csv_rows.append([a, "fitness", seed, f["ours"], f["median"], f["q25"], f["q75"], None])
         rows.append(row)
     if with_paper:
@@ -156,11 +133,11 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
         paper_note = ""
     md = (
         f"# Table 4 — {title}\n\n"
-        f"Ours: {_run_description(config)}. {_representative_note(config)}. Fitness is the "
-        f"tuning objective at the tuning dt.{paper_note}\n\n" + _md(header, rows)
+        f"Ours: {run_description(config)}. {_representative_note(config)}. Fitness is the "
+        f"tuning objective at the tuning dt.{paper_note}\n\n" + markdown_table(header, rows)
     )
-    csv_text = _csv(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
-                               "median", "q25", "q75", "paper"])
+    csv_text = csv_table(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
+                                    "median", "q25", "q75", "paper"])
     return md, csv_text
 
 
@@ -169,7 +146,7 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
     algorithms = [a for a in config["algorithms"] if a in summary["gains"]]
     intro = (
         "# Table 5 — tracking errors and computation time of the tuned controllers\n\n"
-        f"Ours: {_run_description(config)}. {_representative_note(config)}. C_T is our "
+        f"Ours: {run_description(config)}. {_representative_note(config)}. C_T is our "
         "tuning time per seed (the batched run of all seeds divided by their number, "
         "compilation excluded, on this machine) — the paper's C_T is a MATLAB/Simulink time "
         "and not comparable. ISE in m² s, IAE in m s, over the whole run with the "
@@ -189,13 +166,13 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
             for a in algorithms:
                 cell = per_alg[a][metric]
                 paper = TABLE5.get(sc, {}).get(a, {}).get(metric)
-                row += [_g(cell["ours"]), _iqr(cell), _g(paper)]
+                row += [number_text(cell["ours"]), median_iqr_text(cell), number_text(paper)]
                 csv_rows.append([sc, a, metric, summary["representative"][a], cell["ours"],
                                  cell["median"], cell["q25"], cell["q75"], paper])
             rows.append(row)
-        parts.append(f"\n## {sc}\n\n" + _md(header, rows))
-    csv_text = _csv(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
-                               "ours", "median", "q25", "q75", "paper"])
+        parts.append(f"\n## {sc}\n\n" + markdown_table(header, rows))
+    csv_text = csv_table(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
+                                    "ours", "median", "q25", "q75", "paper"])
     return "".join(parts), csv_text
 
 
@@ -213,7 +190,8 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
     s = len(config["seeds"])
     header = ["quantity", "reference", "other", "reference median", "other median", "U", "p"]
     rows = [[t["quantity"], display_name(t["reference"]), display_name(t["other"]),
-             _g(t["reference_median"]), _g(t["other_median"]), _g(t["U"]), _g(t["p_value"])]
+             number_text(t["reference_median"]), number_text(t["other_median"]),
+             number_text(t["U"]), number_text(t["p_value"])]
             for t in tests]
     md = (
         "# Rank-sum tests of IEHO against each other algorithm\n\n"
@@ -221,9 +199,10 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
         "algorithm: lower is better for every quantity; p is the probability of a rank "
         "separation at least this large if both algorithms' results came from the same "
         f"distribution. With {s} seeds each, complete separation gives p = "
-        f"{_g(smallest_p(s))}. {_run_description(config)}.\n\n" + _md(header, rows)
+        f"{number_text(smallest_p(s))}. {run_description(config)}.\n\n"
+        + markdown_table(header, rows)
     )
-    csv_text = _csv(
+    csv_text = csv_table(
         [[t["quantity"], t["reference"], t["other"], t["reference_median"], t["other_median"],
           t["n_reference"], t["n_other"], t["U"], t["p_value"]] for t in tests],
         ["quantity", "reference", "other", "reference_median", "other_median", "n_reference",
@@ -250,147 +229,3 @@ def write_compare_tables(out: str, summary: Mapping, config: Mapping) -> list[st
             atomic_write_text(path, text)
             paths.append(path)
     return paths
-
-
-# ----------------------------------------------------------------------------------------
-# Terminal tables (rich): what the commands print for people; --json output is separate
-
-METRIC_UNITS = {"ise_x": "m² s", "ise_y": "m² s", "iae_x": "m s", "iae_y": "m s",
-                "fitness": "m² s", "peak_error": "m", "effort": "N² m² s", "max_torque": "N m",
-                "final_error": "m", "chattering": "N m", "diverged": ""}
-METRIC_TITLES = {"ise_x": "ISE_x", "ise_y": "ISE_y", "iae_x": "IAE_x", "iae_y": "IAE_y",
-                 "fitness": "fitness", "peak_error": "peak error (t ≥ 15 s)",
-                 "effort": "control effort", "max_torque": "max torque",
-                 "final_error": "final error", "chattering": "chattering", "diverged": "diverged"}
-SIGNIFICANT = 4  # significant digits of the numbers printed for people
-
-
-def sig(value, digits: int = SIGNIFICANT, *, zeros: bool = False) -> str:
-    """A number for people: ``digits`` significant digits (``zeros``: trailing zeros kept,
-    0.4700, so a column's numbers show the same precision); None or NaN: "n/a"; bools
-    yes/no."""
-    if value is None:
-        return "n/a"
-    if isinstance(value, (bool, np.bool_)):
-        return "yes" if value else "no"
-    value = float(value)
-    if math.isnan(value):
-        return "n/a"
-    return f"{value:{'#' if zeros else ''}.{digits}g}"
-
-
-def parameter_info(name: str, controller: str) -> tuple[str, str]:
-    """(unit, description) of a tuned name: the controller's gain, else a kinematic constant."""
-    from ieho_jax.physics.controllers import CONTROLLERS
-    from ieho_jax.physics.kinematic import TUNABLE
-
-    c = CONTROLLERS.get(controller)
-    for gain in (c.gains if c is not None else ()):
-        if gain.name == name:
-            return gain.unit, gain.description
-    if name in TUNABLE:
-        return TUNABLE[name][2], "kinematic-law constant"
-    return "", ""
-
-
-def _table(*columns: str, title: str | None = None, right: Sequence[int] = ()):
-    from rich import box
-    from rich.table import Table
-
-    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False,
-                  show_edge=False)
-    for i, name in enumerate(columns):
-        table.add_column(name, justify="right" if i in right else "left")
-    return table
-
-
-def gains_table(names: Sequence[str], values: Sequence[float], controller: str,
-                bounds: Mapping | None = None, title: str | None = None):
-    """The tuned values with their names, units (and search boxes, when given)."""
-    columns = ["parameter", "value", "unit"] + (["search box"] if bounds else []) + ["meaning"]
-    table = _table(*columns, title=title, right=(1,))
-    for name, value in zip(names, values):
-        unit, description = parameter_info(name, controller)
-        row = [name, sig(value, 6), unit]
-        if bounds:
-            lo, hi = bounds[name]
-            row.append(f"[{lo:g}, {hi:g}]")
-        table.add_row(*row, description)
-    return table
-
-
-def fitness_formula(rho: float | None, objective: Mapping | str | None = None) -> str:
-    """The fitness in words: ISE_x + ISE_y, plus the effort term when rho > 0; for an
-    ensemble objective (a config's objective dict with ``ensemble``), its aggregate too."""
-    text = f"ISE_x + ISE_y + {rho:g}·effort" if rho else "ISE_x + ISE_y"
-    if isinstance(objective, Mapping) and objective.get("ensemble"):
-        risk = objective.get("risk", "mean")
-        text = f"{risk} over {objective['ensemble']} realisations of {text}"
-    return text
-
-
-def metrics_table(metrics: Mapping, title: str | None = None, *, rho: float | None = None,
-                  horizon: float | None = None):
-    """One row per metric: its name, value (significant digits) and unit.
-
-    rho: the effort weight of the fitness (its unit is then mixed, shown as the formula).
-    horizon: T in seconds; below 15 s the peak error after 15 s is shown as n/a.
-    """
-    from ieho_jax.sim.rollout import PEAK_FROM_S
-
-    table = _table("metric", "value", "unit", title=title, right=(1,))
-    for name, value in metrics.items():
-        unit = METRIC_UNITS.get(name, "")
-        shown = sig(value, zeros=True)
-        if name == "fitness" and rho:
-            unit = fitness_formula(rho)
-        if name == "peak_error" and horizon is not None and horizon < PEAK_FROM_S:
-            shown, unit = "n/a", f"horizon T < {PEAK_FROM_S:g} s"
-        table.add_row(METRIC_TITLES.get(name, name), shown, unit)
-    return table
-
-
-def robust_table(robust: Mapping, title: str | None = None, *, rho: float | None = None,
-                 horizon: float | None = None):
-    """The held-out ensemble: mean, worst and CVaR of each metric (rho, horizon: as in
-    :func:`metrics_table`)."""
-    from ieho_jax.sim.rollout import PEAK_FROM_S
-
-    table = _table("metric", "mean", "worst", f"CVaR({robust['cvar_alpha']:g})", "unit",
-                   title=title, right=(1, 2, 3))
-    for name in ("fitness", "effort", "max_torque", "peak_error", "chattering"):
-        v = robust.get(name)
-        if v is None:
-            continue
-        cells = [sig(v[k], zeros=True) for k in ("mean", "worst", "cvar")]
-        unit = fitness_formula(rho) if name == "fitness" and rho else METRIC_UNITS.get(name, "")
-        if name == "peak_error" and horizon is not None and horizon < PEAK_FROM_S:
-            cells, unit = ["n/a"] * 3, f"horizon T < {PEAK_FROM_S:g} s"
-        table.add_row(METRIC_TITLES.get(name, name), *cells, unit)
-    return table
-
-
-def ranksum_terminal(tests: Sequence[Mapping], title: str | None = None):
-    """The rank-sum tests of a comparison, one row per (other algorithm, quantity)."""
-    table = _table("reference", "other", "quantity", "reference median", "other median", "p",
-                   title=title, right=(3, 4, 5))
-    for t in tests:
-        table.add_row(display_name(t["reference"]), display_name(t["other"]), t["quantity"],
-                      sig(t["reference_median"]), sig(t["other_median"]), sig(t["p_value"], 3))
-    return table
-
-
-def console(stderr: bool = False):
-    """A rich Console on stdout (or stderr) for tables and text, no markup or highlighting.
-
-    On a terminal it uses the terminal's width and rich's styles; piped or redirected it
-    writes plain text (no colour codes) and does not wrap lines at 80 columns.
-    """
-    import sys
-
-    from rich.console import Console
-
-    stream = sys.stderr if stderr else sys.stdout
-    terminal = hasattr(stream, "isatty") and stream.isatty()
-    return Console(stderr=stderr, highlight=False, markup=False, emoji=False,
-                   width=None if terminal else 160)
