@@ -12,7 +12,8 @@ import pytest
 
 from ieho_jax import cli
 from ieho_jax.tuning import compile_count
-from ieho_jax.tuning.sweep import append_record, open_append, read_records, sweep
+from ieho_jax.tuning.records import append_record, open_append
+from ieho_jax.tuning.sweep import read_records, sweep
 from ieho_jax.util.files import FileWarning
 
 SMALL = dict(population_size=8, num_generations=2, T=1.0, dt=0.02, eval_dt=0.02)
