@@ -153,7 +153,7 @@ def test_sweep_run_ids_agree_between_float32_and_x64(tmp_path):
     def ids():
         setup = prepare_sweep(str(tmp_path / "s.jsonl"), ["pso"], {"w": [0.5, 0.7]},
                               ["scenario1"], 2, **SMALL)
-        return [i for task in setup.tasks for i in task.ids.values()]
+        return [i for batch in setup.batches for i in batch.ids.values()]
 
     narrow = ids()
     with x64():

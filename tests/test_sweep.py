@@ -142,7 +142,7 @@ def test_parts_split_a_sweep_and_ids_are_stable(tmp_path):
     def ids(**kw):
         setup = prepare_sweep(str(tmp_path / "p.jsonl"), ["pso", "gwo"], {"w": [0.5, 0.7]},
                               ["scenario1", "scenario2"], 2, **SMALL, **kw)
-        return [i for task in setup.tasks for i in task.ids.values()]
+        return [i for batch in setup.batches for i in batch.ids.values()]
 
     whole = ids()
     assert len(whole) == len(set(whole)) == 12 and ids() == whole
@@ -150,3 +150,18 @@ def test_parts_split_a_sweep_and_ids_are_stable(tmp_path):
     assert sorted(sum(parts, [])) == sorted(whole) and all(len(p) == 4 for p in parts)
     with pytest.raises(ValueError, match="part"):
         ids(part=(3, 3))
+
+
+def test_runner_reexports_the_store_and_setup_keeps_tasks(tmp_path):
+    """read_records lives in tuning.records and is re-exported by tuning.sweep and tuning;
+    SweepSetup.tasks, the former name of .batches, still reads the same tuple."""
+    import importlib
+
+    from ieho_jax import tuning
+    from ieho_jax.tuning import records
+
+    runner = importlib.import_module("ieho_jax.tuning.sweep")  # tuning.sweep is the function
+    assert runner.read_records is tuning.read_records is records.read_records is read_records
+    setup = runner.prepare_sweep(str(tmp_path / "s.jsonl"), ["pso"], None, ["scenario1"], 2,
+                                 **SMALL)
+    assert setup.tasks is setup.batches and len(setup.batches) == 1 and setup.num_runs == 2

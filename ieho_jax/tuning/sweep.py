@@ -98,17 +98,22 @@ class SweepBatch(NamedTuple):
 
 
 class SweepSetup(NamedTuple):
-    """A validated sweep (nothing compiled): its tasks, file and common settings."""
+    """A validated sweep (nothing compiled): its batches, file and common settings."""
 
     out: str
-    tasks: tuple  # SweepBatch, ...
+    batches: tuple  # SweepBatch, ...
     seeds: tuple
     task: Any  # the common Task (each batch's plan holds its own scenario)
     config: dict  # the sweep's common settings (JSON)
 
     @property
+    def tasks(self) -> tuple:
+        """The batches (this field's former name, kept for code that reads it)."""
+        return self.batches
+
+    @property
     def num_runs(self) -> int:
-        return len(self.tasks) * len(self.seeds)
+        return len(self.batches) * len(self.seeds)
 
 
 def prepare_sweep(
@@ -219,13 +224,13 @@ def run_sweep(
     same file on this machine never runs it again. ``on_batch(label, records)``
     is called after each (algorithm, grid point, scenario) batch has been written;
     ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
-    best)`` between chunks. Returns the sweep's records in task then seed order.
+    best)`` between chunks. Returns the sweep's records in batch then seed order.
     """
     existing: dict = {}
     fd = open_append(setup.out)
     first, offset = True, 0
     try:
-        for task in setup.tasks:
+        for batch in setup.batches:
             # Under the file's lock: read what every writer has appended so far, skip those
             # runs, run the rest and append them. A concurrent sweep of the same file waits
             # here and then finds this batch done: each run is written once.
@@ -242,18 +247,18 @@ def run_sweep(
                     for rid in record_ids(r):
                         existing.setdefault(rid, r)
                 first = False
-                missing = [s for s in setup.seeds if task.ids[s] not in existing]
+                missing = [s for s in setup.seeds if batch.ids[s] not in existing]
                 if not missing:
                     continue
-                label, batch = _run_batch(task, missing, progress, fd)
+                label, records = _run_batch(batch, missing, progress, fd)
                 offset = os.fstat(fd).st_size  # our own lines: already known
-            for record in batch:
+            for record in records:
                 existing[record["run_id"]] = record
             if on_batch is not None:
-                on_batch(label, batch)
+                on_batch(label, records)
     finally:
         os.close(fd)
-    return [existing[task.ids[s]] for task in setup.tasks for s in setup.seeds]
+    return [existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
 
 
 def _run_batch(task: SweepBatch, missing: list, progress, fd: int) -> tuple[str, list]:
