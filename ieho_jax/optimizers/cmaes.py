@@ -70,15 +70,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax.util.checks import check_int, float_dtype
+
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Range,
     Strategy,
     check_bounds,
-    check_int,
     clip,
-    float_dtype,
     sanitize_fitness,
     scalar,
 )

@@ -30,16 +30,16 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ieho_jax.util.checks import check_int, float_dtype
+
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Range,
     Strategy,
     check_bounds,
-    check_int,
     clip,
     first_population,
-    float_dtype,
     scalar,
     uniform_population,
 )

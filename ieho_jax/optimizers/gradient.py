@@ -45,13 +45,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ieho_jax.optimizers.base import (
-    check_bounds,
-    check_box,
-    check_int,
-    float_dtype,
-    sanitize_fitness,
-)
+from ieho_jax.optimizers.base import check_bounds, check_box, sanitize_fitness
 from ieho_jax.optimizers.registry import OPTIMIZERS
 from ieho_jax.optimizers.run import (
     OptimizeResult,
@@ -61,7 +55,7 @@ from ieho_jax.optimizers.run import (
     check_data,
     resolve_keys,
 )
-from ieho_jax.util.checks import check_real
+from ieho_jax.util.checks import check_int, check_real, float_dtype
 from ieho_jax.util.errors import ParameterError
 
 GRAD_COST = 15.0  # forward-equivalents of one value_and_grad of the rollout (CPU, see below)

@@ -23,15 +23,15 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ieho_jax.util.checks import check_int, float_dtype
+
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
-    check_int,
     clip,
     first_population,
-    float_dtype,
     uniform_draws,
     uniform_population,
 )

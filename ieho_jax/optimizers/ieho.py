@@ -23,15 +23,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ieho_jax.util.checks import check_choice, check_int, float_dtype
+
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Range,
     Strategy,
-    check_choice,
-    check_int,
     clip,
-    float_dtype,
     scalar,
 )
 from .eho import (

@@ -14,12 +14,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ieho_jax.util.checks import check_int
+
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
-    check_int,
     first_population,
     uniform_population,
 )

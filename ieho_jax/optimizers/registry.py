@@ -14,10 +14,10 @@ from typing import Any, Callable, Mapping
 import jax
 import numpy as np
 
-from ieho_jax.util.checks import jsonable
+from ieho_jax.util.checks import check_int, jsonable
 from ieho_jax.util.schema import stored_float
 
-from .base import DEFAULT_POPULATION_SIZE, Strategy, check_int, replace_params
+from .base import DEFAULT_POPULATION_SIZE, Strategy, replace_params
 from .cmaes import make_cmaes
 from .de import make_de
 from .eho import make_eho

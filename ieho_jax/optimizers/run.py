@@ -19,9 +19,14 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ieho_jax.util.checks import SEED_RULE, check_seed, is_integer_scalar
+from ieho_jax.util.checks import SEED_RULE, check_int, check_seed, is_integer_scalar
 
-from .base import Strategy, check_bounds, check_int, check_strategy, with_invariants
+from .base import (
+    Strategy,
+    check_bounds,
+    check_strategy,
+    with_invariants,
+)
 
 
 class RunCarry(NamedTuple):
