@@ -26,8 +26,10 @@ by name everywhere (``evaluate``, ``tune``, ``compare``, ``sweep``, the CLI's ``
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -86,13 +88,28 @@ class ControllerContext(NamedTuple):
     smooth: bool  # static: use the differentiable surrogate of a non-smooth law
 
 
+class ControlLaw(Protocol):
+    """``law(gains, inp, state, ctx) -> (U1, U2, next_state)``: U1 = τR + τL and U2 = τR − τL
+    in N·m shaped like the population, ``next_state`` of the structure ``init`` builds."""
+
+    def __call__(self, gains: tuple, inp: ControllerInput, state: Any,
+                 ctx: ControllerContext) -> tuple[jax.Array, jax.Array, Any]: ...
+
+
+class StateInit(Protocol):
+    """``init(shape, dtype) -> state``: the controller's state, a pytree of arrays of that
+    shape (the population's), all 0 at t = 0."""
+
+    def __call__(self, shape: tuple, dtype: Any) -> Any: ...
+
+
 class Controller(NamedTuple):
     """A dynamic controller as a value (see the module docstring)."""
 
     name: str
     gains: tuple  # (Gain, ...) in tuning order
-    init: Callable  # (shape, dtype) -> state (a pytree of arrays of that shape, all 0)
-    law: Callable  # (gains, inp, state, ctx) -> (U1, U2, next_state)
+    init: Callable  # StateInit: (shape, dtype) -> state (arrays of that shape, all 0)
+    law: Callable  # ControlLaw: (gains, inp, state, ctx) -> (U1, U2, next_state)
     default_params: Any = ()  # NamedTuple of traced constants (e.g. STSM's k2 sign)
     description: str = ""
     smooth: bool = True  # the law has a differentiable form when ctx.smooth is True
@@ -332,7 +349,63 @@ def check_controller(controller: Controller) -> Controller:
                              f"{g.domain}, but its default bounds or value are not")
     if not callable(controller.law) or not callable(controller.init):
         raise TypeError(f"controller {controller.name!r}: law and init must be callables")
+    try:
+        _check_law(controller)
+    except TypeError as exc:
+        if "unhashable" not in str(exc):
+            raise
+        _check_law.__wrapped__(controller)  # a value that cannot be a cache key: check anyway
     return controller
+
+
+def _signature_error(fn, name: str, what: str, expected: str, *args) -> None:
+    try:
+        inspect.signature(fn).bind(*args)
+    except TypeError:
+        raise TypeError(f"controller {name!r}: {what} must take {expected}, got "
+                        f"{what}{inspect.signature(fn)}") from None
+    except ValueError:  # pragma: no cover - builtins without a signature
+        pass
+
+
+@functools.lru_cache(maxsize=256)
+def _check_law(controller: Controller) -> None:
+    """The law's and init's signatures (:class:`ControlLaw`, :class:`StateInit`) and what the
+    law returns, traced abstractly for two candidates (``jax.eval_shape``: nothing compiles),
+    once per controller value."""
+    name = controller.name
+    _signature_error(controller.init, name, "init", "(shape, dtype)", 0, 0)
+    _signature_error(controller.law, name, "law", "(gains, inp, state, ctx)", 0, 0, 0, 0)
+    shape, dtype = (2,), jnp.float32
+    state = jax.eval_shape(lambda: controller.init(shape, dtype))
+    for leaf in jax.tree.leaves(state):
+        if leaf.shape != shape:
+            raise ValueError(f"controller {name!r}: init(shape, dtype) must build arrays of "
+                             f"that shape (the population's), got one of shape {leaf.shape}")
+    column = jax.ShapeDtypeStruct(shape, dtype)
+    scalar = jax.ShapeDtypeStruct((), dtype)
+    inp = ControllerInput(column, column, column, column)
+    ctx = ControllerContext(scalar, scalar, scalar, scalar, scalar, scalar,
+                            controller.default_params, scalar, False)
+    gains = tuple(column for _ in controller.gains)
+    try:
+        out = jax.eval_shape(lambda g, i, s: controller.law(g, i, s, ctx), gains, inp, state)
+    except Exception as exc:  # noqa: BLE001 - any failure of the user's law while tracing
+        raise TypeError(f"controller {name!r}: its law fails on {len(gains)} gains shaped like "
+                        f"the population: {type(exc).__name__}: "
+                        f"{' '.join(str(exc).split())[:160]}") from None
+    if not (isinstance(out, tuple) and len(out) == 3):
+        raise TypeError(f"controller {name!r}: law must return (U1, U2, next_state)")
+    u1, u2, next_state = out
+    for label, u in (("U1", u1), ("U2", u2)):
+        if getattr(u, "shape", None) != shape:
+            raise ValueError(f"controller {name!r}: law must return {label} shaped like the "
+                             f"population {shape}, got {getattr(u, 'shape', u)}")
+    if jax.tree.structure(next_state) != jax.tree.structure(state) or any(
+            a.shape != b.shape for a, b in zip(jax.tree.leaves(next_state),
+                                               jax.tree.leaves(state))):
+        raise ValueError(f"controller {name!r}: law must return a next_state of the structure "
+                         "and shapes init builds")
 
 
 #: The controllers by name (``stsm``, ``smc``, ``pid`` and any registered with

@@ -8,19 +8,28 @@ available by name everywhere (``evaluate``, ``tune``, ``compare``, ``sweep``, th
 
 from __future__ import annotations
 
+import functools
 import math
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Protocol
 
+import jax
 import jax.numpy as jnp
 
 from ieho_jax.util.registry import Registry
+
+
+class Reference(Protocol):
+    """``reference(t) -> (x_d, y_d, ẋ_d, ẏ_d)``, m and m/s, each shaped like ``t`` (pure,
+    elementwise in t)."""
+
+    def __call__(self, t: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]: ...
 
 
 class Scenario(NamedTuple):
     """A reference x_d(t), y_d(t) with its velocity, and the robot's start pose (at rest)."""
 
     name: str
-    reference: Callable  # t -> (x_d, y_d, x_d_dot, y_d_dot), m and m/s
+    reference: Callable  # Reference: t -> (x_d, y_d, x_d_dot, y_d_dot), m and m/s
     start: tuple[float, float, float]  # (x, y, psi), m, m, rad
     description: str = ""
 
@@ -74,7 +83,32 @@ def check_scenario(scenario: Scenario) -> Scenario:
     if len(start) != 3 or not all(math.isfinite(v) for v in start):
         raise ValueError(f"scenario {scenario.name!r}: start must be a finite (x, y, psi), "
                          f"got {scenario.start!r}")
+    try:
+        _check_reference(scenario.name, scenario.reference)
+    except TypeError as exc:
+        if "unhashable" not in str(exc):
+            raise
+        _check_reference.__wrapped__(scenario.name, scenario.reference)
     return scenario
+
+
+@functools.lru_cache(maxsize=256)
+def _check_reference(name: str, reference) -> None:
+    """What a reference returns for a vector of times, traced abstractly (nothing compiles),
+    once per reference: four arrays shaped like ``t``."""
+    t = jax.ShapeDtypeStruct((3,), jnp.float32)
+    try:
+        out = jax.eval_shape(reference, t)
+    except Exception as exc:  # noqa: BLE001 - any failure of the user's reference
+        raise TypeError(f"scenario {name!r}: reference(t) fails on a vector of times: "
+                        f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
+    if not (isinstance(out, (tuple, list)) and len(out) == 4):
+        raise TypeError(f"scenario {name!r}: reference(t) must return (x_d, y_d, x_d_dot, "
+                        "y_d_dot)")
+    for part in out:
+        if getattr(part, "shape", None) != (3,):
+            raise ValueError(f"scenario {name!r}: reference(t) must return arrays shaped like "
+                             f"t (3,), got {getattr(part, 'shape', part)}")
 
 
 #: The scenarios by name (``fixed_point``, ``scenario1``, ``scenario2`` and any registered
