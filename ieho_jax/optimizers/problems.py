@@ -1,81 +1,28 @@
-"""Shifted benchmark functions for testing optimisers (minimum 0 at ``x = shift``).
+"""Deprecated alias of :mod:`ieho_jax.problems`, kept for one release: import from there.
 
-Every function maps ``(P, D) -> (P,)``. ``shifted_optimum`` puts the optimum neither at the
-origin nor at the centre of the box, so an optimiser biased towards either is caught.
-``bbob(function_id, dimension, instance)`` gives COCO's 24 noiseless BBOB functions (module
-``bbob``).
+The shifted test problems (``PROBLEMS``, ``box``, ``shifted``, ``shifted_optimum``,
+``switch_fitness``, ...) and ``bbob`` moved to the package ``ieho_jax.problems`` (benchmark
+problems are not optimisers). The names here are the same objects; importing this module
+emits a ``DeprecationWarning``. Nothing in ``ieho_jax`` imports it, and it declares no
+``__all__`` (the API reference documents the names once, at ``ieho_jax.problems``).
 """
 
-from __future__ import annotations
+import warnings as _warnings
 
-from typing import Callable
+from ieho_jax.problems import (  # noqa: F401  (re-exported for old imports)
+    DEFAULT_BOUNDS,
+    PROBLEMS,
+    ackley,
+    bbob,
+    box,
+    rastrigin,
+    rosenbrock,
+    shifted,
+    shifted_optimum,
+    sphere,
+    switch_fitness,
+)
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from .bbob import bbob  # noqa: F401  (re-exported: problems.bbob)
-
-DEFAULT_BOUNDS = (-5.0, 10.0)  # per dimension; centre 2.5, origin at one third of the width
-
-
-def sphere(z):
-    """``sum z^2``."""
-    return jnp.sum(z**2, axis=-1)
-
-
-def rosenbrock(z):
-    """Rosenbrock of ``y = z + 1`` (minimum at ``z = 0``)."""
-    y = z + 1.0
-    return jnp.sum(100.0 * (y[..., 1:] - y[..., :-1] ** 2) ** 2 + (y[..., :-1] - 1.0) ** 2, axis=-1)
-
-
-def rastrigin(z):
-    """``10 D + sum (z^2 - 10 cos 2 pi z)``."""
-    return 10.0 * z.shape[-1] + jnp.sum(z**2 - 10.0 * jnp.cos(2.0 * jnp.pi * z), axis=-1)
-
-
-def ackley(z):
-    """Ackley: ``-20 exp(-0.2 rms(z)) - exp(mean cos 2 pi z) + 20 + e``."""
-    rms = jnp.sqrt(jnp.mean(z**2, axis=-1))
-    mean_cos = jnp.mean(jnp.cos(2.0 * jnp.pi * z), axis=-1)
-    return -20.0 * jnp.exp(-0.2 * rms) - jnp.exp(mean_cos) + 20.0 + jnp.e
-
-
-PROBLEMS: dict[str, Callable] = {
-    "sphere": sphere,
-    "rosenbrock": rosenbrock,
-    "rastrigin": rastrigin,
-    "ackley": ackley,
-}
-
-
-def box(num_dims: int, bounds=DEFAULT_BOUNDS):
-    """``(lower (D,), upper (D,))`` NumPy arrays."""
-    return np.full(num_dims, bounds[0], np.float32), np.full(num_dims, bounds[1], np.float32)
-
-
-def shifted_optimum(num_dims: int, bounds=DEFAULT_BOUNDS) -> np.ndarray:
-    """``(D,)`` optimum far from the origin and the centre: even dimensions at 0.72-0.82 of the
-    box width, odd ones at 0.12-0.24 (the default box has its origin at 1/3, centre at 1/2)."""
-    i = np.arange(num_dims)
-    spread = (i * 0.6180339887) % 1.0
-    frac = np.where(i % 2 == 0, 0.72 + 0.10 * spread, 0.12 + 0.12 * spread)
-    return (bounds[0] + (bounds[1] - bounds[0]) * frac).astype(np.float32)
-
-
-def shifted(name: str, shift) -> Callable:
-    """``x -> PROBLEMS[name](x - shift)``: ``(P, D) -> (P,)``."""
-    f = PROBLEMS[name]
-    shift = jnp.asarray(shift)
-    return lambda x: f(x - jnp.broadcast_to(shift, x.shape))
-
-
-def switch_fitness(population, data):
-    """``fitness_fn(population, (problem_index, shift))`` choosing among ``PROBLEMS`` by index.
-
-    For ``make_run(..., fitness_takes_data=True)``: one compilation serves every problem.
-    """
-    index, shift = data
-    z = population - jnp.broadcast_to(shift, population.shape)
-    return jax.lax.switch(index, [lambda z, f=f: f(z) for f in PROBLEMS.values()], z)
+_warnings.warn(
+    "ieho_jax.optimizers.problems is a deprecated alias kept for one release: import from "
+    "ieho_jax.problems instead", DeprecationWarning, stacklevel=2)
