@@ -4,7 +4,7 @@
     python benchmarks/bbob.py --tiny           # smoke test: 2 functions, D = 2, 2 optimisers
     python benchmarks/bbob.py --dims 2 5 --functions 1 8 15 --algorithms pso cmaes
 
-Setup (COCO's ``bbob`` suite, as ``ieho_jax.optimizers.bbob`` reproduces it):
+Setup (COCO's ``bbob`` suite, as ``ieho_jax.problems.bbob`` reproduces it):
 
 * optimisers: every entry of ``ieho_jax.optimizers.OPTIMIZERS`` (picked up at run time) with
   its default hyper-parameters, plus IEHO in its "relative + symmetric" reading
@@ -77,9 +77,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers import OPTIMIZERS, get_optimizer, make_run
-from ieho_jax.optimizers import bbob as bbob_module
 from ieho_jax.optimizers import run as run_module
-from ieho_jax.optimizers.bbob import (
+from ieho_jax.optimizers.registry import get_factory, static_option_names
+from ieho_jax.problems.bbob import (
     GROUP_TITLES,
     GROUPS,
     LOWER,
@@ -90,7 +90,6 @@ from ieho_jax.optimizers.bbob import (
     bbob_problem,
     make_switch_fitness,
 )
-from ieho_jax.optimizers.registry import get_factory, static_option_names
 from ieho_jax.util.files import (
     atomic_write_bytes,
     atomic_write_json,
@@ -150,7 +149,7 @@ def source_digest(name: str) -> str:
         getattr(v, "__module__", None) or "" for v in vars(module).values()}
     files = {inspect.getsourcefile(sys.modules[m]) for m in used
              if m.startswith("ieho_jax.optimizers.")}
-    files = sorted(files | {run_module.__file__, bbob_module.__file__})
+    files = sorted(files | {run_module.__file__, inspect.getsourcefile(bbob_problem)})
     digest = hashlib.sha256()
     for path in files:
         with open(path, "rb") as fh:

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers import get_optimizer, make_run, minimize
-from ieho_jax.optimizers.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fitness
+from ieho_jax.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fitness
 
 # label -> (registry name, static options)
 VARIANTS = {

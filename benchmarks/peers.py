@@ -6,7 +6,7 @@ Problems:
   dt = 5e-3 s over the box k1, λ ∈ [0.01, 30], k2 ∈ [0, 1] (docs/model.md#search_space), with a
   shorter horizon than the paper's 63 s by default (``--T``) to keep mealpy's per-candidate runs
   affordable;
-* the shifted benchmark functions of ``ieho_jax.optimizers.problems`` (sphere, rosenbrock,
+* the shifted benchmark functions of ``ieho_jax.problems`` (sphere, rosenbrock,
   rastrigin, ackley; minimum 0 away from the origin and the centre) in 3 and 10 dimensions.
 
 Solvers: ieho_jax's ieho, eho, pso, gwo (``minimize``); mealpy ``OriginalEHO``,
@@ -64,7 +64,7 @@ import numpy as np
 
 from ieho_jax import make_task
 from ieho_jax.optimizers import minimize
-from ieho_jax.optimizers.problems import PROBLEMS, box, shifted, shifted_optimum
+from ieho_jax.problems import PROBLEMS, box, shifted, shifted_optimum
 from ieho_jax.sim.rollout import rollout
 from ieho_jax.sim.task import num_steps_for
 

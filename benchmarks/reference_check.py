@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers import get_optimizer, make_run
-from ieho_jax.optimizers.problems import PROBLEMS, box, shifted_optimum
+from ieho_jax.problems import PROBLEMS, box, shifted_optimum
 
 PROBLEM_NAMES = ("sphere", "ellipsoid", "rosenbrock", "rastrigin")
 TARGET = 1e-8

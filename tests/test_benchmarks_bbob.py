@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ieho_jax.optimizers import OPTIMIZERS
-from ieho_jax.optimizers.bbob import bbob_problem
+from ieho_jax.problems.bbob import bbob_problem
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH = os.path.join(ROOT, "benchmarks")

@@ -8,7 +8,7 @@ import pytest
 
 from ieho_jax import make_task, tune
 from ieho_jax.optimizers import gradient, minimize
-from ieho_jax.optimizers.problems import box, shifted, shifted_optimum
+from ieho_jax.problems import box, shifted, shifted_optimum
 from ieho_jax.sim.rollout import rollout
 
 LOWER, UPPER = np.array([0.01, 0.01, 0.0]), np.array([30.0, 30.0, 1.0])

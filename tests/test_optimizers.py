@@ -18,7 +18,7 @@ from ieho_jax.optimizers import eho as eho_mod
 from ieho_jax.optimizers import gwo as gwo_mod
 from ieho_jax.optimizers import ieho as ieho_mod
 from ieho_jax.optimizers import pso as pso_mod
-from ieho_jax.optimizers.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fitness
+from ieho_jax.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fitness
 
 NAMES = sorted(OPTIMIZERS)
 P, D, G = 20, 3, 12

@@ -20,7 +20,7 @@ from scipy import stats
 from ieho_jax.optimizers import cmaes as cmaes_mod
 from ieho_jax.optimizers import de as de_mod
 from ieho_jax.optimizers import get_optimizer, make_run, minimize
-from ieho_jax.optimizers.problems import box, shifted, shifted_optimum
+from ieho_jax.problems import box, shifted, shifted_optimum
 
 # ------------------------------------------------------------------------------------------
 # CMA-ES: strategy parameters and update equations against NumPy
