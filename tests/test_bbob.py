@@ -20,9 +20,18 @@ scale COCO's targets use) plus a few ulps of ``|f| + |f_opt|`` (``f`` includes `
 
 One compilation per dimension and dtype: ``bbob_switch_fitness`` under ``vmap`` over the
 instances (function id unbatched), instance data as traced arguments.
+
+The last tests check the import paths: ``ieho_jax.problems`` re-exports the entry points, and
+the old ``ieho_jax.optimizers.bbob`` / ``ieho_jax.optimizers.problems`` are deprecated aliases
+(the same objects, a ``DeprecationWarning``) that nothing in ``ieho_jax`` imports.
 """
 
 from __future__ import annotations
+
+import importlib
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -30,7 +39,7 @@ import numpy as np
 import pytest
 from precision import x64
 
-from ieho_jax.optimizers.bbob import (
+from ieho_jax.problems.bbob import (
     FUNCTION_GROUPS,
     GROUP_TITLES,
     GROUPS,
@@ -204,3 +213,92 @@ def test_groups_and_data_shapes():
     assert [FUNCTION_GROUPS[f] for f in (1, 6, 10, 15, 20)] == list(GROUPS)
     shapes = {tuple(a.shape for a in bbob_data(f, 3)) for f in FUNCTIONS}
     assert len(shapes) == 1, "every function's data must stack for lax.switch"
+
+
+# ------------------------------------------------------------------------------------------
+# Import paths: ieho_jax.problems, and the deprecated aliases in ieho_jax.optimizers
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ALIASES = ("ieho_jax.optimizers.bbob", "ieho_jax.optimizers.problems")
+OLD_BBOB_NAMES = ("BBOBData", "BBOBProblem", "FUNCTION_GROUPS", "GROUPS", "GROUP_TITLES",
+                  "LOWER", "MAX_PEAKS", "NAMES", "NUM_FUNCTIONS", "UPPER", "bbob", "bbob_data",
+                  "bbob_problem", "bbob_switch_fitness", "make_switch_fitness")
+OLD_PROBLEMS_NAMES = ("DEFAULT_BOUNDS", "PROBLEMS", "ackley", "bbob", "box", "rastrigin",
+                      "rosenbrock", "shifted", "shifted_optimum", "sphere", "switch_fitness")
+
+
+@pytest.fixture
+def unimported_aliases(monkeypatch):
+    """Forget the alias modules for this test, so that importing them runs their body."""
+    import ieho_jax.optimizers
+
+    for name in ALIASES:
+        monkeypatch.delitem(sys.modules, name, raising=False)
+        monkeypatch.delattr(ieho_jax.optimizers, name.rpartition(".")[2], raising=False)
+
+
+def test_problems_package_reexports_the_bbob_entry_points():
+    import ieho_jax.problems as problems
+
+    module = importlib.import_module("ieho_jax.problems.bbob")  # (the attribute is the function)
+    assert problems.bbob is module.bbob and callable(problems.bbob)
+    for name in set(problems.__all__) & set(module.__all__):
+        assert getattr(problems, name) is getattr(module, name), name
+    assert {"bbob", "bbob_problem", "bbob_data", "bbob_switch_fitness",
+            "make_switch_fitness"} <= set(problems.__all__)
+    assert {"PROBLEMS", "box", "shifted", "shifted_optimum", "switch_fitness"} <= set(
+        problems.__all__)
+    fitness, f_opt = problems.bbob(1, 2, 1)
+    assert float(fitness(problems.bbob_problem(1, 2, 1).x_opt)) == pytest.approx(f_opt)
+
+
+def test_old_import_paths_are_deprecated_aliases_of_the_same_objects(unimported_aliases):
+    import ieho_jax.problems as problems
+
+    module = importlib.import_module("ieho_jax.problems.bbob")
+    with pytest.warns(DeprecationWarning, match=r"ieho_jax\.optimizers\.problems .*deprecated"
+                      r".*ieho_jax\.problems") as caught:
+        from ieho_jax.optimizers.problems import (
+            PROBLEMS,
+            bbob,
+            box,
+            shifted,
+            shifted_optimum,
+            switch_fitness,
+        )
+    (ours,) = [w for w in caught if "optimizers.problems" in str(w.message)]
+    assert ours.filename == __file__  # the warning points at the importing line
+    assert (PROBLEMS, bbob, box, shifted, shifted_optimum, switch_fitness) == tuple(
+        getattr(problems, n) for n in ("PROBLEMS", "bbob", "box", "shifted", "shifted_optimum",
+                                       "switch_fitness"))
+    assert bbob is module.bbob
+    with pytest.warns(DeprecationWarning, match=r"ieho_jax\.optimizers\.bbob .*deprecated"
+                      r".*ieho_jax\.problems\.bbob"):
+        from ieho_jax.optimizers import bbob as old_bbob
+    old_problems = sys.modules["ieho_jax.optimizers.problems"]
+    for name in OLD_PROBLEMS_NAMES:
+        assert getattr(old_problems, name) is getattr(problems, name), name
+    for name in OLD_BBOB_NAMES + ("FUNCTIONS", "f1_sphere", "t_osz", "f_pen"):
+        assert getattr(old_bbob, name) is getattr(module, name), name
+    with pytest.raises(AttributeError):
+        old_bbob.no_such_name
+    for alias in (old_bbob, old_problems):  # not documented twice: no __all__ of their own
+        assert "__all__" not in vars(alias) and not hasattr(alias, "__all__")
+        assert "deprecated alias" in alias.__doc__.lower() and "one release" in alias.__doc__
+
+
+def test_nothing_in_the_package_imports_the_aliases():
+    """Every other module of ieho_jax imported in a fresh interpreter: no alias among them."""
+    code = ("import importlib, pkgutil, sys, ieho_jax\n"
+            f"aliases = {ALIASES!r}\n"
+            "for info in pkgutil.walk_packages(ieho_jax.__path__, 'ieho_jax.'):\n"
+            "    if info.name not in aliases and not info.name.endswith('__main__'):\n"
+            "        importlib.import_module(info.name)\n"
+            "assert 'ieho_jax.problems.bbob' in sys.modules\n"
+            "print(sorted(set(aliases) & set(sys.modules)))\n")
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip().splitlines()[-1] == "[]"

@@ -136,7 +136,10 @@ def test_every_public_name_is_in_the_api_reference(tmp_path):
     pages = {p.stem: p.read_text(encoding="utf-8") for p in written}
     modules = apigen.public_modules()
     assert {"ieho_jax", "ieho_jax.physics", "ieho_jax.sim", "ieho_jax.optimizers",
-            "ieho_jax.tuning", "ieho_jax.report", "ieho_jax.cli"} <= set(modules)
+            "ieho_jax.problems", "ieho_jax.problems.bbob", "ieho_jax.tuning", "ieho_jax.report",
+            "ieho_jax.cli"} <= set(modules)
+    # The deprecated aliases (no __all__) get no page: their names are documented once.
+    assert not {"ieho_jax.optimizers.bbob", "ieho_jax.optimizers.problems"} & set(modules)
     documented = set()
     for text in pages.values():
         documented |= set(re.findall(r"^\.\. auto(?:function|class):: (\S+)$", text, re.M))
