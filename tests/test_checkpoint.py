@@ -8,10 +8,10 @@ import textwrap
 
 import numpy as np
 import pytest
+from compile_events import compiles
 
 import ieho_jax
 from ieho_jax.tuning import checkpoint as ckpt
-from ieho_jax.tuning import compile_count
 
 SMALL = dict(population_size=8, num_generations=4, T=1.0, dt=0.02, eval_dt=0.02, num_clans=2)
 
@@ -56,7 +56,7 @@ def test_resumed_equals_uninterrupted(tmp_path):
 def test_checkpoint_of_another_run_and_bad_paths(tmp_path):
     path = str(tmp_path / "run.npz")
     ieho_jax.tune("ieho", seed=1, checkpoint=path, **SMALL)
-    before = compile_count()
+    before = compiles()
     with pytest.raises(ValueError, match="another run.*seed"):
         ieho_jax.tune("ieho", seed=2, checkpoint=path, **SMALL)
     with pytest.raises(ValueError, match="no directory"):
@@ -68,7 +68,7 @@ def test_checkpoint_of_another_run_and_bad_paths(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="cannot read checkpoint"):
         ieho_jax.tune("ieho", checkpoint=str(tmp_path / "junk.npz"), **SMALL)
-    assert compile_count() == before  # every error above came before compiling
+    assert compiles() == before  # every error above came before compiling
 
 
 SCRIPT = textwrap.dedent(

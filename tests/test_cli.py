@@ -9,12 +9,13 @@ import sys
 
 import jax
 import pytest
+from compile_events import compiles
 
 import ieho_jax
 from ieho_jax import cli
-from ieho_jax.cli.common import with_flag_names
-from ieho_jax.tuning import compile_count, prepare_compare
-from ieho_jax.tuning.compare import MAX_SEED_COUNT, check_algorithms, check_seeds
+from ieho_jax.tuning import prepare_compare
+from ieho_jax.tuning.budget import MAX_SEED_COUNT, check_seeds
+from ieho_jax.tuning.compare import check_algorithms
 
 jax.devices()  # initialise JAX here: in-process cli.main must not change the device count
 
@@ -84,7 +85,7 @@ BAD = [
                          ids=[f"{b[1] or 'ieho-jax'}: {b[2][:40]}" for b in BAD])
 def test_bad_input_is_one_line_exit_2_before_compiling(argv, command, message, tmp_path,
                                                        capsys):
-    before = compile_count()
+    before = compiles()
     rc = run_cli([a.replace("{tmp}", str(tmp_path)) for a in argv])
     captured = capsys.readouterr()
     err = captured.err.strip()
@@ -95,7 +96,7 @@ def test_bad_input_is_one_line_exit_2_before_compiling(argv, command, message, t
     assert message in err, err
     assert "Traceback" not in err and "usage:" not in err
     assert captured.out == ""
-    assert compile_count() == before
+    assert compiles() == before
     assert not any(tmp_path.iterdir())  # nothing written
 
 
@@ -123,17 +124,27 @@ def test_seeds_count_or_list_same_in_cli_and_api():
     assert a.seeds == (0, 1) and a.config == b.config  # --seeds 2 is the API's seeds=2
 
 
-def test_flag_names_only_where_the_message_speaks_of_the_parameter():
+def test_errors_carry_their_parameters_and_the_cli_spells_them_as_flags():
+    from ieho_jax.util.errors import ParameterError
+
     spell = {"dt": "--dt", "eval_dt": "--eval-dt", "T": "--T", "num_clans": "--num-clans",
-             "tuned": "--tune"}
-    assert with_flag_names("eval_dt must be > 0, got 0.0", spell) == (
-        "--eval-dt must be > 0, got 0.0")
-    assert with_flag_names("dt (0.5) must not exceed the horizon T (0.1)", spell) == (
-        "--dt (0.5) must not exceed the horizon --T (0.1)")
-    assert with_flag_names("tuned repeats a name", spell) == "--tune repeats a name"
-    for prose in ("at the tuning dt = 0.01 s", "valid names: gamma, num_clans, elitism",
-                  "its options ['num_clans']", "task.dt must", "--eval-dt must"):
-        assert with_flag_names(prose, spell) == prose
+             "tuned": "--tune"}.get
+    with pytest.raises(ParameterError) as info:
+        ieho_jax.make_task(eval_dt=0)
+    assert info.value.parameter == "eval_dt" and str(info.value) == "eval_dt must be > 0, got 0"
+    assert info.value.render(spell) == "--eval-dt must be > 0, got 0"
+    with pytest.raises(ParameterError) as info:
+        ieho_jax.make_task(dt=0.5, T=0.1)
+    assert info.value.parameters == ("dt", "T")
+    assert info.value.render(spell) == "--dt (0.5) must not exceed the horizon --T (0.1)"
+    with pytest.raises(ParameterError) as info:
+        ieho_jax.make_task(tuned=("k1", "k1"))
+    assert info.value.render(spell) == "--tune repeats a name: ['k1', 'k1']"
+    # only the named parameters are placeholders: prose and other braces stay as written
+    err = ParameterError("{dt} at the tuning dt; valid names: dt, num_clans {name: x}", "dt")
+    assert err.render(spell) == "--dt at the tuning dt; valid names: dt, num_clans {name: x}"
+    assert err.render(lambda name: None) == str(err) == (
+        "dt at the tuning dt; valid names: dt, num_clans {name: x}")
 
 
 def test_tune_report_names_what_was_tuned_with_units(capsys):

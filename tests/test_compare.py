@@ -11,6 +11,7 @@ import time
 import jax
 import numpy as np
 import pytest
+from compile_events import compiles
 
 import ieho_jax
 from ieho_jax.cli import main as cli_main
@@ -47,11 +48,11 @@ def test_compare_api_matches_single_runs():
         np.testing.assert_allclose(r["metrics"]["scenario1"]["ise_x"],
                                    single.metrics["ise_x"], rtol=1e-5)
     # finished records are skipped: nothing runs, nothing compiles
-    before = tune_mod.compile_count()
+    before = compiles()
     again = ieho_jax.compare(algorithms=("ieho",), seeds=(0, 3), done=records,
                              hyperparams={"ieho": hp},
                              on_batch=lambda *a: pytest.fail("re-ran a finished batch"), **kwargs)
-    assert again == records and tune_mod.compile_count() == before
+    assert again == records and compiles() == before
 
 
 @pytest.fixture(scope="module")
@@ -130,11 +131,11 @@ def test_rerun_with_another_config_is_an_error(interrupted_then_resumed, capsys)
     out, _, _ = interrupted_then_resumed
     argv = ["compare", "--out", str(out), *CLI_TINY]
     argv[argv.index("--num-generations") + 1] = "4"
-    before = tune_mod.compile_count()
+    before = compiles()
     assert run_cli(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "another configuration" in err and "--num-generations" in err
-    assert len(err.splitlines()) == 1 and tune_mod.compile_count() == before
+    assert len(err.splitlines()) == 1 and compiles() == before
 
 
 @pytest.mark.parametrize(
@@ -148,12 +149,12 @@ def test_rerun_with_another_config_is_an_error(interrupted_then_resumed, capsys)
     ],
 )
 def test_bad_input_one_line_before_compiling(extra, match, tmp_path, capsys):
-    before = tune_mod.compile_count()
+    before = compiles()
     argv = ["compare", "--out", str(tmp_path / "o"), *CLI_TINY, *extra]
     assert run_cli(argv) == 2
     err = capsys.readouterr().err.strip()
     assert match in err and len(err.splitlines()) == 1, err
-    assert tune_mod.compile_count() == before
+    assert compiles() == before
     assert not (tmp_path / "o").exists()  # nothing written either
 
 

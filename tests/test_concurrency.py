@@ -11,8 +11,8 @@ import time
 
 import jax
 import pytest
+from compile_events import compiles
 
-from ieho_jax.tuning import compile_count
 from ieho_jax.tuning.sweep import read_records, sweep
 from ieho_jax.util.files import FileWarning
 
@@ -55,7 +55,7 @@ def test_a_sweep_waits_for_the_lock_and_skips_what_the_holder_wrote(tmp_path):
     thread = threading.Thread(target=lambda: result.update(
         records=sweep(out, ["pso"], None, ["scenario1"], 2, **SMALL)), daemon=True)
     try:
-        before = compile_count()
+        before = compiles()
         thread.start()
         time.sleep(1.0)
         assert thread.is_alive() and os.path.getsize(out) == 0  # waiting for the lock
@@ -65,7 +65,7 @@ def test_a_sweep_waits_for_the_lock_and_skips_what_the_holder_wrote(tmp_path):
         os.close(fd)
         thread.join(timeout=120)
     assert result["records"] == finished  # found them: nothing ran twice
-    assert open(out, "rb").read() == lines and compile_count() == before
+    assert open(out, "rb").read() == lines and compiles() == before
 
 
 def test_duplicates_already_on_disk_count_once_with_one_warning(tmp_path):
@@ -77,7 +77,7 @@ def test_duplicates_already_on_disk_count_once_with_one_warning(tmp_path):
     with pytest.warns(FileWarning, match="2 duplicate line") as caught:
         assert read_records(out) == finished
     assert len(caught) == 1
-    before = compile_count()
+    before = compiles()
     with pytest.warns(FileWarning, match="counted once"):
         assert sweep(out, ["pso"], None, ["scenario1"], 2, **SMALL) == finished
-    assert compile_count() == before and len(_ids(out)) == 4  # nothing ran, nothing added
+    assert compiles() == before and len(_ids(out)) == 4  # nothing ran, nothing added

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from compile_events import traces
 from numpy_controllers import simulate_controller_numpy
 from numpy_model import DHAOUADI, METRIC_NAMES, SCENARIOS, simulate_numpy
 from precision import x64
@@ -397,9 +398,9 @@ BAD = [
 @pytest.mark.parametrize("where", ["make_task", "evaluate"])
 @pytest.mark.parametrize("options, match", BAD, ids=[m for _, m in BAD])
 def test_bad_names_and_bounds_fail_clearly(api, where, options, match):
-    from ieho_jax.sim.api import trace_count
     from ieho_jax.sim.task import make_task
-    before = trace_count("evaluate")
+
+    before = traces("evaluate_jit")
     with pytest.raises(ValueError, match=match) as info:
         if where == "make_task":
             make_task(**options)
@@ -407,7 +408,7 @@ def test_bad_names_and_bounds_fail_clearly(api, where, options, match):
             d = len(options.get("tuned", (0, 0, 0)))
             api.evaluate(np.ones((2, d)), "scenario1", DT, T=0.1, **options)
     assert "\n" not in str(info.value)
-    assert trace_count("evaluate") == before  # nothing compiled
+    assert traces("evaluate_jit") == before  # nothing compiled
 
 
 @pytest.mark.parametrize("controller, gains, match", [

@@ -12,13 +12,15 @@ import warnings
 import jax
 import numpy as np
 import pytest
+from compile_events import compiles
 
 import ieho_jax
 from ieho_jax.cli import main as cli_main
 from ieho_jax.report import files as report_files
 from ieho_jax.report import study as report_study
 from ieho_jax.tuning import checkpoint as ckpt
-from ieho_jax.tuning import compile_count, prepare_compare, run_compare, upgrade_compare_config
+from ieho_jax.tuning import prepare_compare, run_compare
+from ieho_jax.tuning.compat import upgrade_compare_config
 from ieho_jax.tuning.study import prepare_study
 from ieho_jax.tuning.sweep import read_records, sweep
 from ieho_jax.util.files import FileWarning
@@ -200,11 +202,11 @@ def test_corrupt_config_is_a_one_line_error(kind, compare_dir, tmp_path):
     with open(path, "wb") as f:
         f.write(CONFIGS[kind](data))
     records = open(os.path.join(out, "records", "pso.json"), "rb").read()
-    before = compile_count()
+    before = compiles()
     with pytest.raises(ValueError) as exc_info:
         report_files.open_compare_dir(out, setup.config, upgrade=upgrade_compare_config)
     one_line_error(exc_info, path)
-    assert compile_count() == before
+    assert compiles() == before
     assert open(os.path.join(out, "records", "pso.json"), "rb").read() == records  # untouched
 
 
@@ -355,11 +357,11 @@ def test_a_file_that_is_not_a_sweep_is_refused_before_compiling(data, tmp_path):
     path = str(tmp_path / "s.jsonl")
     with open(path, "wb") as f:
         f.write(data)
-    before = compile_count()
+    before = compiles()
     with pytest.raises(ValueError, match="not a sweep records file") as exc_info:
         sweep(path, ["pso"], None, ["scenario1"], 2, **SMALL)
     one_line_error(exc_info, path)
-    assert compile_count() == before and open(path, "rb").read() == data  # untouched
+    assert compiles() == before and open(path, "rb").read() == data  # untouched
 
 
 def test_issue_sweep_example_through_the_cli(sweep_file, tmp_path, capsys):
@@ -441,11 +443,11 @@ def test_corrupt_checkpoint_is_a_one_line_error_before_compiling(kind, checkpoin
     path = str(tmp_path / "run.npz")
     CHECKPOINTS[kind](src, path)
     data = open(path, "rb").read()
-    before = compile_count()
+    before = compiles()
     with pytest.raises(ValueError) as exc_info:
         ieho_jax.tune("pso", seed=1, checkpoint=path, **TUNE)
     text = one_line_error(exc_info, path)
-    assert "checkpoint" in text and compile_count() == before
+    assert "checkpoint" in text and compiles() == before
     assert open(path, "rb").read() == data  # left as it was
     os.remove(path)  # the advice of the message: delete it, and the run starts afresh
     again = ieho_jax.tune("pso", seed=1, checkpoint=path, **TUNE)

@@ -1,6 +1,7 @@
 """Generation counts: chunking without an O(G) loop, and counts refused before compiling."""
 
 import pytest
+from compile_events import compiles
 
 from ieho_jax import tune
 from ieho_jax.tuning import engine
@@ -25,9 +26,9 @@ def test_chunk_sizes_equal_the_divisor_definition():
 def test_huge_generation_counts_chunk_at_once_and_are_refused():
     chunks = engine.chunk_sizes(99_999_999_999)  # returned at once (it used to loop 1e11 times)
     assert sum(chunks) == 99_999_999_999 and len(chunks) == 9
-    before = engine.compile_count()
+    before = compiles()
     with pytest.raises(ValueError, match="exceeds 2,147,483,647"):
         tune("pso", population_size=8, num_generations=99_999_999_999, T=1.0, dt=0.02)
     with pytest.raises(ValueError, match="history of 2,000,000,000 generations"):
         engine.check_generations(2_000_000_000, seeds=64)  # 1.5 TB of history
-    assert engine.compile_count() == before
+    assert compiles() == before

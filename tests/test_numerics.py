@@ -8,15 +8,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compile_events import compiles, traces
 from precision import x64
 
 import ieho_jax
 from ieho_jax.optimizers.eho import auto_clans
 from ieho_jax.sim import limits
-from ieho_jax.sim.api import trace_count
 from ieho_jax.sim.rollout import needs_compensation, rollout
 from ieho_jax.sim.task import make_task
-from ieho_jax.tuning import engine
 
 GAINS = np.array([23.74, 16.843, 4.889e-4])  # Table 4, IEHO
 TINY = dict(T=0.5, dt=1e-2)
@@ -32,7 +31,7 @@ def rel(a, b):
 
 
 def test_issue_case_is_refused_in_float32_with_the_rule():
-    before = trace_count()
+    before = traces("evaluate_jit")
     with pytest.raises(ValueError, match=r"dt=1e-07 s is below the float32 limit 9.5e-07 s"):
         ieho_jax.evaluate(GAINS, dt=1e-7, T=10)
     # the limits: T / dt <= 1 / eps (2^23 steps in float32) and dt >= 8 eps s (9.5e-7 s)
@@ -40,7 +39,7 @@ def test_issue_case_is_refused_in_float32_with_the_rule():
         ieho_jax.evaluate(GAINS, dt=2e-6, T=63)
     with pytest.raises(ValueError, match="below the float32 limit"):
         ieho_jax.evaluate(GAINS, dt=5e-7, T=1)  # 2e6 steps, but below the floor
-    assert trace_count() == before  # refused before compiling
+    assert traces("evaluate_jit") == before  # refused before compiling
     assert limits.max_resolved_steps(np.float32) == 2**23
     assert limits.dt_floor(np.float32) == 8 * 2.0**-23
     make_task(T=10, dt=1.25e-6)  # 8e6 steps: accepted
@@ -84,12 +83,12 @@ def test_absurd_step_counts_are_refused_in_one_line():
 
 def test_memory_guard_refuses_before_compiling(monkeypatch):
     monkeypatch.setattr(limits, "memory_limit", lambda device=None: (1e5, "test limit"))
-    before, compiles = trace_count("simulate"), engine.compile_count()
+    before, compiled = traces("_simulate_jit"), compiles()
     with pytest.raises(ValueError, match=r"simulate \(6,300 steps.*needs about .* test limit"):
         ieho_jax.simulate(GAINS, T=63, dt=1e-2)
     with pytest.raises(ValueError, match=r"ieho run .*needs about"):
         ieho_jax.tune(population_size=400, num_generations=2, T=63, dt=1e-2)
-    assert trace_count("simulate") == before and engine.compile_count() == compiles
+    assert traces("_simulate_jit") == before and compiles() == compiled
     # the estimate grows with what is stored: simulate keeps N x 8 x P values
     small = limits.rollout_bytes(1000, 10, np.float32)
     assert limits.rollout_bytes(1000, 10, np.float32, record=True) > small + 1000 * 8 * 10 * 3
@@ -234,10 +233,10 @@ def test_sweep_hyperparams_num_clans(tmp_path):
     (dict(T=1.0, eval_dt=0.3), ValueError, "not a multiple of eval_dt"),
 ])
 def test_nonsense_options(options, error, match):
-    before = trace_count()
+    before = traces("evaluate_jit")
     with pytest.raises(error, match=match):
         ieho_jax.evaluate(GAINS, **{**TINY, **options})
-    assert trace_count() == before
+    assert traces("evaluate_jit") == before
 
 
 @pytest.mark.parametrize("values", [

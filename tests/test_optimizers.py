@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compile_events import compiles
 
 from ieho_jax.optimizers import OPTIMIZERS, get_optimizer, make_run, minimize
 from ieho_jax.optimizers import eho as eho_mod
@@ -185,6 +186,7 @@ def test_no_recompilation_for_new_values(name):
     run, _, _, _ = chunked(name)
     s = run.strategy
     before = TRACES["count"]
+    programs = (compiles("jit(run_chunk)"), compiles("jit(init)"))
     outs = []
     for scale in (1.0, 0.7, 0.4):
         params = jax.tree.map(lambda v: v * scale, s.default_params)
@@ -193,8 +195,7 @@ def test_no_recompilation_for_new_values(name):
         carry, h = run.run_chunk(carry, params, 1)
         outs.append(population_of(carry.state))
     assert TRACES["count"] == before  # chunk of 1 already compiled by chunked()
-    assert run.run_chunk.jitted._cache_size() == 1
-    assert run.init.jitted._cache_size() == 1
+    assert (compiles("jit(run_chunk)"), compiles("jit(init)")) == programs  # none compiled
     if name == "cmaes":  # sigma0 sets the initial distribution: the values matter there
         half = jax.tree.map(lambda v: v * 0.5, s.default_params)
         a, _ = run.run_chunk(run.init(jax.random.key(5), LOWER, UPPER, s.default_params),

@@ -7,11 +7,12 @@ import os
 
 import jax
 import pytest
+from compile_events import compiles
 from precision import x64
 
 from ieho_jax.cli import main as cli_main
 from ieho_jax.report import files as report_files
-from ieho_jax.tuning import compile_count, prepare_compare, run_compare
+from ieho_jax.tuning import prepare_compare, run_compare
 from ieho_jax.tuning.sweep import prepare_sweep
 from ieho_jax.util.files import check_out_dir
 
@@ -24,7 +25,7 @@ CLI_SMALL = ["--population-size", "8", "--num-generations", "2", "--T", "1", "--
 
 def refused(argv, capsys, *words):
     """The CLI exits 2 with one line naming ``words``, having compiled nothing."""
-    before = compile_count()
+    before = compiles()
     try:
         rc = cli_main(argv)
     except SystemExit as exc:
@@ -32,7 +33,7 @@ def refused(argv, capsys, *words):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1, err
     assert all(w in err for w in words), err
-    assert compile_count() == before
+    assert compiles() == before
     return err
 
 

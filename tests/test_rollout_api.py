@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compile_events import traces
 from conftest import TABLE4
 
 import ieho_jax
@@ -76,16 +77,16 @@ def test_float32_agrees_with_float64():
 
 def test_new_values_do_not_recompile():
     ieho_jax.evaluate(GAINS, T=T_SHORT)  # compile this shape once
-    before = api.trace_count()
+    before = traces("evaluate_jit")
     ieho_jax.evaluate(GAINS * 1.1, T=T_SHORT)
     ieho_jax.evaluate(GAINS, T=T_SHORT, robot={"m_c": 20.0, "b": 0.1})
     ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance={"u_amp": 1.0, "w_start": 3.0})
     ieho_jax.evaluate(GAINS, T=T_SHORT, disturbance=False, tau_max=10.0)
     ieho_jax.evaluate(GAINS, T=T_SHORT, literal_k2_sign=True, kinematic={"k_x": 1.0})
     ieho_jax.evaluate(GAINS, T=T_SHORT, start=(0.5, 0.5, 0.3))
-    assert api.trace_count() == before
+    assert traces("evaluate_jit") == before
     ieho_jax.evaluate(GAINS[:2], T=T_SHORT)  # a new population size compiles once
-    assert api.trace_count() == before + 1
+    assert traces("evaluate_jit") == before + 1
 
 
 def test_parameter_values_matter():
@@ -163,10 +164,10 @@ def test_divergence_gives_finite_penalty():
 def test_bad_input_raises_before_compiling(kwargs, message):
     kwargs = dict(kwargs)
     gains = kwargs.pop("gains", GAINS[0])
-    before = api.trace_count()
+    before = traces("evaluate_jit")
     with pytest.raises((ValueError, TypeError), match=__import__("re").escape(message)):
         ieho_jax.evaluate(gains, **kwargs)
-    assert api.trace_count() == before
+    assert traces("evaluate_jit") == before
 
 
 def test_simulate_bad_every():

@@ -9,9 +9,9 @@ import time
 
 import jax
 import pytest
+from compile_events import compiles
 
 from ieho_jax import cli
-from ieho_jax.tuning import compile_count
 from ieho_jax.tuning.records import append_record, open_append
 from ieho_jax.tuning.sweep import read_records, sweep
 from ieho_jax.util.files import FileWarning
@@ -30,7 +30,7 @@ def test_grid_points_share_one_compile_and_rerun_skips(tmp_path):
     out = str(tmp_path / "s.jsonl")
     counts = []
     records = sweep(out, ["pso"], {"w": [0.5, 0.7]}, ["scenario1"], 2,
-                    on_batch=lambda label, batch: counts.append(compile_count()), **SMALL)
+                    on_batch=lambda label, batch: counts.append(compiles()), **SMALL)
     assert len(records) == 4 and len({r["run_id"] for r in records}) == 4
     assert counts[1] == counts[0]  # the second grid point reused the compiled programs
     assert [r["grid"] for r in records] == [{"w": 0.5}] * 2 + [{"w": 0.7}] * 2
@@ -38,9 +38,9 @@ def test_grid_points_share_one_compile_and_rerun_skips(tmp_path):
     assert records[2]["config"]["hyperparams"]["w"] == pytest.approx(0.7)  # float32 params
     assert all(len(r["history"]) == 2 and r["num_evaluations"] == 16 for r in records)
     assert read_records(out) == records
-    before = compile_count()
+    before = compiles()
     again = sweep(out, ["pso"], {"w": [0.5, 0.7]}, ["scenario1"], 2, **SMALL)
-    assert again == records and compile_count() == before
+    assert again == records and compiles() == before
     assert len(read_records(out)) == 4  # nothing appended twice
 
 
@@ -107,7 +107,7 @@ def test_killed_sweep_resumes_without_repeats(tmp_path):
 
 def test_bad_input_errors_before_compiling(tmp_path, capsys):
     jax.devices()  # initialise JAX here so cli.main cannot change this process's devices
-    before = compile_count()
+    before = compiles()
     out = str(tmp_path / "e.jsonl")
     with pytest.raises(ValueError, match="unknown grid name 'foo'"):
         sweep(out, ["ieho", "pso"], {"foo": [1, 2]}, **SMALL)
@@ -133,7 +133,7 @@ def test_bad_input_errors_before_compiling(tmp_path, capsys):
         assert rc == 2
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1, err
-    assert compile_count() == before and not os.path.exists(out)
+    assert compiles() == before and not os.path.exists(out)
 
 
 def test_parts_split_a_sweep_and_ids_are_stable(tmp_path):

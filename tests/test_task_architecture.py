@@ -20,16 +20,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compile_events import compiles, traces
 from numpy_model import robot_params
 
 import ieho_jax
 from ieho_jax.cli import build_parser
 from ieho_jax.optimizers import OPTIMIZERS
 from ieho_jax.report import files as report_files
-from ieho_jax.sim.api import trace_count
 from ieho_jax.sim.task import from_config, make_task
-from ieho_jax.tuning import compile_count, prepare_compare, run_compare, sweep, tune
-from ieho_jax.tuning.compare import upgrade_compare_config
+from ieho_jax.tuning import prepare_compare, run_compare, sweep, tune
+from ieho_jax.tuning.compat import upgrade_compare_config
 from ieho_jax.tuning.sweep import read_records
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -288,11 +288,11 @@ def test_registered_optimizer_runs_by_name_and_as_a_factory():
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1, 0.3]),
 ])
 def test_unknown_names_fail_in_one_line_before_compiling(call):
-    before = (compile_count(), trace_count())
+    before = (compiles(), traces("evaluate_jit"))
     with pytest.raises((ValueError, TypeError)) as info:
         call()
     assert "\n" not in str(info.value)
-    assert (compile_count(), trace_count()) == before
+    assert (compiles(), traces("evaluate_jit")) == before
 
 
 # ----------------------------------------------------------------------------------------
@@ -368,10 +368,10 @@ def test_sweep_file_of_the_earlier_version_resumes(tmp_path):
     path = tmp_path / "sweep.jsonl"
     shutil.copy(LEGACY / "sweep.jsonl", path)
     old = path.read_bytes()
-    before = compile_count()
+    before = compiles()
     records = sweep(str(path), ["pso"], {"w": [0.5, 0.7]}, ["scenario1"], 2, population_size=8,
                     num_generations=2, T=1.0, dt=0.02, eval_dt=0.02)
-    assert len(records) == 4 and compile_count() == before  # every run found, none rerun
+    assert len(records) == 4 and compiles() == before  # every run found, none rerun
     assert path.read_bytes() == old
     assert len(read_records(str(path))) == 4
 

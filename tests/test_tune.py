@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from compile_events import compiles
 
 import ieho_jax
 from ieho_jax.cli import main as cli_main
@@ -60,12 +61,12 @@ def test_result_contents(result):
 
 
 def test_rerun_from_config_reuses_compiled_programs(result):
-    before = tune_mod.compile_count()
+    before = compiles()
     again = ieho_jax.tune(**result.config)
     assert again.history == result.history and again.best_gains == result.best_gains
     heavier = ieho_jax.tune(**{**result.config, "robot": {"m_c": 20.0}})
     assert heavier.best_fitness != result.best_fitness
-    assert tune_mod.compile_count() == before  # new option values never recompile
+    assert compiles() == before  # new option values never recompile
     assert again.compile_time_s == 0.0 and heavier.config["task"]["robot"]["m_c"] == 20.0
 
 
@@ -129,10 +130,10 @@ def test_progress_callback_and_realistic_objective():
     ],
 )
 def test_bad_input_fails_before_compiling(kwargs, match):
-    before = tune_mod.compile_count()
+    before = compiles()
     with pytest.raises((ValueError, TypeError), match=match):
         ieho_jax.tune(**{**TINY, **kwargs})
-    assert tune_mod.compile_count() == before
+    assert compiles() == before
 
 
 @pytest.mark.parametrize(
@@ -147,11 +148,11 @@ def test_bad_input_fails_before_compiling(kwargs, match):
     ],
 )
 def test_cli_bad_input_one_line(argv, match, capsys):
-    before = tune_mod.compile_count()
+    before = compiles()
     assert run_cli(["tune", "--T", "3", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert match in err and len(err.splitlines()) == 1 and err.startswith("ieho-jax tune: error")
-    assert tune_mod.compile_count() == before
+    assert compiles() == before
 
 
 def test_cli_unwritable_out(tmp_path, capsys):

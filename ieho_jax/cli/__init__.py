@@ -9,8 +9,9 @@ may import anything in the package, and nothing but ``ieho_jax/__main__.py`` imp
 Every command validates its input before any JAX compilation and reports bad input as one line
 on stderr, ``ieho-jax <command>: error: <message>``, with exit status 2: argparse's own errors
 (:class:`~ieho_jax.cli.common.Parser`), :class:`CLIError`, and the ``ValueError``/``TypeError``
-the API raises for bad input, whose parameter names are rewritten as the command's flags
-(``eval_dt must be > 0`` -> ``--eval-dt must be > 0``); an ``OSError`` (a file that cannot be
+the API raises for bad input — a :class:`~ieho_jax.util.errors.ParameterError` names its
+parameters as data, and they are spelled as the command's flags (``eval_dt must be > 0`` ->
+``--eval-dt must be > 0``); an ``OSError`` (a file that cannot be
 read or written) is one line too.
 """
 
@@ -28,8 +29,8 @@ from ieho_jax.cli.common import (
     flag_spellings,
     hyperparameter_flags,
     one_line,
-    with_flag_names,
 )
+from ieho_jax.util.errors import ParameterError
 
 #: The commands by name (they register themselves here): name -> function adding its sub-parser.
 COMMANDS: dict[str, Callable] = {
@@ -86,9 +87,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CLIError as exc:  # written for the command line already
         print(f"{command.prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
-    except (ValueError, TypeError) as exc:  # the API's: its parameter names become flags
-        message = with_flag_names(one_line(exc), flag_spellings(command))
+    except ParameterError as exc:  # the API's, naming its parameters: spelled as the flags
+        message = one_line(exc.render(flag_spellings(command).get))
         print(f"{command.prog}: error: {message}", file=sys.stderr)
+        return 2
+    except (ValueError, TypeError) as exc:  # the API's other bad-input errors
+        print(f"{command.prog}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file named on the command line that cannot be read or written
         print(f"{command.prog}: error: {one_line(exc)}", file=sys.stderr)

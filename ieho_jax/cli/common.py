@@ -1,11 +1,15 @@
 """What the commands share: errors, number and name parsing, progress, and the generated flags.
 
 * The **task flags** (``--scenario``, ``--controller``, ``--tune``, ``--bounds``, ``--dt`` ...)
-  are described once, in :data:`TASK_FLAGS`; :func:`add_task_flags` adds the ones a command
-  uses and :func:`task_kwargs` turns the parsed flags back into
-  :func:`~ieho_jax.sim.task.make_task` keyword arguments. Choices are read from the registries
-  (scenarios, controllers, objectives) and defaults from :mod:`ieho_jax.sim.task` when the
-  parser is built.
+  are generated from the declared settings of :class:`~ieho_jax.Task` (and of ensemble
+  objectives): :func:`task_flags`; :func:`add_task_flags` adds the ones a command uses and
+  :func:`task_kwargs` turns the parsed flags back into :func:`~ieho_jax.sim.task.make_task`
+  keyword arguments. A new setting gets its flag without editing this module. Choices are
+  read from the registries when the parser is built.
+* **Errors** of the API name their parameters as data
+  (:class:`~ieho_jax.util.errors.ParameterError`); :func:`flag_spellings` maps each parameter
+  to the command's flag, and the message is rendered with those spellings (no message text
+  is rewritten).
 * The **hyper-parameter flags** (``--gamma``, ``--w``, ``--num-clans`` ...) are generated from
   the optimiser registry: :func:`hyperparameter_flags`.
 
@@ -15,9 +19,6 @@ Nothing here imports the tuning or report modules: ``--help`` stays fast.
 from __future__ import annotations
 
 import argparse
-import functools
-import math
-import re
 import sys
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -86,28 +87,6 @@ def flag_spellings(parser: argparse.ArgumentParser) -> dict[str, str]:
     return out
 
 
-# What may follow a parameter's name in a message for the name to be that parameter's.
-_NAME_FOLLOWERS = (r"(?=\s+must\b|=(?!=)|\s+\(|\s+given\b|\s+needs?\b|\s+is\b|\s+has\b"
-                   r"|\s+applies\b|\s+repeats\b)")
-
-
-def with_flag_names(message: str, spellings: dict[str, str]) -> str:
-    """Rewrite the Python parameter names of an API message as the command's flags.
-
-    ``eval_dt must be > 0`` -> ``--eval-dt must be > 0``; ``population_size=400 is not
-    divisible by num_clans=7`` -> ``--population-size=400 is not divisible by --num-clans=7``.
-    A name is rewritten only where the message speaks of the parameter (``dt must ...``,
-    ``dt (0.5) must ...``, ``seed=3``, ``tuned repeats ...``), so prose ("the tuning dt") and
-    lists of names (``valid names: gamma, num_clans``, which --grid spells that way) are left
-    alone, as are quoted names and names already written as flags.
-    """
-    for name in sorted(spellings, key=len, reverse=True):
-        flag_text = spellings[name]
-        message = re.sub(rf"(?<![\w'\"\-.]){re.escape(name)}(?![\w'\"]){_NAME_FOLLOWERS}",
-                         flag_text, message)
-    return message
-
-
 def clan_hyperparams(algorithms, num_clans: int | None) -> dict:
     """``--num-clans``: {algorithm: {"num_clans": n}} for every given algorithm that has clans.
 
@@ -158,161 +137,186 @@ def add_backend_flag(parser: argparse.ArgumentParser) -> None:
                              f"{DEFAULT_BACKEND})")
 
 
-def _finite(value: float) -> bool:
-    return math.isfinite(value)
-
-
 # ----------------------------------------------------------------------------------------
-# Task flags: one table, two functions
+# Task flags, generated from the declared settings
 
 
 class TaskFlag(NamedTuple):
-    """One task option on the command line.
+    """One task option on the command line, generated from its declaration.
 
-    name: the make_task keyword, also the argparse dest.
-    flag: its spelling (a command may rename it, e.g. compare's --tuning-scenario).
-    type: the argparse type, or None for a switch (``action`` in ``extra``).
-    default: make_task's default (None: make_task decides, e.g. the objective's), or a
-      callable returning it, read when the parser is built.
-    help: the help text, or a callable returning it (read when the parser is built).
-    group: "task" (model and simulation) or "objective" (how candidates are scored).
-    extra: further add_argument keywords (nargs, metavar, action, choices; a callable
-      choices is read when the parser is built).
+    name: the make_task keyword, also the argparse dest; flag: its spelling; spec: the
+    setting's :class:`~ieho_jax.util.settings.Flag` (kind, nargs, choices, help, group);
+    setting: its :class:`~ieho_jax.util.settings.Setting` (None for an alias such as
+    --literal-k2-sign); default: make_task's default (for the help).
     """
 
     name: str
     flag: str
-    type: Callable | None
+    spec: Any
+    setting: Any
     default: Any
-    help: str | Callable[[], str]
-    group: str = "task"
-    extra: dict | None = None
 
 
-@functools.lru_cache(maxsize=1)
-def _defaults():
-    """make_task()'s own choices (scenario, controller, objective): the default task."""
-    from ieho_jax.sim.task import make_task
-
-    return make_task()
+_AUTO_KINDS = {float: "number", int: "int", str: "str"}
 
 
-def _scenario_help() -> str:
-    from ieho_jax.physics.scenarios import SCENARIOS
+def _auto_flag(default):
+    """The Flag of a setting declared ``flag="auto"``: typed by its default (None: no flag)."""
+    from ieho_jax.util.settings import Flag
 
-    listing = ", ".join(f"{n} ({s.description})" if s.description else n
-                        for n, s in SCENARIOS.items())
-    return f"reference to track: {listing}; default {_defaults().scenario.name}"
-
-
-def _controller_help() -> str:
-    from ieho_jax.physics.controllers import CONTROLLERS
-
-    listing = ", ".join(f"{n} ({c.description}; gains {','.join(c.gain_names)})"
-                        if c.description else n for n, c in CONTROLLERS.items())
-    return f"the dynamic controller: {listing}; default {_defaults().controller.name}"
+    if isinstance(default, bool):
+        return Flag(kind="off" if default else "on")
+    kind = _AUTO_KINDS.get(type(default))
+    return Flag(kind=kind) if kind else None
 
 
-def _tune_help() -> str:
-    from ieho_jax.physics.kinematic import TUNABLE
+def task_flags() -> tuple[TaskFlag, ...]:
+    """Every task option that has a flag: the settings of :class:`~ieho_jax.Task`, its aliases
+    and the settings of ensemble objectives (:class:`~ieho_jax.sim.ensemble.Ensemble`), in
+    declaration order; read from the declarations, so a new setting gets its flag."""
+    from ieho_jax.sim.ensemble import Ensemble
+    from ieho_jax.sim.task import ALIAS_FLAGS, Task
+    from ieho_jax.util.settings import fields_of
 
-    d = _defaults()
-    return (f"comma-separated names of the tuned parameters, in order (default: the "
-            f"controller's gains, {d.controller.name}: {','.join(d.controller.gain_names)}); "
-            f"the kinematic constants {','.join(TUNABLE)} may be added, e.g. "
-            f"--tune {','.join(d.controller.gain_names + tuple(TUNABLE)[:1])}")
-
-
-def _bounds_help() -> str:
-    from ieho_jax.physics.controllers import CONTROLLERS
-    from ieho_jax.physics.kinematic import TUNABLE
-
-    boxes = []
-    for c in CONTROLLERS.values():
-        boxes += [f"{g.name} [{g.lower:g}, {g.upper:g}]" for g in c.gains]
-    boxes += [f"{n} [{lo:g}, {hi:g}]" for n, (lo, hi, _unit) in TUNABLE.items()]
-    return ("search box of one tuned parameter (repeatable), e.g. --bounds k1=0.1,40; "
-            f"defaults: {', '.join(boxes)}")
-
-
-def _objective_help() -> str:
-    from ieho_jax.sim.objectives import OBJECTIVES
-
-    listing = "; ".join(f"{n}: {o.description}" for n, o in OBJECTIVES.items())
-    return f"tuning objective. {listing}. Default {_defaults().objective.name}"
+    out = []
+    for f in fields_of(Task) + fields_of(Ensemble):
+        spec = _auto_flag(f.default) if f.setting.flag == "auto" else f.setting.flag
+        if spec is not None:
+            if f in fields_of(Ensemble) and spec.group == "task":
+                spec = spec._replace(group="objective")
+            out.append(TaskFlag(f.name, spec.spelling or flag(f.name), spec, f.setting,
+                                f.default))
+    for name, spec in ALIAS_FLAGS.items():
+        out.append(TaskFlag(name, spec.spelling or flag(name), spec, None, None))
+    return tuple(out)
 
 
-def _realistic(name: str):
-    from ieho_jax.sim.objectives import OBJECTIVES
-
-    return OBJECTIVES["realistic"].options[name] if "realistic" in OBJECTIVES else None
-
-
-def _disturbance_help() -> str:
-    from ieho_jax.physics.disturbance import DisturbanceParams
-
-    d = DisturbanceParams()
-    return (f"switch off the disturbance pulses ({d.u_amp:g} m/s² at {d.u_start:g}-{d.u_end:g} s, "
-            f"{d.w_amp:g} rad/s² at {d.w_start:g}-{d.w_end:g} s)")
+def task_flag_names() -> tuple[str, ...]:
+    """The names of every task option with a flag."""
+    return tuple(f.name for f in task_flags())
 
 
-def _tau_max_help() -> str:
-    return (f"wheel-torque limit in N·m (default: the objective's; paper: unlimited, "
-            f"realistic/robust: {_realistic('tau_max'):g})")
+def simulate_flag_names() -> tuple[str, ...]:
+    """simulate: one rollout with given values, so the task's model and simulation flags
+    without the objective's (and --dt is the step: no --eval-dt)."""
+    return tuple(f.name for f in task_flags()
+                 if f.spec.group == "task" and f.name != "eval_dt")
 
 
-def _noise_help() -> str:
-    su, sw = _realistic("noise")
-    return (f"measurement-noise std on u (m/s) and omega (rad/s) (default: the objective's; "
-            f"paper: none, realistic/robust: {su:g} {sw:g})")
+_GROUP_TITLES = {
+    "task": "task (model, simulation and what is tuned)",
+    "objective": "objective (how candidate gains are scored)",
+}
 
 
-def _rho_help() -> str:
-    return (f"effort weight: fitness = ISE_x + ISE_y + rho*effort (default: the objective's; "
-            f"paper: 0, realistic/robust: {_realistic('rho'):g})")
+def _value(x):
+    return x() if callable(x) else x
 
 
-def _robust_help(what: str) -> Callable[[], str]:
-    def text() -> str:
-        from ieho_jax.sim import ensemble as ens
+def _default_text(f: TaskFlag, default) -> str:
+    if f.setting is not None and f.setting.follows == "objective":
+        from ieho_jax.sim.objectives import OBJECTIVES
 
-        return {
-            "ensemble": f"robust: realisations per generation (default {ens.DEFAULT_ENSEMBLE})",
-            "risk": "robust: aggregate over the realisations (default mean)",
-            "cvar_alpha": f"robust: worst fraction averaged by --risk cvar "
-                          f"(default {ens.DEFAULT_CVAR_ALPHA:g})",
-            "heldout": f"robust: size of the fixed held-out report ensemble "
-                       f"(default {ens.DEFAULT_HELDOUT})",
-            "uncertainty": "robust: realisations perturb noise and disturbance only, not the "
-                           "plant (by default m_c, I_c x U[0.8, 1.2] and b x U[0.98, 1.02], "
-                           "the controller keeping its nominal g1, g2)",
-        }[what]
+        def shown(v):
+            if v is None:
+                return "none"
+            return " ".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
 
-    return text
+        per = ", ".join(f"{n}: {shown(o.defaults.get(f.name))}" for n, o in OBJECTIVES.items()
+                        if f.name in o.defaults)
+        return f"default: the objective's; {per}"
+    if default is None or f.spec.kind in ("on", "off"):
+        return ""
+    return f"default {default:g}" if isinstance(default, float) else f"default {default}"
 
 
-def _scenario_names() -> list[str]:
-    from ieho_jax.physics.scenarios import SCENARIOS
-
-    return sorted(SCENARIOS)
-
-
-def _controller_names() -> list[str]:
-    from ieho_jax.physics.controllers import CONTROLLERS
-
-    return sorted(CONTROLLERS)
-
-
-def _objective_names() -> list[str]:
-    from ieho_jax.sim.objectives import OBJECTIVES
-
-    return list(OBJECTIVES)
+def _help(f: TaskFlag, default) -> str:
+    if f.spec.help is not None:
+        text = _value(f.spec.help)
+        if f.setting is not None and f.setting.follows == "objective":
+            text = f"{text} ({_default_text(f, default)})"
+        return text
+    unit = f", {f.setting.unit}" if f.setting is not None and f.setting.unit else ""
+    default_text = _default_text(f, default)
+    return f"{f.setting.doc}{unit}" + (f" ({default_text})" if default_text else "")
 
 
-def _risks():
-    from ieho_jax.sim.ensemble import RISKS
+def _argparse_kwargs(f: TaskFlag) -> dict:
+    kind, spec = f.spec.kind, f.spec
+    if kind == "on":
+        return {"action": "store_const", "const": True, "default": None}
+    if kind == "off":
+        return {"action": "store_const", "const": False, "default": None}
+    kw: dict = {"default": None}
+    if kind == "pairs":
+        kw.update(type=_named_numbers(spec.metavar or "NAME=LO,HI", 2), action="append")
+    elif kind == "factors":
+        kw.update(type=_named_numbers(spec.metavar or "NAME=FACTOR", 1), action="append")
+    else:
+        kw["type"] = {"number": number, "numbers": number, "int": int, "str": str,
+                      "names": names}[kind]
+    if spec.nargs is not None:
+        kw["nargs"] = spec.nargs
+    if spec.metavar is not None:
+        kw["metavar"] = spec.metavar
+    if spec.choices is not None:
+        kw["choices"] = _value(spec.choices)
+    return kw
 
-    return list(RISKS)
+
+def add_task_flags(parser: argparse.ArgumentParser, *, include: tuple[str, ...] | None = None,
+                   defaults: dict[str, Any] | None = None,
+                   rename: dict[str, str] | None = None,
+                   notes: dict[str, str] | None = None) -> None:
+    """Add the task flags named in ``include`` (default: all; in declaration order).
+
+    defaults: {name: value} this command uses instead of make_task's (simulate's --dt).
+    rename: {name: flag} respellings (compare's ``{"scenario": "--tuning-scenario"}``).
+    notes: {name: text} put before a flag's help.
+    """
+    flags = task_flags()
+    known = {f.name for f in flags}
+    include = tuple(known) if include is None else include
+    unknown = sorted(set(include) - known)
+    if unknown:
+        raise ValueError(f"unknown task flag(s) {unknown}")
+    defaults, rename, notes = dict(defaults or {}), dict(rename or {}), dict(notes or {})
+    groups: dict[str, Any] = {}
+    for f in flags:
+        if f.name not in include:
+            continue
+        if f.spec.group not in groups:
+            groups[f.spec.group] = parser.add_argument_group(_GROUP_TITLES[f.spec.group])
+        kw = _argparse_kwargs(f)
+        default = defaults.get(f.name, f.default)
+        if f.name in defaults:
+            kw["default"] = defaults[f.name]
+        help_text = _help(f, default)
+        if f.name in notes:
+            help_text = f"{notes[f.name]}; {help_text}"
+        groups[f.spec.group].add_argument(rename.get(f.name, f.flag), dest=f.name,
+                                          help=help_text.replace("%", "%%"), **kw)
+
+
+def task_kwargs(args: argparse.Namespace) -> dict:
+    """make_task keyword arguments from the parsed task flags: the ones given (or set by the
+    command's own default); repeated NAME=... flags as a dict, lists as tuples."""
+    out: dict = {}
+    for f in task_flags():
+        value = getattr(args, f.name, None)
+        if value is None:
+            continue
+        if f.spec.kind in ("pairs", "factors"):  # NAME=... flags: a dict
+            named: dict = {}
+            for name, v in value:
+                if name in named:
+                    raise CLIError(f"{f.flag} {name} given twice")
+                named[name] = v
+            value = named
+        elif isinstance(value, list):
+            value = tuple(value)
+        out[f.name] = value
+    return out
 
 
 def _named_numbers(metavar: str, count: int) -> Callable[[str], tuple]:
@@ -331,144 +335,6 @@ def _named_numbers(metavar: str, count: int) -> Callable[[str], tuple]:
         return name, numbers[0] if count == 1 else numbers
 
     return parse
-
-
-def _sim_const(name: str) -> Callable[[], float]:
-    def value() -> float:
-        from ieho_jax.sim import task
-
-        return getattr(task, name)
-
-    return value
-
-
-# Every task option flag, once. ``{dt}`` in a help text is the command's --dt default.
-TASK_FLAGS: tuple[TaskFlag, ...] = (
-    TaskFlag("scenario", "--scenario", str, lambda: _defaults().scenario.name, _scenario_help,
-             extra={"choices": _scenario_names}),
-    TaskFlag("controller", "--controller", str, lambda: _defaults().controller.name,
-             _controller_help, extra={"choices": _controller_names}),
-    TaskFlag("tuned", "--tune", names, None, _tune_help, extra={"metavar": "NAMES"}),
-    TaskFlag("bounds", "--bounds", _named_numbers("NAME=LO,HI", 2), None, _bounds_help,
-             extra={"action": "append", "metavar": "NAME=LO,HI"}),
-    TaskFlag("dt", "--dt", number, _sim_const("DEFAULT_DT"),
-             "explicit-Euler step in seconds (default {dt:g})"),
-    TaskFlag("T", "--T", number, _sim_const("DEFAULT_T"),
-             lambda: f"horizon in seconds (default {_sim_const('DEFAULT_T')():g})"),
-    TaskFlag("eval_dt", "--eval-dt", number, _sim_const("EVAL_DT"),
-             lambda: "step of the re-evaluation of the best gains, whose metrics (and figures) "
-             f"are reported, in seconds (default {_sim_const('EVAL_DT')():g})"),
-    TaskFlag("disturbance", "--no-disturbance", None, True, _disturbance_help,
-             extra={"action": "store_false"}),
-    TaskFlag("tau_max", "--tau-max", number, None, _tau_max_help),
-    TaskFlag("mismatch", "--mismatch", _named_numbers("NAME=FACTOR", 1), None,
-             "plant parameter times a factor the controller does not know, e.g. m_c=1.2 "
-             "(repeatable; the controller keeps the nominal g1, g2)",
-             extra={"action": "append", "metavar": "NAME=FACTOR"}),
-    TaskFlag("literal_k2_sign", "--literal-k2-sign", None, False,
-             "stsm: use the −k2 printed in the paper's eq. 22 instead of the derived +k2",
-             extra={"action": "store_true"}),
-    TaskFlag("objective", "--objective", str, lambda: _defaults().objective.name,
-             _objective_help, "objective", extra={"choices": _objective_names}),
-    TaskFlag("noise", "--noise", number, None, _noise_help, "objective",
-             extra={"nargs": 2, "metavar": ("SU", "SW")}),
-    TaskFlag("rho", "--rho", number, None, _rho_help, "objective"),
-    TaskFlag("ensemble", "--ensemble", int, None, _robust_help("ensemble"), "objective",
-             extra={"metavar": "K"}),
-    TaskFlag("risk", "--risk", str, None, _robust_help("risk"), "objective",
-             extra={"choices": _risks}),
-    TaskFlag("cvar_alpha", "--cvar-alpha", number, None, _robust_help("cvar_alpha"),
-             "objective"),
-    TaskFlag("heldout", "--heldout", int, None, _robust_help("heldout"), "objective",
-             extra={"metavar": "N"}),
-    TaskFlag("uncertainty", "--no-uncertainty", None, True, _robust_help("uncertainty"),
-             "objective", extra={"action": "store_false"}),
-)
-TASK_FLAG_NAMES = tuple(f.name for f in TASK_FLAGS)
-# simulate: one rollout with given values (no objective, so no noise; --dt is the step).
-SIMULATE_FLAGS = ("scenario", "controller", "tuned", "dt", "T", "disturbance", "tau_max",
-                  "mismatch", "literal_k2_sign")
-# tune, compare and sweep (sweep without --scenario: it takes --scenarios).
-TUNING_FLAGS = TASK_FLAG_NAMES
-
-_GROUP_TITLES = {
-    "task": "task (model, simulation and what is tuned)",
-    "objective": "objective (how candidate gains are scored)",
-}
-
-
-def _value(x):
-    return x() if callable(x) else x
-
-
-def add_task_flags(parser: argparse.ArgumentParser, *, dt_default: float,
-                   include: tuple[str, ...] = TUNING_FLAGS,
-                   rename: dict[str, str] | None = None,
-                   notes: dict[str, str] | None = None) -> None:
-    """Add the task flags named in ``include`` (in :data:`TASK_FLAGS` order) to ``parser``.
-
-    dt_default: this command's --dt default. rename: {name: flag} respellings (compare's
-    ``{"scenario": "--tuning-scenario"}``). notes: {name: text} put before a flag's help.
-    """
-    unknown = sorted(set(include) - set(TASK_FLAG_NAMES))
-    if unknown:
-        raise ValueError(f"unknown task flag(s) {unknown}")
-    rename = dict(rename or {})
-    groups: dict[str, Any] = {}
-    for f in TASK_FLAGS:
-        if f.name not in include:
-            continue
-        if f.group not in groups:
-            groups[f.group] = parser.add_argument_group(_GROUP_TITLES[f.group])
-        extra = {k: _value(v) for k, v in (f.extra or {}).items()}
-        default = dt_default if f.name == "dt" else _value(f.default)
-        if extra.get("action") == "append":
-            default = None
-        help_text = _value(f.help).replace("{dt:g}", f"{dt_default:g}")
-        if notes and f.name in notes:
-            help_text = f"{notes[f.name]}; {help_text}"
-        help_text = help_text.replace("%", "%%")
-        kw = dict(dest=f.name, default=default, help=help_text, **extra)
-        if f.type is not None:
-            kw["type"] = f.type
-        groups[f.group].add_argument(rename.get(f.name, f.flag), **kw)
-
-
-def task_kwargs(args: argparse.Namespace) -> dict:
-    """make_task keyword arguments from the parsed task flags.
-
-    Only the options the user gave or whose command default differs from make_task's (e.g.
-    simulate's --dt) are returned; checks that need the flag names are done here (one line).
-    """
-    out: dict = {}
-    for f in TASK_FLAGS:
-        if not hasattr(args, f.name):
-            continue
-        value = getattr(args, f.name)
-        if (f.extra or {}).get("action") == "append":  # NAME=... pairs: a dict
-            if not value:
-                continue
-            named: dict = {}
-            for name, v in value:
-                if name in named:
-                    raise CLIError(f"{f.flag} {name} given twice")
-                named[name] = v
-            value = named
-        elif isinstance(value, list):
-            value = tuple(value)
-        if value is None or value == _value(f.default):
-            continue
-        out[f.name] = value
-    noise = out.get("noise")
-    if noise is not None and not all(_finite(v) and v >= 0 for v in noise):
-        raise CLIError(f"--noise needs two finite values >= 0, got {list(noise)}")
-    rho = out.get("rho")
-    if rho is not None and not (_finite(rho) and rho >= 0):
-        raise CLIError(f"--rho must be a finite number >= 0, got {rho}")
-    for name, flag in (("heldout", "--heldout"), ("uncertainty", "--no-uncertainty")):
-        if out.get(name) is not None and getattr(args, "objective", None) != "robust":
-            raise CLIError(f"{flag} applies only to --objective robust")
-    return out
 
 
 # ----------------------------------------------------------------------------------------

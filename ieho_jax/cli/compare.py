@@ -7,7 +7,6 @@ import json
 import sys
 
 from ieho_jax.cli.common import (
-    TUNING_FLAGS,
     CLIError,
     add_budget_flags,
     add_task_flags,
@@ -19,8 +18,6 @@ from ieho_jax.cli.common import (
 
 
 def add(sub) -> None:
-    from ieho_jax.sim.task import DEFAULT_DT
-
     p = sub.add_parser(
         "compare",
         help="tune with every algorithm over several seeds; write Tables 4-5 and Figs. 4-7",
@@ -41,8 +38,7 @@ def add(sub) -> None:
                    help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
                    "must divide P into clans of >= 2")
     # --tuning-scenario: the scenario of the tuning objective (--scenarios are evaluated).
-    add_task_flags(p, dt_default=DEFAULT_DT, include=TUNING_FLAGS,
-                   rename={"scenario": "--tuning-scenario"},
+    add_task_flags(p, rename={"scenario": "--tuning-scenario"},
                    notes={"scenario": "scenario of the tuning objective"})
     p.add_argument("--controllers", type=names, default=None, metavar="NAMES",
                    help="controller study: tune every listed controller (e.g. stsm,smc,pid) "
@@ -66,13 +62,8 @@ def run(args: argparse.Namespace) -> int:
         write_compare_figures,
     )
     from ieho_jax.report.tables import write_compare_tables
-    from ieho_jax.tuning import (
-        prepare_compare,
-        run_compare,
-        simulate_config,
-        summarize,
-        upgrade_compare_config,
-    )
+    from ieho_jax.tuning import prepare_compare, run_compare, simulate_config, summarize
+    from ieho_jax.tuning.compat import upgrade_compare_config
     from ieho_jax.util.files import atomic_write_json
 
     t0 = time.perf_counter()

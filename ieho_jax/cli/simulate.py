@@ -6,10 +6,10 @@ import argparse
 import json
 
 from ieho_jax.cli.common import (
-    SIMULATE_FLAGS,
     CLIError,
     add_task_flags,
     number,
+    simulate_flag_names,
     task_kwargs,
 )
 from ieho_jax.util.paper import TABLE4
@@ -34,7 +34,7 @@ def add(sub) -> None:
         help="one value per tuned parameter, in --tune order (default: for stsm's k1 lam k2 the "
         f"paper's IEHO gains {gains}; otherwise the values the task uses when not tuned)",
     )
-    add_task_flags(p, dt_default=EVAL_DT, include=SIMULATE_FLAGS)
+    add_task_flags(p, include=simulate_flag_names(), defaults={"dt": EVAL_DT})
     p.add_argument("--json", action="store_true", help="print one JSON object of the metrics")
     p.set_defaults(func=run)
 
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     con = console()
     con.print(f"Simulated {task.scenario.name} under the {task.controller.name} controller: "
               f"dt = {task.dt:g} s, T = {task.T:g} s"
-              f"{'' if args.disturbance else ', disturbance off'}"
+              f"{', disturbance off' if args.disturbance is False else ''}"
               f"{'' if task.tau_max is None else f', torque limit {task.tau_max:g} N m'}")
     con.print()
     con.print(gains_table(task.tuned, values, task.controller.name, title="values simulated"))

@@ -7,7 +7,6 @@ import json
 import sys
 
 from ieho_jax.cli.common import (
-    TUNING_FLAGS,
     CLIError,
     add_budget_flags,
     add_task_flags,
@@ -16,11 +15,9 @@ from ieho_jax.cli.common import (
     names,
     option_kind,
     show_progress,
+    task_flag_names,
     task_kwargs,
 )
-
-# sweep takes --scenarios (the tuning scenarios), not the single --scenario.
-SWEEP_FLAGS = tuple(n for n in TUNING_FLAGS if n != "scenario")
 
 
 def _grid_arg(text: str) -> tuple[str, list[str]]:
@@ -68,8 +65,6 @@ def _part_arg(text: str) -> tuple[int, int]:
 
 
 def add(sub) -> None:
-    from ieho_jax.sim.task import DEFAULT_DT
-
     p = sub.add_parser(
         "sweep",
         help="tune over algorithms x hyper-parameter grids x scenarios x seeds, one JSON "
@@ -99,7 +94,8 @@ def add(sub) -> None:
     p.add_argument("--num-clans", type=int, default=None,
                    help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
                    "must divide P into clans of >= 2 (or sweep it: --grid num_clans=5,10)")
-    add_task_flags(p, dt_default=DEFAULT_DT, include=SWEEP_FLAGS)
+    # sweep takes --scenarios (the tuning scenarios), not the single --scenario
+    add_task_flags(p, include=tuple(n for n in task_flag_names() if n != "scenario"))
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",
                    help="show progress bars even with --json or when stderr is not a terminal")

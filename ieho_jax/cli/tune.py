@@ -6,7 +6,6 @@ import argparse
 import json
 
 from ieho_jax.cli.common import (
-    TUNING_FLAGS,
     CLIError,
     add_budget_flags,
     add_hyperparameter_flags,
@@ -20,7 +19,6 @@ from ieho_jax.cli.common import (
 def add(sub) -> None:
     from ieho_jax.optimizers import OPTIMIZERS
     from ieho_jax.optimizers.gradient import CLI_CHOICES
-    from ieho_jax.sim.task import DEFAULT_DT
 
     p = sub.add_parser(
         "tune",
@@ -38,7 +36,7 @@ def add(sub) -> None:
                    help="gradient algorithms only: optax learning rate in log-gain units (0.05)")
     add_budget_flags(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    add_task_flags(p, dt_default=DEFAULT_DT, include=TUNING_FLAGS)
+    add_task_flags(p)
     add_hyperparameter_flags(p)
     p.add_argument("--json", action="store_true",
                    help="print the result as one JSON object (no progress bar unless --progress)")

@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.util.checks import float_dtype
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 #: P of the paper's Table 3, the default of every optimiser and entry point.
 DEFAULT_POPULATION_SIZE = 400
@@ -375,24 +376,25 @@ def replace_params(params, overrides: Mapping[str, Any], ranges: Mapping[str, Ra
     new = {}
     for k, v in overrides.items():
         if isinstance(v, (str, bytes, bool, np.bool_)) or v is None:
-            raise TypeError(f"hyper-parameter {k} must be a number, got {v!r}")
+            raise ParameterTypeError(f"hyper-parameter {{{k}}} must be a number, got {v!r}", k)
         if _is_concrete(v):
             a = np.asarray(v)
             if a.dtype == bool or not (np.issubdtype(a.dtype, np.integer)
                                        or np.issubdtype(a.dtype, np.floating)):
-                raise TypeError(f"hyper-parameter {k} must be a real number, got dtype {a.dtype}")
+                raise ParameterTypeError(f"hyper-parameter {{{k}}} must be a real number, got "
+                                         f"dtype {a.dtype}", k)
             with np.errstate(over="ignore"):  # reported below, in one line
                 cast = a.astype(dtype)
             if not np.all(np.isfinite(cast)):
-                raise ValueError(f"hyper-parameter {k} must be finite in {np.dtype(dtype).name}, "
-                                 f"got {v!r}")
+                raise ParameterError(f"hyper-parameter {{{k}}} must be finite in "
+                                     f"{np.dtype(dtype).name}, got {v!r}", k)
             rng = ranges.get(k)
             if rng is not None:
                 bad = [float(x) for x in np.ravel(cast) if not rng.contains(float(x))]
                 if bad:
                     why = f" ({rng.why})" if rng.why else ""
-                    raise ValueError(f"hyper-parameter {k} must be in {rng.describe()}{why}, "
-                                     f"got {bad[0]:g}")
+                    raise ParameterError(f"hyper-parameter {{{k}}} must be in "
+                                         f"{rng.describe()}{why}, got {bad[0]:g}", k)
         new[k] = jnp.asarray(v, dtype=dtype)
     return params._replace(**new)
 

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 
 from ieho_jax.util.checks import check_choice, check_int
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
@@ -159,14 +160,14 @@ def check_clans(population_size: int, num_clans: int | None) -> int:
         return num_clans
     num_clans = check_int("num_clans", num_clans, 1)
     if population_size % num_clans:
-        raise ValueError(
-            f"population_size={population_size} is not divisible by num_clans={num_clans}"
-        )
+        raise ParameterError(
+            f"{{population_size}}={population_size} is not divisible by "
+            f"{{num_clans}}={num_clans}", "num_clans", "population_size")
     if population_size // num_clans < 2:
-        raise ValueError(
-            f"clans need at least 2 elephants (matriarch and worst); population_size="
-            f"{population_size} with num_clans={num_clans} gives {population_size // num_clans}"
-        )
+        raise ParameterError(
+            f"clans need at least 2 elephants (matriarch and worst); {{population_size}}="
+            f"{population_size} with {{num_clans}}={num_clans} gives "
+            f"{population_size // num_clans}", "num_clans", "population_size")
     return num_clans
 
 
@@ -282,12 +283,13 @@ def make_eho(
     check_choice("clan_layout", clan_layout, CLAN_LAYOUTS)
     check_choice("preset", preset, EHO_PRESETS)
     if not isinstance(plus_one, bool):
-        raise TypeError(f"plus_one must be a bool, got {plus_one!r}")
+        raise ParameterTypeError(f"{{plus_one}} must be a bool, got {plus_one!r}", "plus_one")
     if elitism is None:
         elitism = 2 if preset == "wang" else 0
     elitism = check_int("elitism", elitism, 0)
     if elitism >= population_size:
-        raise ValueError(f"elitism={elitism} must be < population_size={population_size}")
+        raise ParameterError(f"{{elitism}}={elitism} must be < {{population_size}}="
+                             f"{population_size}", "elitism", "population_size")
     if preset == "wang":
         default_params = EHOParams(alpha=scalar(0.5), beta=scalar(0.1))
     else:

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ieho_jax.util.checks import check_choice, check_int, float_dtype
+from ieho_jax.util.errors import ParameterError
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
@@ -110,7 +111,8 @@ def make_ieho(
     num_clans = check_clans(population_size, num_clans)
     elitism = check_int("elitism", elitism, 0)
     if elitism >= population_size:
-        raise ValueError(f"elitism={elitism} must be < population_size={population_size}")
+        raise ParameterError(f"{{elitism}}={elitism} must be < {{population_size}}="
+                             f"{population_size}", "elitism", "population_size")
     check_choice("clan_layout", clan_layout, CLAN_LAYOUTS)
     check_choice("center_mode", center_mode, CENTER_MODES)
     check_choice("r0_mode", r0_mode, R0_MODES)

@@ -15,6 +15,7 @@ import jax
 import numpy as np
 
 from ieho_jax.util.checks import check_int, jsonable
+from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.schema import stored_float
 
 from .base import DEFAULT_POPULATION_SIZE, Strategy, replace_params
@@ -139,7 +140,8 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
         )
     for k, v in numeric.items():
         if np.ndim(v) != 0:
-            raise ValueError(f"hyper-parameter {k} must be a scalar, got shape {np.shape(v)}")
+            raise ParameterError(f"hyper-parameter {{{k}}} must be a scalar, got shape "
+                                 f"{np.shape(v)}", k)
     params = replace_params(strategy.default_params, numeric, strategy.param_ranges)
     # The values as given (0.9, not the float32 0.8999999761581421): a config written in
     # float32 equals the same run's config under x64.

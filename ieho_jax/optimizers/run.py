@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from ieho_jax.util.checks import SEED_RULE, check_int, check_seed, is_integer_scalar
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 from .base import (
     Strategy,
@@ -188,16 +189,17 @@ def resolve_keys(seed, key):
             batched = jnp.ndim(k) == 2
         return as_typed_key(k, batched), batched
     if isinstance(seed, (str, bytes)) or seed is None:
-        raise TypeError(f"seed must be {SEED_RULE} or a sequence of them, got {seed!r}")
+        raise ParameterTypeError(f"{{seed}} must be {SEED_RULE} or a sequence of them, got "
+                                 f"{seed!r}", "seed")
     if is_integer_scalar(seed):
         return jax.random.key(check_seed(seed)), False
     try:
         seeds = list(seed)
     except TypeError:
-        raise TypeError(f"seed must be {SEED_RULE} or a sequence of them, got "
-                        f"{type(seed).__name__} {seed!r}") from None
+        raise ParameterTypeError(f"{{seed}} must be {SEED_RULE} or a sequence of them, got "
+                                 f"{type(seed).__name__} {seed!r}", "seed") from None
     if not seeds:
-        raise ValueError(f"seed must be {SEED_RULE} or a non-empty sequence of them, got an "
-                         "empty one")
+        raise ParameterError(f"{{seed}} must be {SEED_RULE} or a non-empty sequence of them, "
+                             "got an empty one", "seed")
     seeds = [check_seed(s, "every seed") for s in seeds]
     return jnp.stack([jax.random.key(s) for s in seeds]), True

@@ -385,11 +385,16 @@ def _check_law(controller: Controller) -> None:
     column = jax.ShapeDtypeStruct(shape, dtype)
     scalar = jax.ShapeDtypeStruct((), dtype)
     inp = ControllerInput(column, column, column, column)
-    ctx = ControllerContext(scalar, scalar, scalar, scalar, scalar, scalar,
-                            controller.default_params, scalar, False)
+    numbers = (scalar,) * 7  # dt, g1, g2, 1/g1, 1/g2, tau_max, smooth_eps
+    params = jax.tree.map(lambda v: scalar, controller.default_params)
     gains = tuple(column for _ in controller.gains)
+
+    def law(g, i, s, n, p):
+        ctx = ControllerContext(*n[:6], params=p, smooth_eps=n[6], smooth=False)
+        return controller.law(g, i, s, ctx)
+
     try:
-        out = jax.eval_shape(lambda g, i, s: controller.law(g, i, s, ctx), gains, inp, state)
+        out = jax.eval_shape(law, gains, inp, state, numbers, params)
     except Exception as exc:  # noqa: BLE001 - any failure of the user's law while tracing
         raise TypeError(f"controller {name!r}: its law fails on {len(gains)} gains shaped like "
                         f"the population: {type(exc).__name__}: "

@@ -22,13 +22,6 @@ from ieho_jax.sim.rollout import Metrics, Trajectory, rollout
 from ieho_jax.sim.task import check_values, make_task
 from ieho_jax.util.checks import float_dtype, resolve_key
 
-_TRACES = {"evaluate": 0, "simulate": 0}
-
-
-def trace_count(name: str = "evaluate") -> int:
-    """How often the jitted rollout was traced (compiled); for recompilation tests."""
-    return _TRACES[name]
-
 
 @partial(jax.jit, static_argnames=("model", "num_steps", "noisy", "backend", "mesh"))
 def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True, backend="xla",
@@ -36,7 +29,6 @@ def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True, backend=
     """The compiled metrics-only rollout (one program per model, P, N, noise path and
     backend). backend "pallas" with a multi-device ``mesh`` runs the kernel on each device's
     slice of the population (``shard_map``)."""
-    _TRACES["evaluate"] += 1
     if backend != "pallas":
         return rollout(values, p, model, num_steps, noise_key, noisy=noisy)[0]
 
@@ -50,7 +42,6 @@ def evaluate_jit(values, p, noise_key, *, model, num_steps, noisy=True, backend=
 
 @partial(jax.jit, static_argnames=("model", "num_steps", "every", "noisy"))
 def _simulate_jit(values, p, noise_key, *, model, num_steps, every, noisy=True):
-    _TRACES["simulate"] += 1
     metrics, ys = rollout(values, p, model, num_steps, noise_key, record=True, noisy=noisy)
     ys = ys[::every]
     t = jnp.arange(num_steps, dtype=p.dt.dtype)[::every] * p.dt
@@ -193,4 +184,4 @@ def evaluate_ensemble(values=None, scenario=None, dt=None, *,
     return out
 
 
-__all__ = ["evaluate", "evaluate_ensemble", "simulate", "trace_count"]
+__all__ = ["evaluate", "evaluate_ensemble", "simulate"]

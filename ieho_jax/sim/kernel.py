@@ -52,6 +52,7 @@ from ieho_jax.sim.rollout import (
     unstack_carry,
     value_columns,
 )
+from ieho_jax.util.errors import ParameterError
 
 if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
     from ieho_jax.sim.task import RolloutParams
@@ -68,7 +69,8 @@ def check_backend(backend, name: str = "backend") -> str:
     """One of :data:`BACKENDS` (case-insensitive), or a one-line ValueError."""
     if isinstance(backend, str) and backend.lower() in BACKENDS:
         return backend.lower()
-    raise ValueError(f"{name} must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    raise ParameterError(f"{{{name}}} must be one of {', '.join(BACKENDS)}, got {backend!r}",
+                         name)
 
 
 def on_gpu() -> bool:
@@ -89,11 +91,12 @@ def resolve_backend(backend=DEFAULT_BACKEND, *, needs_gradients: bool = False,
         return "pallas" if on_gpu() and not needs_gradients and not records else "xla"
     if backend == "pallas":
         if needs_gradients:
-            raise ValueError(f"{name}='pallas' has no gradients (the smooth surrogate runs in "
-                             f"the scan): use {name}='xla' or 'auto' for gradient tuning")
+            raise ParameterError(f"{{{name}}}='pallas' has no gradients (the smooth surrogate "
+                                 f"runs in the scan): use {{{name}}}='xla' or 'auto' for gradient "
+                                 "tuning", name)
         if records:
-            raise ValueError(f"{name}='pallas' returns metrics only, not trajectories: use "
-                             f"{name}='xla' or 'auto'")
+            raise ParameterError(f"{{{name}}}='pallas' returns metrics only, not trajectories: "
+                                 f"use {{{name}}}='xla' or 'auto'", name)
         if not on_gpu() and "interpret" not in _WARNED:
             _WARNED.add("interpret")
             warnings.warn(f"{name}='pallas' on {jax.default_backend()}: the kernel runs in "

@@ -72,6 +72,8 @@ import os
 import jax
 import numpy as np
 
+from ieho_jax.util.errors import ParameterError
+
 MAX_STEPS = 2**31 - 1  # the scan's step count is an int32
 DT_FLOOR_EPS = 8.0  # dt >= 8 eps seconds (float32: 9.5e-7 s), the u_ref rounding of item 3
 
@@ -101,16 +103,17 @@ def check_step_size(T: float, dt: float, dtype, name: str = "dt") -> None:
             if kind == "float32" else "")
     floor = dt_floor(dtype)
     if dt < floor:
-        raise ValueError(
-            f"{name}={dt:g} s is below the {kind} limit {floor:.2g} s: the rounding of the "
+        raise ParameterError(
+            f"{{{name}}}={dt:g} s is below the {kind} limit {floor:.2g} s: the rounding of the "
             f"velocity references, ~2u|u_ref|/{name}, would corrupt the torque metrics; use "
-            f"{name} >= {floor:.2g} s{hint}")
+            f"{{{name}}} >= {floor:.2g} s{hint}", name)
     if steps > limit:
         ulp = float(np.spacing(np.asarray(T, dtype)))
-        raise ValueError(
-            f"{name}={dt:g} s is too small for T={T:g} s in {kind}: {steps:.3g} steps exceed "
-            f"1/eps = {limit:.3g}, where each time t_n keeps only {ulp:.2g} s (one ulp at T) "
-            f"and the torque metrics go wrong; use {name} >= {T / limit:.2g} s{hint}")
+        raise ParameterError(
+            f"{{{name}}}={dt:g} s is too small for {{T}}={T:g} s in {kind}: {steps:.3g} steps "
+            f"exceed 1/eps = {limit:.3g}, where each time t_n keeps only {ulp:.2g} s (one ulp "
+            f"at T) and the torque metrics go wrong; use {{{name}}} >= {T / limit:.2g} s{hint}",
+            name, "T")
 
 
 def check_num_steps(num_steps: int, name: str = "T / dt") -> None:

@@ -33,11 +33,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ieho_jax.physics import kinematic as _kin
-from ieho_jax.physics.controllers import Controller, get_controller
+from ieho_jax.physics.controllers import CONTROLLERS, Controller, get_controller
 from ieho_jax.physics.disturbance import DisturbanceParams, resolve_disturbance
 from ieho_jax.physics.kinematic import KinematicParams, resolve_kinematic
 from ieho_jax.physics.robot import ROBOT, Plant, RobotParams
-from ieho_jax.physics.scenarios import Scenario, get_scenario
+from ieho_jax.physics.scenarios import SCENARIOS, Scenario, get_scenario
 from ieho_jax.sim import limits
 from ieho_jax.sim.objectives import OBJECTIVES, Objective, get_objective, setting_names
 from ieho_jax.sim.rollout import Model
@@ -333,20 +333,58 @@ def _unmismatched(value) -> bool:
     return any(v != 1.0 for v in value)
 
 
-def _registry_choices(registry) -> Callable[[], list]:
-    return lambda: sorted(registry)
+# The command-line help of the settings whose text lists registered values (read when a
+# parser is built, so a value registered by then is listed).
 
 
 def _scenario_names():
-    from ieho_jax.physics.scenarios import SCENARIOS
-
     return sorted(SCENARIOS)
 
 
 def _controller_names():
-    from ieho_jax.physics.controllers import CONTROLLERS
-
     return sorted(CONTROLLERS)
+
+
+def _objective_names():
+    return list(OBJECTIVES)
+
+
+def _scenario_help() -> str:
+    listing = ", ".join(f"{n} ({s.description})" if s.description else n
+                        for n, s in SCENARIOS.items())
+    return f"reference to track: {listing}; default {_field('scenario').default}"
+
+
+def _controller_help() -> str:
+    listing = ", ".join(f"{n} ({c.description}; gains {','.join(c.gain_names)})"
+                        if c.description else n for n, c in CONTROLLERS.items())
+    return f"the dynamic controller: {listing}; default {_field('controller').default}"
+
+
+def _tuned_help() -> str:
+    c = get_controller(_field("controller").default)
+    return (f"comma-separated names of the tuned parameters, in order (default: the "
+            f"controller's gains, {c.name}: {','.join(c.gain_names)}); the kinematic constants "
+            f"{','.join(_kin.TUNABLE)} may be added, e.g. --tune "
+            f"{','.join(c.gain_names + tuple(_kin.TUNABLE)[:1])}")
+
+
+def _bounds_help() -> str:
+    boxes = [f"{g.name} [{g.lower:g}, {g.upper:g}]" for c in CONTROLLERS.values() for g in c.gains]
+    boxes += [f"{n} [{lo:g}, {hi:g}]" for n, (lo, hi, _unit) in _kin.TUNABLE.items()]
+    return ("search box of one tuned parameter (repeatable), e.g. --bounds k1=0.1,40; "
+            f"defaults: {', '.join(boxes)}")
+
+
+def _objective_help() -> str:
+    listing = "; ".join(f"{n}: {o.description}" for n, o in OBJECTIVES.items())
+    return f"tuning objective. {listing}. Default {_field('objective').default}"
+
+
+def _disturbance_help() -> str:
+    d = DisturbanceParams()
+    return (f"switch off the disturbance pulses ({d.u_amp:g} m/s² at {d.u_start:g}-{d.u_end:g} "
+            f"s, {d.w_amp:g} rad/s² at {d.w_start:g}-{d.w_end:g} s)")
 
 
 # ----------------------------------------------------------------------------------------
@@ -373,7 +411,7 @@ class Task:
     controller: Controller = setting(
         "stsm", "the dynamic controller: a registered name or a Controller",
         check=_check_controller, written="always", to_json=_names,
-        flag=Flag(kind="str", choices=_controller_names))
+        flag=Flag(kind="str", choices=_controller_names, help=_controller_help))
     controller_params: Any = setting(
         None, "the controller's constants (stsm: k2_sign; None: the controller's defaults)",
         check=_check_controller_params, reset_with=("controller",), traced="controller",
@@ -381,31 +419,33 @@ class Task:
     scenario: Scenario = setting(
         "scenario1", "the reference to track: a registered name or a Scenario",
         check=_check_scenario, written="always", to_json=_names,
-        flag=Flag(kind="str", choices=_scenario_names))
+        flag=Flag(kind="str", choices=_scenario_names, help=_scenario_help))
     objective: Objective = setting(
         "paper", "the tuning objective: a registered name or an Objective",
         check=_check_objective, written="always",
         to_json=lambda obj: obj.to_config(),
-        flag=Flag(kind="str", group="objective", choices=_registry_choices(OBJECTIVES)))
+        flag=Flag(kind="str", group="objective", choices=_objective_names,
+                  help=_objective_help))
     tuned: tuple = setting(
         None, "names of the tuned parameters in order (None: the controller's gains; the "
         "kinematic constants k_x, k_y, l_x, l_y may be added)", check=_check_tuned,
         reset_with=("controller",), written="always", to_json=list,
-        flag=Flag("--tune", kind="names", metavar="NAMES"))
+        flag=Flag("--tune", kind="names", metavar="NAMES", help=_tuned_help))
     bounds: tuple = setting(
         None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
         "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
         reset_with=("controller", "tuned"), written="always",
-        flag=Flag(kind="pairs", metavar="NAME=LO,HI"))
+        flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
         None, "{gain name: value} of the controller gains used where a gain is not tuned",
         check=_check_gains, reset_with=("controller",), traced="gains", written="always",
         flag=None)
-    dt: float = setting(DEFAULT_DT, "tuning (explicit-Euler) step", unit="s",
+    dt: float = setting(DEFAULT_DT, "explicit-Euler step", unit="s",
                         check=_positive("dt", "s"), traced="dt", written="always")
     T: float = setting(DEFAULT_T, "horizon", unit="s", check=_positive("T", "s"),
                        written="always")
-    eval_dt: float = setting(EVAL_DT, "step of the re-evaluation whose metrics are reported",
+    eval_dt: float = setting(EVAL_DT, "step of the re-evaluation of the best values, whose "
+                             "metrics (and figures) are reported",
                              unit="s", check=_positive("eval_dt", "s"), written="always")
     robot: RobotParams = setting(
         None, "robot parameters: None (preset dhaouadi), a preset name, a RobotParams or a "
@@ -419,18 +459,18 @@ class Task:
         True, "True (the pulses of docs/model.md#disturbance), False (none), a "
         "DisturbanceParams or a dict", check=lambda v, r: resolve_disturbance(v),
         traced="disturbance", written="always", to_json=_as_dict,
-        flag=Flag("--no-disturbance", kind="off"))
+        flag=Flag("--no-disturbance", kind="off", help=_disturbance_help))
     tau_max: float | None = setting(
-        None, "wheel-torque limit (None: the objective's; paper: unlimited)", unit="N m",
+        None, "wheel-torque limit (None: unlimited)", unit="N m",
         check=_check_tau_max, follows="objective", traced="tau_max", to_param=_unlimited,
         written="always", flag=Flag(kind="number"))
     noise: tuple | None = setting(
-        None, "measurement-noise std (sigma_u m/s, sigma_omega rad/s) on u, omega (None: the "
-        "objective's)", check=_check_noise, follows="objective", traced="noise_sigma",
+        None, "measurement-noise std (sigma_u m/s, sigma_omega rad/s) on the measured u, "
+        "omega (None: none)", check=_check_noise, follows="objective", traced="noise_sigma",
         to_param=_no_noise, written="always", to_json=lambda v: None if v is None else list(v),
         flag=Flag(kind="numbers", nargs=2, metavar=("SU", "SW"), group="objective"))
     rho: float = setting(
-        None, "effort weight: fitness = ISE_x + ISE_y + rho effort (None: the objective's)",
+        None, "effort weight: fitness = ISE_x + ISE_y + rho effort",
         check=_check_rho, follows="objective", traced="rho", written="always",
         flag=Flag(kind="number", group="objective"))
     start: tuple | None = setting(
@@ -448,7 +488,9 @@ class Task:
         "times these, the controller keeping the nominal g1, g2", check=_check_mismatch,
         reset_with=("plant",), traced="mismatch", written=_unmismatched,
         to_json=lambda v: {k: f for k, f in v._asdict().items() if f != 1.0},
-        flag=Flag(kind="factors", metavar="NAME=FACTOR"))
+        flag=Flag(kind="factors", metavar="NAME=FACTOR",
+                  help="plant parameter times a factor the controller does not know, e.g. "
+                  "m_c=1.2 (repeatable; the controller keeps the nominal g1, g2)"))
 
     def __post_init__(self):
         for name, value in _resolve_task(None, {f.name: getattr(self, f.name)
@@ -835,23 +877,26 @@ def check_values(values, task: Task) -> np.ndarray:
     try:
         arr = np.asarray(values)
     except Exception as exc:  # noqa: BLE001 - any non-array-like input
-        raise TypeError(f"gains must be array-like, got {type(values).__name__}: {exc}") from None
+        raise ParameterTypeError(f"{{gains}} must be array-like, got {type(values).__name__}: "
+                                 f"{exc}", "gains") from None
     if arr.dtype == object or not (np.issubdtype(arr.dtype, np.floating)
                                    or np.issubdtype(arr.dtype, np.integer)):
-        raise TypeError(f"gains must be real numbers, got dtype {arr.dtype}")
+        raise ParameterTypeError(f"{{gains}} must be real numbers, got dtype {arr.dtype}",
+                                 "gains")
     arr = arr.astype(float)
     d = task.num_dims
     if arr.ndim not in (1, 2) or arr.shape[-1] != d or (arr.ndim == 2 and arr.shape[0] < 1):
-        raise ValueError(f"gains must be shaped ({d},) or (P, {d}) as "
-                         f"({', '.join(task.tuned)}), got {arr.shape}")
+        raise ParameterError(f"{{gains}} must be shaped ({d},) or (P, {d}) as "
+                             f"({', '.join(task.tuned)}), got {arr.shape}", "gains")
     if not np.all(np.isfinite(arr)):
-        raise ValueError("gains must be finite (found NaN or inf)")
+        raise ParameterError("{gains} must be finite (found NaN or inf)", "gains")
     f = np.dtype(float_dtype())
     with np.errstate(over="ignore"):
         overflow = ~np.isfinite(arr.astype(f))
     if np.any(overflow):
-        raise ValueError(f"gains must be finite in {f.name} (largest {np.finfo(f).max:.3g}), "
-                         f"got {float(arr[overflow].flat[0]):g}")
+        raise ParameterError(f"{{gains}} must be finite in {f.name} (largest "
+                             f"{np.finfo(f).max:.3g}), got {float(arr[overflow].flat[0]):g}",
+                             "gains")
     cols = arr.reshape(-1, d)
     for i, name in enumerate(task.tuned):
         gain = _gain(name, task.controller)

@@ -31,6 +31,7 @@ import numpy as np
 from ieho_jax.tuning import compat
 from ieho_jax.util import schema
 from ieho_jax.util.checks import differences
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import atomic_write_bytes, check_out_file
 from ieho_jax.util.schema import shortest_float32
 
@@ -44,7 +45,8 @@ def _is_key(x) -> bool:
 def check_path(path) -> str:
     """Validate a checkpoint path before anything compiles (ValueError if unusable)."""
     if not isinstance(path, (str, os.PathLike)):
-        raise TypeError(f"checkpoint must be a file path, got {path!r}")
+        raise ParameterTypeError(f"{{checkpoint}} must be a file path, got {path!r}",
+                                 "checkpoint")
     path = check_out_file(path, "checkpoint", "run.npz")
     directory = os.path.dirname(os.path.abspath(path))
     if not os.access(directory, os.W_OK | os.X_OK):  # written atomically: a new file there
@@ -224,7 +226,8 @@ class RunCheckpoint:
         self.path = check_path(path)
         if every is not None:
             if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-                raise ValueError(f"checkpoint_every must be a positive int, got {every!r}")
+                raise ParameterError(f"{{checkpoint_every}} must be a positive int, got "
+                                     f"{every!r}", "checkpoint_every")
         self.every = None if every is None else int(every)
         self.fingerprint = dict(fingerprint)
         self.legacy = legacy  # the 0.1.0 layout of the fingerprint (reads its checkpoints)
@@ -265,7 +268,8 @@ def for_tune(path, every, plan, seed: int) -> RunCheckpoint | None:
     """The RunCheckpoint of a tune call (None when path is None)."""
     if path is None:
         if every is not None:
-            raise ValueError("checkpoint_every given without checkpoint=PATH")
+            raise ParameterError("{checkpoint_every} given without {checkpoint}=PATH",
+                                 "checkpoint_every", "checkpoint")
         return None
     return RunCheckpoint(path, every, tune_fingerprint(plan, seed),
                          compat.legacy_tune_fingerprint(plan, seed))

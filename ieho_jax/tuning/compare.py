@@ -25,7 +25,7 @@ from ieho_jax.sim.task import Task, make_task, option_names, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import jsonable
-from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.progress import progress_callback
 
 FORMAT = "ieho_jax.compare/2"
@@ -45,10 +45,11 @@ def check_algorithms(algorithms) -> tuple:
     try:
         algorithms = tuple(algorithms)
     except TypeError:
-        raise TypeError(f"algorithms must be a name or a sequence of names, got "
-                        f"{type(algorithms).__name__} {algorithms!r}") from None
+        raise ParameterTypeError(f"{{algorithms}} must be a name or a sequence of names, got "
+                                 f"{type(algorithms).__name__} {algorithms!r}",
+                                 "algorithms") from None
     if not algorithms:
-        raise ValueError("algorithms must name at least one algorithm")
+        raise ParameterError("{algorithms} must name at least one algorithm", "algorithms")
     valid = ", ".join(sorted(OPTIMIZERS))
     for a in algorithms:
         if isinstance(a, str) and a.lower() not in OPTIMIZERS or is_gradient_algorithm(a):
@@ -58,7 +59,7 @@ def check_algorithms(algorithms) -> tuple:
         get_factory(a)
     names = [algorithm_name(a) for a in algorithms]
     if len(set(names)) != len(names):
-        raise ValueError(f"algorithms must not repeat, got {names}")
+        raise ParameterError(f"{{algorithms}} must not repeat, got {names}", "algorithms")
     return algorithms
 
 
@@ -67,7 +68,7 @@ def check_scenarios(scenarios) -> tuple:
         scenarios = (scenarios,)
     out = tuple(get_scenario(s).name for s in scenarios)
     if not out:
-        raise ValueError("scenarios must name at least one scenario")
+        raise ParameterError("{scenarios} must name at least one scenario", "scenarios")
     return out
 
 

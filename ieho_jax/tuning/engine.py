@@ -56,6 +56,7 @@ from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES
 from ieho_jax.sim.task import RolloutParams, Task
 from ieho_jax.util.checks import check_int, unavailable_as_none
+from ieho_jax.util.errors import ParameterError
 
 EVAL_NOISE_SEED = 2024  # the fixed noise sequence of reported metrics (when noise is on)
 EVAL_BATCH = 8  # winners are re-evaluated in batches padded to a multiple of this
@@ -92,8 +93,9 @@ def check_generations(num_generations: int, seeds: int = 1) -> None:
     hold or whose best-so-far history ((S, G) floats, on the device and on the host) does
     not fit in memory."""
     if num_generations > MAX_GENERATIONS:
-        raise ValueError(f"num_generations={num_generations:,} exceeds {MAX_GENERATIONS:,} (the "
-                         "generation loop counts in int32)")
+        raise ParameterError(f"{{num_generations}}={num_generations:,} exceeds "
+                             f"{MAX_GENERATIONS:,} (the generation loop counts in int32)",
+                             "num_generations")
     check_memory(12.0 * num_generations * seeds,
                  f"the history of {num_generations:,} generations x {seeds} seed(s)")
 

@@ -34,6 +34,7 @@ from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
 from ieho_jax.tuning.stats import quartiles, ranksum, representative_seed
+from ieho_jax.util.errors import ParameterError
 
 FORMAT = "ieho_jax.study/1"
 DEFAULT_CONTROLLERS = ("stsm", "smc", "pid")
@@ -54,9 +55,9 @@ def check_controllers(controllers) -> tuple:
         controllers = (controllers,)
     out = tuple(get_controller(c).name for c in controllers)
     if not out:
-        raise ValueError("controllers must name at least one controller")
+        raise ParameterError("{controllers} must name at least one controller", "controllers")
     if len(set(out)) != len(out):
-        raise ValueError(f"controllers must not repeat, got {list(out)}")
+        raise ParameterError(f"{{controllers}} must not repeat, got {list(out)}", "controllers")
     return out
 
 
@@ -77,7 +78,7 @@ def check_extra_tuned(extra, controllers: Sequence[str]) -> tuple:
             raise ValueError(f"unknown kinematic constant {name!r}; a study may add "
                              f"{', '.join(_kin.TUNABLE)} to the controllers' gains")
     if len(set(extra)) != len(extra):
-        raise ValueError(f"tuned repeats a name: {list(extra)}")
+        raise ParameterError(f"{{tuned}} repeats a name: {list(extra)}", "tuned")
     return extra
 
 
@@ -115,8 +116,8 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
             raise TypeError("a study's bounds must be a dict {kinematic constant: (lo, hi)}")
         stray = sorted(set(bounds) - set(extra))
         if stray:
-            raise ValueError(f"bounds given for {', '.join(stray)}, not among the added "
-                             f"constants ({', '.join(extra) or 'none'})")
+            raise ParameterError(f"{{bounds}} given for {', '.join(stray)}, not among the added "
+                             f"constants ({', '.join(extra) or 'none'})", "bounds")
     heldout = _ens.check_ensemble(heldout, "heldout")
     compares = {}
     for name in controllers:

@@ -43,6 +43,7 @@ from ieho_jax.tuning.records import (
 )
 from ieho_jax.tuning.tune import tune_config
 from ieho_jax.util.checks import jsonable
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import check_out_file, locked
 from ieho_jax.util.progress import progress_callback
 
@@ -140,13 +141,13 @@ def prepare_sweep(
     its own file (e.g. ``part=(jax.process_index(), jax.process_count())``).
     """
     if not isinstance(out, (str, os.PathLike)):
-        raise TypeError(f"out must be a file path, got {out!r}")
+        raise ParameterTypeError(f"{{out}} must be a file path, got {out!r}", "out")
     out = os.fspath(out)
     algorithms = check_algorithms(algorithms)
     backend = resolve_backend(backend)
     scenarios = check_scenarios(scenarios)
     if len(set(scenarios)) != len(scenarios):
-        raise ValueError(f"scenarios must not repeat, got {list(scenarios)}")
+        raise ParameterError(f"{{scenarios}} must not repeat, got {list(scenarios)}", "scenarios")
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     seeds = budget.seeds
@@ -154,9 +155,11 @@ def prepare_sweep(
         try:
             index, count = (int(v) for v in part)
         except (TypeError, ValueError):
-            raise ValueError(f"part must be a pair (index, count), got {part!r}") from None
+            raise ParameterError(f"{{part}} must be a pair (index, count), got {part!r}",
+                                 "part") from None
         if not 0 <= index < count:
-            raise ValueError(f"part must satisfy 0 <= index < count, got {part!r}")
+            raise ParameterError(f"{{part}} must satisfy 0 <= index < count, got {part!r}",
+                                 "part")
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for sweep; task "
