@@ -114,7 +114,8 @@ def measure_algorithm(name, population_size, num_generations, num_steps, dt, see
     keys = jnp.stack([jax.random.key(s) for s in range(seeds)])
     carry = _block(batched.init(keys, lower, upper, hp))
     t0 = time.perf_counter()
-    compiled = batched.run_chunk.jitted.lower(carry, hp, data, g).compile()
+    compiled = jax.jit(lambda c, h, d: batched.run_chunk(c, h, g, d)).lower(
+        carry, hp, data).compile()
     batched_compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     out, _ = _block(compiled(carry, hp, data))

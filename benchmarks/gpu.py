@@ -75,7 +75,7 @@ def _generation(size: int, backend: str, T: float, reps: int, *, unroll: int = 1
     from ieho_jax.sim.task import make_task
 
     task = make_task(T=T)
-    lower, upper = task.bounds
+    lower, upper = task.box
     u = jax.random.uniform(jax.random.key(0), (size, task.num_dims), jnp.float32)
     values = jnp.asarray(lower, jnp.float32) + jnp.asarray(upper - lower, jnp.float32) * u
     model, steps = task.model, task.num_steps()

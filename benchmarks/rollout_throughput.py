@@ -36,7 +36,17 @@ def measure_jax(populations, dt, T, repeats):
     import numpy as np
 
     import ieho_jax
-    from ieho_jax.sim.api import trace_count
+
+    traces = {"evaluate_jit": 0}
+
+    def count(event, duration, **info):  # JAX reports every trace of a jitted function
+        if event == "/jax/core/compile/jaxpr_trace_duration" and info.get("fun_name") in traces:
+            traces[info["fun_name"]] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(count)
+
+    def trace_count() -> int:
+        return traces["evaluate_jit"]
 
     out = {}
     rng = np.random.default_rng(0)

@@ -27,25 +27,30 @@ _FLAG = "--xla_force_host_platform_device_count"
 def use_cpu_cores(count: int | None = None) -> bool:
     """Request `count` (default: all cores) XLA host devices. True if the request took effect.
 
-    A no-op returning False when JAX's backend is already initialised, when the user already
-    set the flag in XLA_FLAGS, or when `count` <= 1.
+    It sets JAX's ``jax_num_cpu_devices``. A no-op returning False when JAX's backend is
+    already initialised (JAX refuses the setting then), when this count was asked for
+    already, when the user already set the device count in XLA_FLAGS, or when `count` <= 1.
     """
     count = (os.cpu_count() or 1) if count is None else int(count)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if count <= 1 or _FLAG in flags:
+    if count <= 1 or _FLAG in os.environ.get("XLA_FLAGS", ""):
         return False
-    from jax._src import xla_bridge  # the only way to ask whether backends exist yet
-
-    if xla_bridge.backends_are_initialized():
+    if int(jax.config.jax_num_cpu_devices) == count:  # asked for already: nothing changes
         return False
-    os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={count}".strip()
+    try:
+        jax.config.update("jax_num_cpu_devices", count)
+    except RuntimeError:  # "should be updated before backends are initialized"
+        return False
     return True
 
 
 def requested_cpu_devices() -> int:
-    """The host device count set in XLA_FLAGS (1 when unset)."""
+    """The host device count asked for: XLA_FLAGS' ``--xla_force_host_platform_device_count``,
+    else :func:`use_cpu_cores`' ``jax_num_cpu_devices`` (1 when neither is set)."""
     m = re.search(_FLAG + r"=(\d+)", os.environ.get("XLA_FLAGS", ""))
-    return int(m.group(1)) if m else 1
+    if m:
+        return int(m.group(1))
+    configured = int(jax.config.jax_num_cpu_devices)
+    return configured if configured > 0 else 1
 
 
 PLATFORMS = ("cpu", "gpu", "tpu")

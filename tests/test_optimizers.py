@@ -19,6 +19,7 @@ from ieho_jax.optimizers import eho as eho_mod
 from ieho_jax.optimizers import gwo as gwo_mod
 from ieho_jax.optimizers import ieho as ieho_mod
 from ieho_jax.optimizers import pso as pso_mod
+from ieho_jax.optimizers.base import with_invariants
 from ieho_jax.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fitness
 
 NAMES = sorted(OPTIMIZERS)
@@ -291,7 +292,8 @@ def _np_unclans(clans, layout):
 @pytest.mark.parametrize("layout", ["round_robin", "contiguous"])
 @pytest.mark.parametrize("plus_one", [True, False])
 def test_eho_operators_eqs_1_2_3_4(layout, plus_one):
-    s = eho_mod.make_eho(6, 2, num_clans=2, clan_layout=layout, plus_one=plus_one)
+    s = with_invariants(eho_mod.make_eho(6, 2, num_clans=2, clan_layout=layout,
+                                         plus_one=plus_one))
     params = s.default_params._replace(alpha=jnp.float32(0.3), beta=jnp.float32(0.6))
     pop, _ = s.ask(OP_KEY, _told(s), params)
     noise = jax.tree.map(np.asarray, eho_mod.sample_noise(OP_KEY, 2, 3, 2))
@@ -308,7 +310,7 @@ def test_eho_operators_eqs_1_2_3_4(layout, plus_one):
 
 
 def test_eho_elitism_replaces_worst_with_previous_best():
-    s = eho_mod.make_eho(6, 2, num_clans=2, preset="wang")
+    s = with_invariants(eho_mod.make_eho(6, 2, num_clans=2, preset="wang"))
     assert s.options["elitism"] == 2
     np.testing.assert_allclose(s.default_params, (0.5, 0.1))
     state = _told(s)
@@ -328,10 +330,10 @@ def test_eho_elitism_replaces_worst_with_previous_best():
 @pytest.mark.parametrize("alpha_schedule", ["rising", "falling"])
 def test_ieho_operators_eqs_5_6_7(center_mode, r0_mode, alpha_schedule):
     g_total = 10
-    s = ieho_mod.make_ieho(
+    s = with_invariants(ieho_mod.make_ieho(
         6, 2, num_clans=2, num_generations=g_total, center_mode=center_mode,
         r0_mode=r0_mode, alpha_schedule=alpha_schedule,
-    )
+    ))
     params = ieho_mod.IEHOParams(gamma=jnp.float32(0.7), beta=jnp.float32(0.4), r0=jnp.float32(0.3))
     state = _told(s)._replace(generation=jnp.int32(4))  # the 4th update
     pop, _ = s.ask(OP_KEY, state, params)
@@ -358,7 +360,7 @@ def test_ieho_alpha_schedule_eq_6():
 
 
 def test_pso_update():
-    s = pso_mod.make_pso(6, 2)
+    s = with_invariants(pso_mod.make_pso(6, 2))
     params = pso_mod.PSOParams(*(jnp.float32(v) for v in (0.8, 1.1, 1.7, 0.2)))
     state0 = s.init(jax.random.key(0), OP_LOWER, OP_UPPER, params)
     pop0, state = s.ask(jax.random.key(9), state0, params)
@@ -387,7 +389,7 @@ def test_pso_update():
 
 def test_gwo_update_and_leaders():
     g_total = 10
-    s = gwo_mod.make_gwo(6, 2, num_generations=g_total)
+    s = with_invariants(gwo_mod.make_gwo(6, 2, num_generations=g_total))
     state = _told(s)._replace(generation=jnp.int32(3))
     np.testing.assert_array_equal(state.leader_solutions, OP_POP[[1, 3, 5]])
     pop, _ = s.ask(OP_KEY, state, s.default_params)

@@ -20,6 +20,7 @@ from scipy import stats
 from ieho_jax.optimizers import cmaes as cmaes_mod
 from ieho_jax.optimizers import de as de_mod
 from ieho_jax.optimizers import get_optimizer, make_run, minimize
+from ieho_jax.optimizers.base import with_invariants
 from ieho_jax.problems import box, shifted, shifted_optimum
 
 # ------------------------------------------------------------------------------------------
@@ -110,7 +111,7 @@ def np_cmaes_update(s, fit, t, coef, k):
 @functools.cache
 def cmaes_x64(p, d):
     """The strategy and its jitted ask / tell (compiled once, in float64 when called under x64)."""
-    s = cmaes_mod.make_cmaes(p, d)
+    s = with_invariants(cmaes_mod.make_cmaes(p, d))
     return s, jax.jit(s.ask), jax.jit(s.tell)
 
 
@@ -324,7 +325,7 @@ DE_UPPER = np.array([4.0, 2.0, 1.0], np.float32)
 
 def test_de_generation_matches_numpy():
     p, d = 7, 3
-    s = de_mod.make_de(p, d)
+    s = with_invariants(de_mod.make_de(p, d))
     ask, tell = jax.jit(s.ask), jax.jit(s.tell)
     params = de_mod.DEParams(F=jnp.float32(0.8), CR=jnp.float32(0.4))
     state = s.init(jax.random.key(0), DE_LOWER, DE_UPPER, params)

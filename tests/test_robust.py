@@ -36,8 +36,9 @@ def test_realistic_defaults():
     assert dict(obj.options) == {"noise": (0.01, 0.02), "tau_max": 20.0, "rho": 1e-3}
     robust = get_objective("robust")
     assert dict(robust.options) == dict(obj.options)
-    assert robust.robust["ensemble"] == 8 and robust.robust["risk"] == "mean"
-    assert robust.robust["ranges"]["u_amp"] == [2.0, 5.0]
+    assert robust.ensemble.ensemble == 8 and robust.ensemble.risk == "mean"
+    assert robust.realisations == 8 and obj.realisations == 1 and obj.ensemble is None
+    assert robust.settings["ranges"]["u_amp"] == [2.0, 5.0]  # as configs hold them
     # the same settings give the same objective (and fitness function: no recompiles)
     assert robust_objective(4, "cvar", 0.25) is get_objective("robust", ensemble=4, risk="cvar",
                                                                cvar_alpha=0.25)

@@ -94,10 +94,12 @@ def test_chunked_run_equals_one_scan(monkeypatch):
 
 
 def test_chunk_sizes():
-    assert tune_mod.chunk_sizes(12) == (1,) * 12
-    assert tune_mod.chunk_sizes(60) == (6,) * 10
-    assert sum(tune_mod.chunk_sizes(61)) == 61 and len(set(tune_mod.chunk_sizes(61))) <= 2
-    assert tune_mod.chunk_sizes(3) == (1, 1, 1)
+    from ieho_jax.tuning.engine import chunk_sizes
+
+    assert chunk_sizes(12) == (1,) * 12
+    assert chunk_sizes(60) == (6,) * 10
+    assert sum(chunk_sizes(61)) == 61 and len(set(chunk_sizes(61))) <= 2
+    assert chunk_sizes(3) == (1, 1, 1)
 
 
 def test_progress_callback_and_realistic_objective():

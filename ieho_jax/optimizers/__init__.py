@@ -1,40 +1,44 @@
 """Population optimisers (IEHO, EHO, PSO, GWO and the reference optimisers random search, DE,
-CMA-ES) with an evosax-style ``init / ask / tell``, the run protocol shared with the optax
-gradient runner, the ieho+adam composition, and ``minimize``."""
+CMA-ES) with an evosax-style ``init / ask / tell``, the one wrapper that applies the rules
+every strategy obeys (:func:`~ieho_jax.optimizers.base.with_invariants`), the run protocol
+shared with the optax gradient runner, the ieho+adam composition, and ``minimize``."""
 
-from .base import Strategy, sanitize_fitness
-from .cmaes import CMAESParams, CMAESState, make_cmaes
-from .de import DEParams, DEState, make_de
-from .eho import EHOParams, ElephantState, make_eho
-from .gwo import GWOParams, GWOState, make_gwo
+from .base import (
+    AskFn,
+    InitFn,
+    InitialFn,
+    Strategy,
+    TellFn,
+    first_population,
+    with_invariants,
+)
+from .cmaes import CMAESParams, make_cmaes
+from .de import DEParams, make_de
+from .eho import EHOParams, make_eho
+from .gwo import GWOParams, make_gwo
 from .ieho import IEHOParams, make_ieho
 from .minimize import minimize
-from .pso import PSOParams, PSOState, make_pso
-from .random_search import RandomSearchParams, RandomSearchState, make_random_search
-from .registry import OPTIMIZERS, build_strategy, get_factory, get_optimizer, register_optimizer
-from .run import OptimizeResult, Run, RunCarry, make_run
+from .pso import PSOParams, make_pso
+from .random_search import RandomSearchParams, make_random_search
+from .registry import OPTIMIZERS, get_optimizer, register_optimizer
+from .run import OptimizeResult, make_run
 
 __all__ = [
     "OPTIMIZERS",
+    "AskFn",
     "CMAESParams",
-    "CMAESState",
     "DEParams",
-    "DEState",
     "EHOParams",
-    "ElephantState",
     "GWOParams",
-    "GWOState",
     "IEHOParams",
+    "InitFn",
+    "InitialFn",
     "OptimizeResult",
     "PSOParams",
-    "PSOState",
     "RandomSearchParams",
-    "RandomSearchState",
-    "Run",
-    "RunCarry",
     "Strategy",
-    "build_strategy",
-    "get_factory",
+    "TellFn",
+    "first_population",
     "get_optimizer",
     "make_cmaes",
     "make_de",
@@ -46,5 +50,5 @@ __all__ = [
     "make_run",
     "minimize",
     "register_optimizer",
-    "sanitize_fitness",
+    "with_invariants",
 ]

@@ -135,6 +135,7 @@ class Strategy(NamedTuple):
     # None or a missing name: any finite value
     param_ranges: Mapping[str, Range] | None = None
     initial: Callable[..., Any] | None = None  # InitialFn; None: generation 0 asks too
+    invariants: bool = False  # init/ask/tell already apply the rules (with_invariants)
 
     @property
     def options(self) -> Mapping[str, Any]:
@@ -157,8 +158,12 @@ def first_population(field: str = "population") -> Callable:
 
 
 def with_invariants(strategy: Strategy) -> Strategy:
-    """``strategy`` with the five rules of the module docstring applied around its functions
-    (the run protocol runs this; :func:`check_strategy` checks it first)."""
+    """``strategy`` with the five rules of the module docstring applied around its functions:
+    its ``init`` / ``ask`` / ``tell`` are then ready to call in any loop (``get_optimizer``
+    returns such a strategy; the run protocol applies this to any other). A strategy that
+    already applies them (``invariants``) is returned as it is."""
+    if strategy.invariants:
+        return strategy
     inner = strategy
 
     def init(key, lower, upper, params):
@@ -187,7 +192,7 @@ def with_invariants(strategy: Strategy) -> Strategy:
         return state._replace(best_solution=best_solution, best_fitness=best_fitness,
                               generation=generation + 1)
 
-    return strategy._replace(init=init, ask=ask, tell=tell, initial=None)
+    return strategy._replace(init=init, ask=ask, tell=tell, initial=None, invariants=True)
 
 
 def _bind(fn, what: str, name: str, *args) -> None:

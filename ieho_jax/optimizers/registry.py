@@ -18,7 +18,13 @@ from ieho_jax.util.checks import check_int, jsonable
 from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.schema import stored_float
 
-from .base import DEFAULT_POPULATION_SIZE, Strategy, replace_params
+from .base import (
+    DEFAULT_POPULATION_SIZE,
+    Strategy,
+    check_strategy,
+    replace_params,
+    with_invariants,
+)
 from .cmaes import make_cmaes
 from .de import make_de
 from .eho import make_eho
@@ -96,7 +102,9 @@ def static_option_names(algorithm) -> list[str]:
 
 def get_optimizer(name, population_size: int = DEFAULT_POPULATION_SIZE, num_dims: int = 3,
                   **static) -> Strategy:
-    """Build the optimiser ``name`` (or factory) for static sizes.
+    """Build the optimiser ``name`` (or factory) for static sizes, checked and with the rules
+    every strategy obeys applied (:func:`~ieho_jax.optimizers.base.with_invariants`): its
+    ``init`` / ``ask`` / ``tell`` run as they are, in a ``lax.scan`` or a Python loop.
 
     ``static`` are the factory's keyword options (e.g. ``num_clans``, ``num_generations``,
     ``elitism``, ``clan_layout``, ``center_mode``, ``preset``); unknown ones raise a ValueError.
@@ -107,7 +115,7 @@ def get_optimizer(name, population_size: int = DEFAULT_POPULATION_SIZE, num_dims
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for {algorithm_name(name)!r}; valid "
                          f"options are {valid}")
-    return factory(population_size, num_dims, **static)
+    return with_invariants(check_strategy(factory(population_size, num_dims, **static)))
 
 
 def build_strategy(algorithm, population_size, num_dims: int, num_generations,
@@ -131,6 +139,7 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
     if not isinstance(strategy, Strategy):
         raise TypeError(f"the factory of {name!r} must return a Strategy, got "
                         f"{type(strategy).__name__}")
+    strategy = with_invariants(check_strategy(strategy))
     valid = list(strategy.default_params._fields)
     unknown = [k for k in numeric if k not in valid]
     if unknown:

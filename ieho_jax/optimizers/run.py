@@ -90,7 +90,8 @@ def make_run(
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
-    strategy = with_invariants(check_strategy(strategy))
+    if not strategy.invariants:  # (get_optimizer's strategies are checked already)
+        strategy = with_invariants(check_strategy(strategy))
     p = strategy.population_size
 
     def init(key, lower, upper, params) -> RunCarry:

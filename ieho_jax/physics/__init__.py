@@ -2,11 +2,15 @@
 
 from ieho_jax.physics.controllers import (
     CONTROLLERS,
+    PID,
+    SMC,
     STSM,
+    ControlLaw,
     Controller,
     ControllerContext,
     ControllerInput,
     Gain,
+    StateInit,
     STSMParams,
     STSMState,
     get_controller,
@@ -14,12 +18,19 @@ from ieho_jax.physics.controllers import (
     zeros_init,
 )
 from ieho_jax.physics.disturbance import NO_DISTURBANCE, DisturbanceParams
-from ieho_jax.physics.kinematic import KinematicParams, kinematic_law
+from ieho_jax.physics.kinematic import KinematicParams, body_references, velocity_references
 from ieho_jax.physics.robot import PRESETS, ROBOT, Plant, RobotParams, derive, plant_derivatives
-from ieho_jax.physics.scenarios import SCENARIOS, Scenario, get_scenario, register_scenario
+from ieho_jax.physics.scenarios import (
+    SCENARIOS,
+    Reference,
+    Scenario,
+    get_scenario,
+    register_scenario,
+)
 
 __all__ = [
     "CONTROLLERS",
+    "ControlLaw",
     "Controller",
     "ControllerContext",
     "ControllerInput",
@@ -27,21 +38,26 @@ __all__ = [
     "Gain",
     "KinematicParams",
     "NO_DISTURBANCE",
+    "PID",
     "PRESETS",
     "Plant",
     "ROBOT",
+    "Reference",
     "RobotParams",
     "SCENARIOS",
+    "SMC",
     "STSM",
     "STSMParams",
     "STSMState",
     "Scenario",
+    "StateInit",
+    "body_references",
     "derive",
     "get_controller",
     "get_scenario",
-    "kinematic_law",
     "plant_derivatives",
     "register_controller",
     "register_scenario",
+    "velocity_references",
     "zeros_init",
 ]

@@ -43,12 +43,6 @@ def body_references(v_x, v_y, cos_psi, sin_psi, a):
     return u_ref, w_ref
 
 
-def kinematic_law(x_err, y_err, x_d_dot, y_d_dot, cos_psi, sin_psi, kp: KinematicParams):
-    """Eq. 9: velocity references (u_ref m/s, ω_ref rad/s) from the position errors."""
-    v_x, v_y = velocity_references(x_err, y_err, x_d_dot, y_d_dot, kp)
-    return body_references(v_x, v_y, cos_psi, sin_psi, kp.a)
-
-
 def resolve_kinematic(kinematic) -> KinematicParams:
     """None | KinematicParams | dict of overrides -> validated KinematicParams (all > 0)."""
     params = merge_params("kinematic", KinematicParams, kinematic, KinematicParams())

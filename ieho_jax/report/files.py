@@ -32,7 +32,8 @@ from ieho_jax.report.tables import (
     tuning_scenario,
 )
 from ieho_jax.util import schema
-from ieho_jax.util.checks import differences, jsonable
+from ieho_jax.util.checks import differences_text, jsonable
+from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.files import (
     FileWarning,
     atomic_write_json,
@@ -93,12 +94,10 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
             f"{', '.join(lacks[:5])}{' ...' if len(lacks) > 5 else ''}): use another --out "
             "or delete it")
     if old != shortest_float32(config):
-        diff = differences(old, config)
-        raise ValueError(
+        diff, params = differences_text(old, config, 4)
+        raise ParameterError(
             f"{out!r} holds a {what} with another configuration ({CONFIG_FILE} differs in "
-            f"{'; '.join(diff[:4])}{' ...' if len(diff) > 4 else ''}): use another --out "
-            "or delete it"
-        )
+            f"{diff}): use another --out or delete it", *params)
 
 
 def compare_outputs(config: Mapping) -> list[str]:

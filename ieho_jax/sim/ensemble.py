@@ -69,7 +69,6 @@ DEFAULT_HELDOUT = 16
 DEFAULT_CVAR_ALPHA = 0.2
 HELDOUT_SEED = 20_260_707  # held-out realisations: fold_in(key(HELDOUT_SEED), HELDOUT_TAG)
 HELDOUT_TAG = 0x524F42  # "ROB"
-ENSEMBLE_METRICS = METRIC_NAMES + ("chattering",)
 
 
 class Realisations(NamedTuple):

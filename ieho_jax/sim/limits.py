@@ -78,11 +78,6 @@ MAX_STEPS = 2**31 - 1  # the scan's step count is an int32
 DT_FLOOR_EPS = 8.0  # dt >= 8 eps seconds (float32: 9.5e-7 s), the u_ref rounding of item 3
 
 
-def unit_roundoff(dtype) -> float:
-    """u = eps / 2 of a float dtype (float32: 2^-24)."""
-    return float(np.finfo(np.dtype(dtype)).eps) / 2
-
-
 def max_resolved_steps(dtype) -> int:
     """1 / eps: the most steps whose time grid t = n dt a ``dtype`` resolves (float32: 2^23)."""
     return int(round(1.0 / float(np.finfo(np.dtype(dtype)).eps)))

@@ -121,9 +121,9 @@ class Objective(NamedTuple):
             verb = "applies" if len(unknown) == 1 else "apply"
             names = ", ".join("{" + k + "}" for k in unknown)
             if owners:
-                raise ParameterError(f"{names} {verb} only to objective="
+                raise ParameterError(f"{names} {verb} only to {{objective}}="
                                      f"{' or '.join(repr(o) for o in owners)}, not "
-                                     f"{self.name!r}", *unknown)
+                                     f"{self.name!r}", *unknown, "objective")
             raise ParameterTypeError(f"unknown setting(s) {names} of objective {self.name!r} "
                                      f"(its settings: {', '.join(self.setting_names) or 'none'})",
                                      *unknown)

@@ -185,9 +185,8 @@ def _check_gains(gains, resolved) -> tuple:
     names = controller.gain_names
     for name, value in gains.items():
         if name not in names:
-            raise ParameterError(f"unknown {{gains}} entry {name!r}: controller "
-                                 f"{controller.name!r} has the gains {', '.join(names)}",
-                                 "gains")
+            raise ParameterError(f"unknown gain {name!r} of controller {controller.name!r}; "
+                                 f"its gains: {', '.join(names)}", "gains")
         gain = controller.gains[names.index(name)]
         values[names.index(name)] = check_real(f"gain {name}", value)
         if not gain.accepts(values[names.index(name)]):
@@ -263,7 +262,8 @@ def _check_noise(noise, resolved) -> tuple | None:
 
 
 def _check_rho(rho, resolved) -> float:
-    return check_real("rho (effort weight)", 0.0 if rho is None else rho, minimum=0.0)
+    return check_real("rho (effort weight)", 0.0 if rho is None else rho, minimum=0.0,
+                      param="rho")
 
 
 def _check_start(start, resolved) -> tuple | None:

@@ -30,7 +30,7 @@ import numpy as np
 
 from ieho_jax.tuning import compat
 from ieho_jax.util import schema
-from ieho_jax.util.checks import differences
+from ieho_jax.util.checks import differences_text
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import atomic_write_bytes, check_out_file
 from ieho_jax.util.schema import shortest_float32
@@ -167,12 +167,10 @@ def check_fingerprint(path: str, meta: Mapping, fingerprint: Mapping,
     # the values the user gave (0.9)
     stored = shortest_float32(meta["fingerprint"])
     if stored != shortest_float32(wanted):
-        diff = differences(stored, wanted)
-        raise ValueError(
-            f"checkpoint {path!r} belongs to another run (differs in "
-            f"{'; '.join(diff[:3])}{' ...' if len(diff) > 3 else ''}): use another path or "
-            "delete it"
-        )
+        diff, params = differences_text(stored, wanted, 3)
+        raise ParameterError(
+            f"checkpoint {path!r} belongs to another run (differs in {diff}): use another path "
+            "or delete it", *params)
 
 
 def load(path: str, like: Any, fingerprint: Mapping,

@@ -171,6 +171,22 @@ def differences(old: Mapping, new: Mapping, prefix: str = "") -> list[str]:
     return out
 
 
+def differences_text(old: Mapping, new: Mapping, limit: int) -> tuple[str, tuple]:
+    """(message template, parameters) listing the first ``limit`` of :func:`differences`;
+    each differing top-level key (a parameter of the run, e.g. ``num_generations``) is the
+    placeholder ``{key}`` of a :class:`~ieho_jax.util.errors.ParameterError`."""
+    diff = differences(old, new)
+    shown, params = [], []
+    for line in diff[:limit]:
+        key = line.split(" ", 1)[0]
+        if key.isidentifier():
+            line = "{" + key + "}" + line[len(key):]
+            params.append(key)
+        shown.append(line)
+    text = "; ".join(shown) + (" ..." if len(diff) > limit else "")
+    return text, tuple(params)
+
+
 def merge_params(kind: str, cls, value, defaults):
     """None | an instance of the NamedTuple ``cls`` | a dict of overrides -> an instance."""
     if value is None:
