@@ -100,7 +100,8 @@ class AskFn(Protocol):
 
 class TellFn(Protocol):
     """``tell(population (P, D), fitness (P,), state, params) -> state``; ``fitness`` is
-    sanitised (NaN and ±inf are +inf) and ``state.best_*`` already hold the new best."""
+    sanitised (NaN and ±inf are +inf); ``state.best_*`` still hold the best before this
+    generation (so ``fitness.min() < state.best_fitness`` says whether it improved)."""
 
     def __call__(self, population: jax.Array, fitness: jax.Array, state: Any,
                  params: Any) -> Any: ...
@@ -186,11 +187,9 @@ def with_invariants(strategy: Strategy) -> Strategy:
         fitness = sanitize_fitness(fitness)
         best_solution, best_fitness = update_best(state.best_solution, state.best_fitness,
                                                   population, fitness)
-        generation = state.generation
-        state = state._replace(best_solution=best_solution, best_fitness=best_fitness)
-        state = inner.tell(population, fitness, state, params)
-        return state._replace(best_solution=best_solution, best_fitness=best_fitness,
-                              generation=generation + 1)
+        new = inner.tell(population, fitness, state, params)  # sees the best before this one
+        return new._replace(best_solution=best_solution, best_fitness=best_fitness,
+                            generation=state.generation + 1)
 
     return strategy._replace(init=init, ask=ask, tell=tell, initial=None, invariants=True)
 

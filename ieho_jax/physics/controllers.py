@@ -250,6 +250,8 @@ def smc_law(gains, inp: ControllerInput, state: SMCState, ctx: ControllerContext
     return u1, u2, next_state
 
 
+#: First-order sliding mode with a boundary layer, gains (c, K, phi)
+#: (docs/model.md#smc_controller).
 SMC = Controller(
     name="smc",
     gains=(
@@ -306,6 +308,8 @@ def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext
     return u1, u2, next_state
 
 
+#: The velocity-loop PID with feed-forward and conditional-integration anti-windup, gains
+#: (Kp, Ki, Kd) (docs/model.md#pid_controller).
 PID = Controller(
     name="pid",
     gains=(
