@@ -572,3 +572,20 @@ def test_bad_input_lower_level():
         make_run(lambda x: x[:, 0], s, batched=True).init(
             jax.random.key(0), np.zeros(2), np.ones(2), s.default_params
         )
+
+
+def test_defaults_are_the_papers_table_3():
+    from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
+    from ieho_jax.util.paper import TABLE3
+
+    for name, table in TABLE3.items():
+        strategy = get_optimizer(name)  # the defaults of every entry point
+        assert (strategy.population_size, strategy.num_generations) == (
+            table["population_size"], table["num_generations"]) == (
+            DEFAULT_POPULATION_SIZE, DEFAULT_NUM_GENERATIONS)
+        params = strategy.default_params._asdict()
+        for key, value in table.items():
+            if key in params:
+                assert float(params[key]) == pytest.approx(value), (name, key)
+            elif key == "num_clans":
+                assert strategy.static_options["num_clans"] == value

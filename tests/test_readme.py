@@ -57,3 +57,22 @@ def test_readme_controllers_block_runs():
     assert namespace["r"].tuned == ("c", "K", "phi", "k_x", "k_y")
     assert 0.1 <= namespace["r"].best_gains[3] <= 3.0  # the k_x bounds as written
     assert not bool(namespace["m"].diverged)
+
+
+def test_readme_user_optimizer_runs_as_written():
+    blocks = re.findall(r"```python\n(.*?)```", _readme(), re.S)
+    (block,) = [b for b in blocks if "ieho_jax.Strategy(" in b]
+    import ieho_jax
+
+    namespace: dict = {}
+    try:
+        exec(compile(block, "README.md", "exec"), namespace)
+        hill = namespace["hill"]
+        assert hill.algorithm == "make_hill" and len(hill.history) == 10
+        assert all(a >= b for a, b in zip(hill.history, hill.history[1:]))  # best-so-far
+        assert hill.best_fitness < 1.0 and hill.num_evaluations == 400
+        assert ieho_jax.OPTIMIZERS["hill"] is namespace["make_hill"]
+        again = ieho_jax.tune("hill", population_size=40, num_generations=10, T=20.0, seed=0)
+        assert again.best_solution == hill.best_solution  # by name: the same run
+    finally:
+        ieho_jax.OPTIMIZERS.pop("hill", None)

@@ -7,7 +7,7 @@ rollout of the whole population:
 
     fitness(key, population (P, D), params) = objective.fitness(key, population, params, model, N)
 
-``params`` (:class:`~ieho_jax.sim.rollout.RolloutParams`) go in as traced ``data``, so new
+``params`` (:class:`~ieho_jax.sim.task.RolloutParams`) go in as traced ``data``, so new
 robot, disturbance or option values reuse the compiled run; only the sizes (population P,
 generations per chunk, rollout steps N, seeds S), the algorithm's static options, the model
 (plant, controller, scenario, tuned names) and the objective select a compiled program.

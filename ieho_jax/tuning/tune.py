@@ -78,8 +78,8 @@ class TuneResult:
 
     @property
     def best_gains(self) -> tuple:
-        """The earlier name of :attr:`best_solution` (it holds kinematic constants too when
-        they are tuned)."""
+        """The earlier name of ``best_solution`` (it holds kinematic constants too when they
+        are tuned)."""
         return self.best_solution
 
     def to_dict(self) -> dict:
