@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.util.checks import float_dtype
+from ieho_jax.util.checks import check_int, float_dtype
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 #: P of the paper's Table 3, the default of every optimiser and entry point.
@@ -142,6 +142,14 @@ class Strategy(NamedTuple):
     def options(self) -> Mapping[str, Any]:
         """The static options (the earlier name of ``static_options``)."""
         return self.static_options
+
+
+def check_sizes(population_size, num_dims, num_generations,
+                min_population: int = 2) -> tuple[int, int, int]:
+    """(P, D, G) of a factory, each an int (P >= ``min_population``, D >= 1, G >= 1)."""
+    return (check_int("population_size", population_size, min_population),
+            check_int("num_dims", num_dims, 1),
+            check_int("num_generations", num_generations, 1))
 
 
 #: The fields of a strategy's state that :func:`with_invariants` writes.

@@ -70,7 +70,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.util.checks import check_int, float_dtype
+from ieho_jax.util.checks import float_dtype
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
@@ -78,6 +78,7 @@ from .base import (
     Range,
     Strategy,
     check_bounds,
+    check_sizes,
     clip,
     sanitize_fitness,
     scalar,
@@ -202,9 +203,7 @@ def make_cmaes(
       The strategy parameters (weights, learning rates) depend on P and D only and are fixed
       at build time (:func:`cmaes_constants`).
     """
-    p = check_int("population_size", population_size, 2)
-    d = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    p, d, num_generations = check_sizes(population_size, num_dims, num_generations)
     k = cmaes_constants(p, d)
     default_params = CMAESParams(sigma0=scalar(0.3), bound_penalty=scalar(1.0))
     h_threshold = (1.4 + 2 / (d + 1)) * k.chi_n
@@ -284,14 +283,5 @@ def make_cmaes(
         del params
         return state._replace(population=population, fitness=fitness)
 
-    return Strategy(
-        name="cmaes",
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=default_params,
-        init=init,
-        ask=ask,
-        tell=tell,
-        param_ranges=CMAES_RANGES,
-    )
+    return Strategy("cmaes", p, d, num_generations, default_params, init, ask, tell,
+                    param_ranges=CMAES_RANGES)

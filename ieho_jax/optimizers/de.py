@@ -30,7 +30,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ieho_jax.util.checks import check_int, float_dtype
+from ieho_jax.util.checks import float_dtype
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
@@ -38,6 +38,7 @@ from .base import (
     Range,
     Strategy,
     check_bounds,
+    check_sizes,
     clip,
     first_population,
     scalar,
@@ -111,9 +112,7 @@ def make_de(
     Returns:
       A ``Strategy`` whose params are ``DEParams(F, CR)`` (defaults 0.5, 0.9).
     """
-    p = check_int("population_size", population_size, 4)
-    d = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    p, d, num_generations = check_sizes(population_size, num_dims, num_generations, 4)
     default_params = DEParams(F=scalar(0.5), CR=scalar(0.9))
 
     def init(key, lower, upper, params) -> DEState:
@@ -146,15 +145,5 @@ def make_de(
             fitness=jnp.where(replace, fitness, state.fitness),
         )
 
-    return Strategy(
-        name="de",
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=default_params,
-        init=init,
-        ask=ask,
-        tell=tell,
-        param_ranges=DE_RANGES,
-        initial=first_population(),
-    )
+    return Strategy("de", p, d, num_generations, default_params, init, ask, tell,
+                    param_ranges=DE_RANGES, initial=first_population())

@@ -39,6 +39,7 @@ from .base import (
     Range,
     Strategy,
     check_bounds,
+    check_sizes,
     clip,
     first_population,
     scalar,
@@ -232,19 +233,8 @@ def make_elephant_strategy(
             elite_fitness=elite_fitness,
         )
 
-    return Strategy(
-        name=name,
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=default_params,
-        init=init,
-        ask=ask,
-        tell=tell,
-        static_options=options,
-        param_ranges=param_ranges,
-        initial=first_population(),
-    )
+    return Strategy(name, p, d, num_generations, default_params, init, ask, tell,
+                    static_options=options, param_ranges=param_ranges, initial=first_population())
 
 
 def make_eho(
@@ -276,9 +266,8 @@ def make_eho(
     Returns:
       A ``Strategy`` whose params are ``EHOParams(alpha, beta)``.
     """
-    population_size = check_int("population_size", population_size, 2)
-    num_dims = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    population_size, num_dims, num_generations = check_sizes(population_size, num_dims,
+                                                             num_generations)
     num_clans = check_clans(population_size, num_clans)
     check_choice("clan_layout", clan_layout, CLAN_LAYOUTS)
     check_choice("preset", preset, EHO_PRESETS)

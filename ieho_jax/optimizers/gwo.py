@@ -23,13 +23,14 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ieho_jax.util.checks import check_int, float_dtype
+from ieho_jax.util.checks import float_dtype
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
+    check_sizes,
     clip,
     first_population,
     uniform_draws,
@@ -83,9 +84,7 @@ def make_gwo(
     Returns:
       A ``Strategy`` whose params are the empty ``GWOParams()``.
     """
-    p = check_int("population_size", population_size, 4)
-    d = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    p, d, num_generations = check_sizes(population_size, num_dims, num_generations, 4)
 
     def init(key, lower, upper, params) -> GWOState:
         del params
@@ -128,14 +127,5 @@ def make_gwo(
             leader_fitness=scores[top],
         )
 
-    return Strategy(
-        name="gwo",
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=GWOParams(),
-        init=init,
-        ask=ask,
-        tell=tell,
-        initial=first_population(),
-    )
+    return Strategy("gwo", p, d, num_generations, GWOParams(), init, ask, tell,
+                    initial=first_population())

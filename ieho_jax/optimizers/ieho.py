@@ -31,6 +31,7 @@ from .base import (
     DEFAULT_POPULATION_SIZE,
     Range,
     Strategy,
+    check_sizes,
     clip,
     scalar,
 )
@@ -105,9 +106,8 @@ def make_ieho(
     Returns:
       A ``Strategy`` whose params are ``IEHOParams(gamma, beta, r0)``.
     """
-    population_size = check_int("population_size", population_size, 2)
-    num_dims = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    population_size, num_dims, num_generations = check_sizes(population_size, num_dims,
+                                                             num_generations)
     num_clans = check_clans(population_size, num_clans)
     elitism = check_int("elitism", elitism, 0)
     if elitism >= population_size:

@@ -18,14 +18,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ieho_jax.util.checks import check_int
-
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Range,
     Strategy,
     check_bounds,
+    check_sizes,
     clip,
     first_population,
     scalar,
@@ -91,9 +90,7 @@ def make_pso(
     Returns:
       A ``Strategy`` whose params are ``PSOParams(w, c1, c2, vmax_fraction)``.
     """
-    p = check_int("population_size", population_size, 2)
-    d = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    p, d, num_generations = check_sizes(population_size, num_dims, num_generations)
     default_params = PSOParams(
         w=scalar(0.9), c1=scalar(0.9), c2=scalar(1.4), vmax_fraction=scalar(0.2)
     )
@@ -138,15 +135,5 @@ def make_pso(
             pbest_fitness=jnp.where(improved, fitness, state.pbest_fitness),
         )
 
-    return Strategy(
-        name="pso",
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=default_params,
-        init=init,
-        ask=ask,
-        tell=tell,
-        param_ranges=PSO_RANGES,
-        initial=first_population("position"),
-    )
+    return Strategy("pso", p, d, num_generations, default_params, init, ask, tell,
+                    param_ranges=PSO_RANGES, initial=first_population("position"))

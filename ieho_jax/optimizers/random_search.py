@@ -14,13 +14,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ieho_jax.util.checks import check_int
-
 from .base import (
     DEFAULT_NUM_GENERATIONS,
     DEFAULT_POPULATION_SIZE,
     Strategy,
     check_bounds,
+    check_sizes,
     first_population,
     uniform_population,
 )
@@ -53,9 +52,7 @@ def make_random_search(
     Returns:
       A ``Strategy`` whose params are the empty ``RandomSearchParams()``.
     """
-    p = check_int("population_size", population_size, 2)
-    d = check_int("num_dims", num_dims, 1)
-    num_generations = check_int("num_generations", num_generations, 1)
+    p, d, num_generations = check_sizes(population_size, num_dims, num_generations)
 
     def init(key, lower, upper, params) -> RandomSearchState:
         del params
@@ -79,14 +76,5 @@ def make_random_search(
         del fitness, params  # the only memory is the best-so-far, which the run keeps
         return state._replace(population=population)
 
-    return Strategy(
-        name="random",
-        population_size=p,
-        num_dims=d,
-        num_generations=num_generations,
-        default_params=RandomSearchParams(),
-        init=init,
-        ask=ask,
-        tell=tell,
-        initial=first_population(),
-    )
+    return Strategy("random", p, d, num_generations, RandomSearchParams(), init, ask, tell,
+                    initial=first_population())
