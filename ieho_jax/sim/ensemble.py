@@ -42,7 +42,16 @@ from ieho_jax.physics.disturbance import DisturbanceParams
 from ieho_jax.sim.kernel import rollout_metrics
 from ieho_jax.sim.rollout import METRIC_NAMES, Model, rollout
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
-from ieho_jax.util.settings import NOT_GIVEN, Flag, fields_of, names_of, resolve, setting
+from ieho_jax.util.settings import (
+    Flag,
+    build,
+    check_fields,
+    config_options,
+    names_of,
+    resolve,
+    setting,
+    to_config,
+)
 
 if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
     from ieho_jax.sim.task import RolloutParams
@@ -189,7 +198,7 @@ def _check_ranges_setting(ranges, resolved) -> tuple:
     return check_ranges(ranges, resolved["uncertainty"])
 
 
-def _ranges_json(ranges: tuple) -> dict:
+def _ranges_json(ranges: tuple, values) -> dict:
     return ranges_dict(ranges)
 
 
@@ -235,9 +244,7 @@ class Ensemble:
                            flag=Flag(kind="int", metavar="N", group="objective"))
 
     def __post_init__(self):
-        given = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        for name, value in resolve(Ensemble, None, given, _ensemble_default).items():
-            object.__setattr__(self, name, value)
+        check_fields(self, _ensemble_default)
 
     def replace(self, **given) -> "Ensemble":
         """New settings, checked again; ``ranges`` not given starts from the defaults when
@@ -245,11 +252,7 @@ class Ensemble:
         unknown = sorted(set(given) - set(names_of(Ensemble)))
         if unknown:
             raise TypeError(f"unknown ensemble setting(s) {', '.join(unknown)}")
-        values = resolve(Ensemble, self, given, _ensemble_default)
-        new = object.__new__(Ensemble)
-        for name, value in values.items():
-            object.__setattr__(new, name, value)
-        return new
+        return build(Ensemble, resolve(Ensemble, self, given, _ensemble_default))
 
     @property
     def has_uncertainty(self) -> bool:
@@ -258,25 +261,12 @@ class Ensemble:
 
     def to_config(self) -> dict:
         """The settings as JSON (the robust objective's config), in the format 0.2 wrote."""
-        out = {}
-        for f in fields_of(Ensemble):
-            value = getattr(self, f.name)
-            rule = f.setting.written
-            if rule != "always" and not (rule(value) if callable(rule) else True):
-                continue
-            out[f.name] = f.setting.to_json(value) if f.setting.to_json else value
-        return out
+        return to_config(self)
 
     @classmethod
     def from_config(cls, config: Mapping) -> "Ensemble":
         """Settings read back from :meth:`to_config` (a missing ``uncertainty`` is off)."""
-        given = {f.name: f.setting.missing for f in fields_of(cls)
-                 if f.setting.missing is not NOT_GIVEN}
-        given.update({k: v for k, v in config.items()})
-        unknown = sorted(set(given) - set(names_of(cls)))
-        if unknown:
-            raise ValueError(f"unknown ensemble setting(s) {', '.join(unknown)} in a config")
-        return cls(**given)
+        return cls(**config_options(cls, config, "ensemble"))
 
 
 def _ensemble_default(field, resolved):

@@ -43,7 +43,20 @@ from ieho_jax.sim.objectives import OBJECTIVES, Objective, get_objective, settin
 from ieho_jax.sim.rollout import Model
 from ieho_jax.util.checks import check_real, float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
-from ieho_jax.util.settings import Field, Flag, fields_of, names_of, resolve, setting, table
+from ieho_jax.util.settings import (
+    Field,
+    Flag,
+    build,
+    check_fields,
+    config_options,
+    fields_of,
+    names_of,
+    resolve,
+    same,
+    setting,
+    table,
+    to_config,
+)
 
 # Every default of the simulation, defined once (the fields below hold them).
 DEFAULT_DT = 5e-3  # s, tuning step (docs/model.md#discretisation)
@@ -302,12 +315,32 @@ def _check_mismatch(mismatch, resolved):
 # JSON and traced forms of the fields that need one
 
 
-def _names(value) -> str:
+def _names(value, values) -> str:
     return value.name
 
 
-def _as_dict(value) -> dict:
+def _as_dict(value, values) -> dict:
     return value._asdict() if value else {}
+
+
+def _as_list(value, values):
+    return None if value is None else list(value)
+
+
+def _objective_json(objective, values) -> dict:
+    return objective.to_config()
+
+
+def _bounds_json(bounds, values) -> dict:
+    return {n: [lo, hi] for n, lo, hi in zip(values["tuned"], *bounds)}
+
+
+def _gains_json(gains, values) -> dict:
+    return dict(zip(values["controller"].gain_names, gains))
+
+
+def _mismatch_json(mismatch, values) -> dict:
+    return {k: f for k, f in mismatch._asdict().items() if f != 1.0}
 
 
 def _plant_from_json(name):
@@ -414,8 +447,9 @@ class Task:
         flag=Flag(kind="str", choices=_controller_names, help=_controller_help))
     controller_params: Any = setting(
         None, "the controller's constants (stsm: k2_sign; None: the controller's defaults)",
-        check=_check_controller_params, reset_with=("controller",), traced="controller",
-        written="always", to_json=_as_dict, flag=None)
+        check=_check_controller_params, reset_with=("controller",),
+        merge=_merge_controller_params, traced="controller", written="always", to_json=_as_dict,
+        from_json=lambda v: v or None, flag=None)
     scenario: Scenario = setting(
         "scenario1", "the reference to track: a registered name or a Scenario",
         check=_check_scenario, written="always", to_json=_names,
@@ -423,23 +457,23 @@ class Task:
     objective: Objective = setting(
         "paper", "the tuning objective: a registered name or an Objective",
         check=_check_objective, written="always",
-        to_json=lambda obj: obj.to_config(),
+        to_json=_objective_json,
         flag=Flag(kind="str", group="objective", choices=_objective_names,
                   help=_objective_help))
     tuned: tuple = setting(
         None, "names of the tuned parameters in order (None: the controller's gains; the "
         "kinematic constants k_x, k_y, l_x, l_y may be added)", check=_check_tuned,
-        reset_with=("controller",), written="always", to_json=list,
+        reset_with=("controller",), written="always", to_json=_as_list,
         flag=Flag("--tune", kind="names", metavar="NAMES", help=_tuned_help))
     bounds: tuple = setting(
         None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
         "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
-        reset_with=("controller", "tuned"), written="always",
+        reset_with=("controller", "tuned"), written="always", to_json=_bounds_json,
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
         None, "{gain name: value} of the controller gains used where a gain is not tuned",
-        check=_check_gains, reset_with=("controller",), traced="gains", written="always",
-        flag=None)
+        check=_check_gains, reset_with=("controller",), merge=_merge_gains, traced="gains",
+        written="always", to_json=_gains_json, flag=None)
     dt: float = setting(DEFAULT_DT, "explicit-Euler step", unit="s",
                         check=_positive("dt", "s"), traced="dt", written="always")
     T: float = setting(DEFAULT_T, "horizon", unit="s", check=_positive("T", "s"),
@@ -467,7 +501,7 @@ class Task:
     noise: tuple | None = setting(
         None, "measurement-noise std (sigma_u m/s, sigma_omega rad/s) on the measured u, "
         "omega (None: none)", check=_check_noise, follows="objective", traced="noise_sigma",
-        to_param=_no_noise, written="always", to_json=lambda v: None if v is None else list(v),
+        to_param=_no_noise, written="always", to_json=_as_list,
         flag=Flag(kind="numbers", nargs=2, metavar=("SU", "SW"), group="objective"))
     rho: float = setting(
         None, "effort weight: fitness = ISE_x + ISE_y + rho effort",
@@ -477,7 +511,7 @@ class Task:
         None, "start pose (x, y, psi) replacing the scenario's (None: the scenario's own)",
         unit="m, m, rad", check=_check_start, reset_with=("scenario",), none_is_value=True,
         traced="start", to_param=_scenario_start, written="always",
-        to_json=lambda v: None if v is None else list(v), flag=None)
+        to_json=_as_list, flag=None)
     penalty: float = setting(DEFAULT_PENALTY, "finite fitness of a diverged rollout",
                              check=_positive("penalty"), traced="penalty", written="always")
     smooth_eps: float = setting(DEFAULT_SMOOTH_EPS, "width of the smooth surrogate used by "
@@ -487,15 +521,14 @@ class Task:
         None, "{plant parameter: factor}: the plant's true parameters are the nominal ones "
         "times these, the controller keeping the nominal g1, g2", check=_check_mismatch,
         reset_with=("plant",), traced="mismatch", written=_unmismatched,
-        to_json=lambda v: {k: f for k, f in v._asdict().items() if f != 1.0},
+        to_json=_mismatch_json,
         flag=Flag(kind="factors", metavar="NAME=FACTOR",
                   help="plant parameter times a factor the controller does not know, e.g. "
                   "m_c=1.2 (repeatable; the controller keeps the nominal g1, g2)"))
 
     def __post_init__(self):
-        for name, value in _resolve_task(None, {f.name: getattr(self, f.name)
-                                                for f in dataclasses.fields(self)}).items():
-            object.__setattr__(self, name, value)
+        check_fields(self, _default_of)
+        _check_steps({f: getattr(self, f) for f in ("T", "dt", "eval_dt")})
 
     # ------------------------------------------------------------------ derived values
     @property
@@ -566,7 +599,7 @@ class Task:
     def __eq__(self, other):
         if not isinstance(other, Task):
             return NotImplemented
-        return all(_same_value(getattr(self, n), getattr(other, n)) for n in FIELD_NAMES)
+        return all(same(getattr(self, n), getattr(other, n)) for n in FIELD_NAMES)
 
     __hash__ = None
 
@@ -578,23 +611,7 @@ class Task:
         differs from its default, so configs (and the run ids hashed from them) of tasks that
         leave it at its default stay as earlier versions wrote them.
         """
-        out: dict = {"format": FORMAT}
-        values = {f.name: getattr(self, f.name) for f in fields_of(Task)}
-        for field in fields_of(Task):
-            value = values[field.name]
-            if not _written(field, value):
-                continue
-            out[field.name] = _field_json(field, value, values)
-        return jsonable(out)
-
-
-def _same_value(a, b) -> bool:
-    if a is b:
-        return True
-    try:
-        return bool(a == b)
-    except Exception:  # noqa: BLE001
-        return False
+        return jsonable({"format": FORMAT, **to_config(self)})
 
 
 def _as_arrays(value, dtype):
@@ -602,27 +619,6 @@ def _as_arrays(value, dtype):
     if hasattr(value, "_fields"):
         return type(value)(*(np.asarray(v, dtype) for v in value)) if value else ()
     return np.asarray(value, dtype)
-
-
-def _written(field: Field, value) -> bool:
-    rule = field.setting.written
-    if rule == "always":
-        return True
-    if rule == "when_set":
-        return not _same_value(value, _field_default(field))
-    return bool(rule(value))
-
-
-def _field_default(field: Field):
-    return field.default
-
-
-def _field_json(field: Field, value, values: Mapping):
-    if field.name == "bounds":
-        return {n: [lo, hi] for n, lo, hi in zip(values["tuned"], *value)}
-    if field.name == "gains":
-        return dict(zip(values["controller"].gain_names, value))
-    return field.setting.to_json(value) if field.setting.to_json is not None else value
 
 
 FIELD_NAMES = names_of(Task)
@@ -664,12 +660,9 @@ def _default_of(field: Field, resolved: Mapping):
 
 
 def _resolve_task(base: Task | None, given: Mapping) -> dict:
-    values = resolve(Task, base, given, _default_of, merge=_MERGE)
+    values = resolve(Task, base, given, _default_of)
     _check_steps(values)
     return values
-
-
-_MERGE = {"gains": _merge_gains, "controller_params": _merge_controller_params}
 
 
 def _check_steps(values: Mapping) -> None:
@@ -692,15 +685,8 @@ def _literal_k2_sign(task: Task, value) -> Task:
             raise ParameterError(f"{{literal_k2_sign}} applies to the stsm controller, not "
                                  f"{task.controller.name!r}", "literal_k2_sign")
         return task
-    return _with(task, controller_params=params._replace(k2_sign=-1.0 if value else 1.0))
-
-
-def _with(task: Task, **values) -> Task:
-    """``task`` with checked values set (no second validation)."""
-    new = object.__new__(Task)
-    for name in FIELD_NAMES:
-        object.__setattr__(new, name, values.get(name, getattr(task, name)))
-    return new
+    return build(Task, {**task.__dict__,
+                        "controller_params": params._replace(k2_sign=-1.0 if value else 1.0)})
 
 
 #: Options of :func:`make_task` that are not fields: name -> (task, value) -> task, with the
@@ -759,7 +745,7 @@ def make_task(task=None, **options) -> Task:
     settings = {k: v for k, v in rest.items() if v is not None}
     if settings:
         fields["objective"] = get_objective(objective, **settings)
-    new = _with(task if task is not None else _EMPTY, **_resolve_task(task, fields))
+    new = build(Task, _resolve_task(task, fields))
     for name, value in aliases.items():
         new = ALIASES[name](new, value)
     return new
@@ -767,9 +753,6 @@ def make_task(task=None, **options) -> Task:
 
 def _field(name: str) -> Field:
     return next(f for f in fields_of(Task) if f.name == name)
-
-
-_EMPTY = object.__new__(Task)
 
 
 # ----------------------------------------------------------------------------------------
@@ -852,23 +835,10 @@ def from_config(config: Mapping) -> Task:
     if config["format"] != FORMAT:
         raise ValueError(f"unknown task config format {config['format']!r} (this version "
                          f"reads {FORMAT!r})")
-    unknown = sorted(set(config) - set(FIELD_NAMES) - {"format"})
-    if unknown:
-        raise ValueError(f"the task config holds unknown setting(s) {', '.join(unknown)} "
-                         "(written by a newer version?)")
-    options: dict = {}
-    for field in fields_of(Task):
-        if field.name not in config:
-            continue
-        value = config[field.name]
-        if field.setting.from_json is not None:
-            value = field.setting.from_json(value)
-        options[field.name] = value
+    options = config_options(Task, {k: v for k, v in config.items() if k != "format"}, "task")
     objective = dict(config.get("objective") or {"name": "paper"})
     name = objective.pop("name", "paper")
     options["objective"] = get_objective(name).from_config(objective)
-    if options.get("controller_params") == {}:
-        options["controller_params"] = None
     return make_task(**options)
 
 

@@ -18,15 +18,16 @@ A field's :class:`Setting` (its ``metadata["setting"]``) holds
 * ``traced``: the name of the setting among the traced numbers of a rollout (None: it is not
   traced); ``to_param(value, resolved)`` its traced form;
 * ``reset_with``: earlier fields whose change resets this one to its default when it is not
-  given again (a new controller starts from its own gains);
+  given again (a new controller starts from its own gains); ``merge(given, prior,
+  resolved)``: how a given value updates the base's (``prior``) when it was not reset;
 * ``follows``: the name of an earlier field whose value supplies this one's default (a
   setting left at that default follows it when it changes, e.g. an objective's noise);
 * ``none_is_value``: whether ``None`` given for it is a value (else it means "not given");
 * ``written``: ``"always"``, ``"when_set"`` (written to JSON only when it differs from its
   default, so configs — and the run ids hashed from them — of values that do not use a
-  newer setting stay as they were) or a predicate of the value; ``to_json`` / ``from_json``
-  convert for JSON; ``missing``: the value when a config lacks the key (default: the
-  default);
+  newer setting stay as they were) or a predicate of the value; ``to_json(value, values)``
+  (``values``: every field of the value) / ``from_json(value)`` convert for JSON;
+  ``missing``: the value when a config lacks the key (default: the default);
 * ``flag``: how the setting appears on the command line: None (not at all), ``"auto"``
   (a flag ``--name`` typed by the default: float, int, str), or a :class:`Flag`.
 
@@ -79,10 +80,11 @@ class Setting(NamedTuple):
     traced: str | None = None
     to_param: Callable[[Any, Mapping], Any] | None = None
     reset_with: tuple = ()
+    merge: Callable[[Any, Any, Mapping], Any] | None = None
     follows: str | None = None
     none_is_value: bool = False
     written: str = "when_set"
-    to_json: Callable[[Any], Any] | None = None
+    to_json: Callable[[Any, Mapping], Any] | None = None
     from_json: Callable[[Any], Any] | None = None
     missing: Any = NOT_GIVEN
     flag: Flag | str | None = "auto"
@@ -129,18 +131,15 @@ def same(a, b) -> bool:
         return False
 
 
-def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], Any],
-            merge: Mapping[str, Callable] | None = None) -> dict:
-    """Every setting of ``cls`` checked, in declaration order: the given value, else the
-    base's (unless a field it resets with changed, or it follows a field that changed while
-    it was at that field's default), else the default.
+def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], Any]) -> dict:
+    """Every setting of ``cls`` checked, in declaration order: the given value (``merge``-d
+    into the base's when the field declares it), else the base's (unless a field it resets
+    with changed, or it follows a field that changed while it was at that field's default),
+    else the default.
 
     ``default_of(field, resolved)`` gives a field's default (its declared default, or for a
-    ``follows`` field the value its leader supplies). ``merge``: {name: merge(given, prior,
-    resolved)} for fields whose given value updates the base's (``prior``; None when there
-    is no base or the field was reset). Returns {name: checked value}.
+    ``follows`` field the value its leader supplies). Returns {name: checked value}.
     """
-    merge = merge or {}
     resolved: dict = {}
     changed: set = set()
     for f in fields_of(cls):
@@ -149,8 +148,8 @@ def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], An
         reset = base is None or bool(changed & set(s.reset_with))
         if f.name in given and is_given(f, given[f.name]):
             value = given[f.name]
-            if f.name in merge and not reset:
-                value = merge[f.name](value, getattr(base, f.name), resolved)
+            if s.merge is not None and not reset:
+                value = s.merge(value, getattr(base, f.name), resolved)
         elif reset:
             value = default_of(f, resolved)
         elif s.follows is not None and s.follows in changed:
@@ -166,9 +165,61 @@ def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], An
     return resolved
 
 
-def to_json(value, field: Field):
-    """A setting's value as JSON (its ``to_json`` hook, else the value itself)."""
-    return field.setting.to_json(value) if field.setting.to_json is not None else value
+def build(cls, values: Mapping):
+    """An instance of the frozen dataclass ``cls`` holding ``values`` (already checked: its
+    ``__post_init__`` is not run again)."""
+    new = object.__new__(cls)
+    for name, value in values.items():
+        object.__setattr__(new, name, value)
+    return new
+
+
+def check_fields(instance, default_of: Callable[[Field, Mapping], Any]) -> None:
+    """For ``__post_init__``: check every setting of a frozen dataclass built directly
+    (``Task(controller="pid")``) and hold the checked values."""
+    given = {f.name: getattr(instance, f.name) for f in fields_of(type(instance))}
+    for name, value in resolve(type(instance), None, given, default_of).items():
+        object.__setattr__(instance, name, value)
+
+
+def written(field: Field, value) -> bool:
+    """Whether a setting's value goes into its value's JSON (see ``Setting.written``)."""
+    rule = field.setting.written
+    if rule == "always":
+        return True
+    if rule == "when_set":
+        return not same(value, field.default)
+    return bool(rule(value))
+
+
+def to_config(instance) -> dict:
+    """The JSON of a declarative value: each setting that is ``written``, converted by its
+    ``to_json``."""
+    values = {f.name: getattr(instance, f.name) for f in fields_of(type(instance))}
+    out = {}
+    for f in fields_of(type(instance)):
+        value = values[f.name]
+        if written(f, value):
+            out[f.name] = f.setting.to_json(value, values) if f.setting.to_json else value
+    return out
+
+
+def config_options(cls, config: Mapping, what: str) -> dict:
+    """The options that rebuild a declarative value from its JSON: ``from_json`` applied, a
+    missing key given its declared ``missing`` value; a key that is no setting is a
+    ValueError (a config of a newer version)."""
+    unknown = sorted(set(config) - set(names_of(cls)))
+    if unknown:
+        raise ValueError(f"the {what} config holds unknown setting(s) {', '.join(unknown)} "
+                         "(written by a newer version?)")
+    out = {}
+    for f in fields_of(cls):
+        if f.name in config:
+            value = config[f.name]
+            out[f.name] = f.setting.from_json(value) if f.setting.from_json else value
+        elif f.setting.missing is not NOT_GIVEN:
+            out[f.name] = f.setting.missing
+    return out
 
 
 def table(cls, default_text: Callable[[Field], str] | None = None) -> str:
@@ -184,5 +235,5 @@ def table(cls, default_text: Callable[[Field], str] | None = None) -> str:
     return "\n".join(lines + [rule])
 
 
-__all__ = ["NOT_GIVEN", "Field", "Flag", "Setting", "fields_of", "names_of", "resolve", "setting",
-           "table"]
+__all__ = ["NOT_GIVEN", "Field", "Flag", "Setting", "build", "check_fields", "config_options",
+           "fields_of", "names_of", "resolve", "setting", "table", "to_config", "written"]
