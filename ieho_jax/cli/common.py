@@ -346,12 +346,12 @@ def hyperparameter_flags() -> tuple[dict, dict]:
     {static option name: {algorithm: default}}) over every registered algorithm."""
     import inspect
 
-    from ieho_jax.optimizers import OPTIMIZERS, get_optimizer
+    from ieho_jax.optimizers import OPTIMIZERS
 
     numeric: dict = {}
     options: dict = {}
     for algorithm, factory in OPTIMIZERS.items():
-        defaults = get_optimizer(algorithm).default_params
+        defaults = factory(400, 3).default_params  # the names and defaults only: not run
         for name, value in defaults._asdict().items():
             numeric.setdefault(name, {})[algorithm] = float(value)
         for name, param in inspect.signature(factory).parameters.items():

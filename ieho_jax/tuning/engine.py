@@ -156,7 +156,7 @@ def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
 # Compilation cache (ahead of time, so compile time is measured apart from run time)
 
 #: The most compiled programs the cache keeps (the least recently used is dropped).
-CACHE_SIZE = 256
+CACHE_SIZE = 512
 _COMPILED: collections.OrderedDict = collections.OrderedDict()
 
 

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.optimizers.registry import algorithm_name, get_optimizer, static_option_names
+from ieho_jax.optimizers.registry import algorithm_name, get_factory, static_option_names
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import make_task, option_names, task_options
@@ -53,7 +53,7 @@ from ieho_jax.util.progress import progress_callback
 
 def grid_names(algorithm) -> tuple[list[str], list[str]]:
     """(numeric hyper-parameters, static options) an algorithm's grid may vary."""
-    numeric = list(get_optimizer(algorithm).default_params._fields)
+    numeric = list(get_factory(algorithm)(400, 3).default_params._fields)  # names only
     options = [k for k in static_option_names(algorithm) if k != "num_generations"]
     return numeric, options
 
