@@ -184,15 +184,18 @@ def test_backend_choice():
 
 
 def test_interpret_mode_says_so_once():
-    import ieho_jax.sim.kernel as kernel
-
     if jax.default_backend() == "gpu":
         pytest.skip("compiled, not interpreted, on a GPU")
-    kernel._WARNED.discard("interpret")
-    with pytest.warns(UserWarning, match="interpret mode") as record:
-        resolve_backend("pallas")
-        resolve_backend("pallas")
-    assert len([w for w in record if "interpret" in str(w.message)]) == 1
+    code = ("import warnings\n"
+            "from ieho_jax.sim.kernel import resolve_backend\n"
+            "with warnings.catch_warnings(record=True) as record:\n"
+            "    warnings.simplefilter('always')\n"
+            "    resolve_backend('pallas'); resolve_backend('pallas')\n"
+            "print(sum('interpret mode' in str(w.message) for w in record))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)  # a fresh process: the warning has not been given yet
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-1] == "1"
 
 
 def test_block_sizes():
