@@ -179,11 +179,13 @@ def task_flags() -> tuple[TaskFlag, ...]:
     from ieho_jax.util.settings import fields_of
 
     out = []
-    for f in fields_of(Task) + fields_of(Ensemble):
-        spec = _auto_flag(f.default) if f.setting.flag == "auto" else f.setting.flag
-        if spec is not None:
-            if f in fields_of(Ensemble) and spec.group == "task":
-                spec = spec._replace(group="objective")
+    for fields, group in ((fields_of(Task), None), (fields_of(Ensemble), "objective")):
+        for f in fields:
+            spec = _auto_flag(f.default) if f.setting.flag == "auto" else f.setting.flag
+            if spec is None:
+                continue
+            if group is not None:  # an objective's settings are flags of the objective group
+                spec = spec._replace(group=group)
             out.append(TaskFlag(f.name, spec.spelling or flag(f.name), spec, f.setting,
                                 f.default))
     for name, spec in ALIAS_FLAGS.items():

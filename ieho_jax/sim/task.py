@@ -209,9 +209,9 @@ def _check_gains(gains, resolved) -> tuple:
 
 
 def _merge_controller_params(given, prior, resolved):
-    if isinstance(given, Mapping) and prior is not None and prior:
-        return prior._replace(**{k: v for k, v in given.items() if k in prior._fields}) \
-            if set(given) <= set(prior._fields) else given
+    """Constants given as a dict update the base task's (the same controller)."""
+    if isinstance(given, Mapping) and prior:
+        return {**prior._asdict(), **given}
     return given
 
 
