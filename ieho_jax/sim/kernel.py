@@ -7,7 +7,9 @@ over blocks of candidates, each program keeps its block's state (plant, controll
 accumulators: about 20 floats per candidate) in registers for every step and writes it once.
 
 One copy of the maths. The kernel calls the same :func:`~ieho_jax.sim.rollout.make_step_core`
-the scan does, built from the same task (plant, controller, scenario, objective settings); the
+the scan does (one control sample: the controller, then its m plant steps; sampled-data
+control, docs/model.md#sampled_data, runs in the kernel as two nested loops), built from the
+same task (plant, controller, scenario, objective settings); the
 initial state (:func:`~ieho_jax.sim.rollout.initial_carry`), the per-step inputs shared by the
 population (:func:`~ieho_jax.sim.rollout.reference_table`: reference, disturbance, peak mask
 and the measurement noise) and the metrics (:func:`~ieho_jax.sim.rollout.finalise`) are
@@ -161,8 +163,8 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
 
     values: (P, D); the population is padded (repeating its last row) to a multiple of the
     block size and the padding dropped from the metrics. block: candidates per program (a
-    power of two; default :func:`block_size`); unroll: steps per loop iteration (the step is
-    unrolled by hand: Triton refuses ``unroll`` inside kernels); interpret: None runs the
+    power of two; default :func:`block_size`); unroll: control samples per loop iteration
+    (unrolled by hand: Triton refuses ``unroll`` inside kernels); interpret: None runs the
     kernel compiled on a GPU and interpreted elsewhere. Traceable (inside ``jit``/``vmap``).
     """
     if interpret is None:
@@ -182,19 +184,24 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
         values = jnp.concatenate([values, jnp.repeat(values[-1:], padded - size, axis=0)])
 
     compensated = needs_compensation(num_steps, p.dt.dtype)  # Kahan sums, as the scan
-    xs = reference_table(model, num_steps, p, noise_key, noisy)
-    state0 = unstack_carry(initial_carry(values, model, p, tuple(a[0] for a in xs[:4]),
+    table = reference_table(model, num_steps, p, noise_key, noisy)
+    state0 = unstack_carry(initial_carry(values, model, p, tuple(a[0] for a in table.sample[:4]),
                                          compensated))
     leaves0, state_tree = jax.tree.flatten(state0)
     columns = value_columns(values)
     pvec, p_tree, p_shapes = _flat_params(p)
+    xs = table.sample + table.plant
     n_cols, n_leaves, n_xs = len(columns), len(leaves0), len(xs)
-    main = num_steps // unroll
+    n_sample = len(table.sample)
+    m = model.substeps  # plant steps per control sample
+    num_samples = num_steps // m
+    main = num_samples // unroll
 
     def kernel(*refs):
         col_refs = refs[:n_cols]
         leaf_refs = refs[n_cols:n_cols + n_leaves]
         xs_refs = refs[n_cols + n_leaves:n_cols + n_leaves + n_xs]
+        sample_refs, plant_refs = xs_refs[:n_sample], xs_refs[n_sample:]
         par_ref = refs[n_cols + n_leaves + n_xs]
         out_refs = refs[n_cols + n_leaves + n_xs + 1:]
         with plain():  # no fusions to steer inside a kernel (see fastmath)
@@ -203,8 +210,9 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
             core = make_step_core(cols, model, params, noisy=noisy, compensated=compensated)
             state = jax.tree.unflatten(state_tree, [r[...] for r in leaf_refs])
 
-            def advance(n, st):
-                st, _ = core(st, tuple(r[n] for r in xs_refs))
+            def advance(k, st):  # one control sample: the controller, then m plant steps
+                st, _ = core(st, tuple(r[k] for r in sample_refs),
+                             lambda j: tuple(r[k * m + j] for r in plant_refs))
                 return st
 
             def body(i, st):
@@ -213,8 +221,8 @@ def pallas_rollout(values, p: RolloutParams, model: Model, num_steps: int, noise
                 return st
 
             state = jax.lax.fori_loop(0, main, body, state)
-            if main * unroll < num_steps:
-                state = jax.lax.fori_loop(main * unroll, num_steps, advance, state)
+            if main * unroll < num_samples:
+                state = jax.lax.fori_loop(main * unroll, num_samples, advance, state)
             for r, v in zip(out_refs, jax.tree.leaves(state)):
                 r[...] = v
 

@@ -58,8 +58,10 @@ from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.registry import Registry
 from ieho_jax.util.settings import names_of
 
-#: The task settings an objective may supply when they are not given.
-DEFAULTABLE = ("noise", "tau_max", "rho")
+#: The task settings an objective may supply when they are not given: the realistic options,
+#: and the steps and sampled-data settings (docs/model.md#sampled_data).
+DEFAULTABLE = ("noise", "tau_max", "rho", "dt", "eval_dt", "control_dt", "integrator",
+               "delay")
 #: The rollout backends a fitness may run on.
 ALL_BACKENDS = ("xla", "pallas")
 

@@ -40,8 +40,8 @@ from ieho_jax.physics.robot import ROBOT, Plant, RobotParams
 from ieho_jax.physics.scenarios import SCENARIOS, Scenario, get_scenario
 from ieho_jax.sim import limits
 from ieho_jax.sim.objectives import OBJECTIVES, Objective, get_objective, setting_names
-from ieho_jax.sim.rollout import Model
-from ieho_jax.util.checks import check_real, float_dtype, jsonable
+from ieho_jax.sim.rollout import INTEGRATORS, Model
+from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.settings import (
     Field,
@@ -311,6 +311,52 @@ def _check_mismatch(mismatch, resolved):
     return params_type(**factors)
 
 
+def _whole_multiple(value: float, step: float) -> int | None:
+    """value / step when it is a whole number m >= 1 (to the horizon's tolerance), else None."""
+    m = int(round(value / step))
+    return m if m >= 1 and abs(m * step - value) <= HORIZON_RTOL * value else None
+
+
+def _check_control_dt(value, resolved):
+    """The controller's sample period: a whole multiple of dt and of eval_dt (the plant steps
+    of tuning and of the re-evaluation), dividing T (docs/model.md#sampled_data)."""
+    if value is None:
+        return None  # the controller runs at the plant step
+    ts = check_real("control_dt", value, positive=True, unit="s")
+    for step in ("dt", "eval_dt"):
+        h = resolved[step]
+        if _whole_multiple(ts, h) is None:
+            raise ParameterError(
+                f"{{control_dt}}={ts:g} s must be a whole multiple of {{{step}}}={h:g} s (the "
+                f"controller runs every m plant steps); use a {{{step}}} that divides it",
+                "control_dt", step)
+    T = resolved["T"]
+    if _whole_multiple(T, ts) is None:
+        raise ParameterError(f"{{T}}={T:g} s is not a whole number of control samples of "
+                             f"{{control_dt}}={ts:g} s", "T", "control_dt")
+    return ts
+
+
+def _check_integrator(value, resolved) -> str:
+    if isinstance(value, str) and value.lower() in INTEGRATORS:
+        return value.lower()
+    raise ParameterError(f"{{integrator}} must be one of {', '.join(INTEGRATORS)}, got "
+                         f"{value!r}", "integrator")
+
+
+def _check_delay(value, resolved) -> int:
+    delay = check_int("delay", value, 0)
+    if delay == 0:
+        return 0
+    ts = resolved["control_dt"] or resolved["dt"]
+    samples = int(round(resolved["T"] / ts))
+    if delay >= samples:
+        raise ParameterError(f"{{delay}}={delay} control samples is the whole horizon "
+                             f"({samples} samples of {ts:g} s): no torque would ever be applied",
+                             "delay")
+    return delay
+
+
 # ----------------------------------------------------------------------------------------
 # JSON and traced forms of the fields that need one
 
@@ -356,6 +402,10 @@ def _unlimited(value, resolved):
 
 def _no_noise(value, resolved):
     return (0.0, 0.0) if value is None else value
+
+
+def _plant_step(value, resolved):
+    return resolved["dt"] if value is None else value
 
 
 def _scenario_start(value, resolved):
@@ -474,13 +524,15 @@ class Task:
         None, "{gain name: value} of the controller gains used where a gain is not tuned",
         check=_check_gains, reset_with=("controller",), merge=_merge_gains, traced="gains",
         written="always", to_json=_gains_json, flag=None)
-    dt: float = setting(DEFAULT_DT, "explicit-Euler step", unit="s",
-                        check=_positive("dt", "s"), traced="dt", written="always")
+    dt: float = setting(DEFAULT_DT, "the plant's integration step (and the controller's "
+                        "unless control_dt is set)", unit="s", check=_positive("dt", "s"),
+                        follows="objective", traced="dt", written="always")
     T: float = setting(DEFAULT_T, "horizon", unit="s", check=_positive("T", "s"),
                        written="always")
-    eval_dt: float = setting(EVAL_DT, "step of the re-evaluation of the best values, whose "
-                             "metrics (and figures) are reported",
-                             unit="s", check=_positive("eval_dt", "s"), written="always")
+    eval_dt: float = setting(EVAL_DT, "plant step of the re-evaluation of the best values, "
+                             "whose metrics (and figures) are reported",
+                             unit="s", check=_positive("eval_dt", "s"), follows="objective",
+                             written="always")
     robot: RobotParams = setting(
         None, "robot parameters: None (preset dhaouadi), a preset name, a RobotParams or a "
         "dict of overrides", check=lambda v, r: r["plant"].resolve(v), reset_with=("plant",),
@@ -525,6 +577,21 @@ class Task:
         flag=Flag(kind="factors", metavar="NAME=FACTOR",
                   help="plant parameter times a factor the controller does not know, e.g. "
                   "m_c=1.2 (repeatable; the controller keeps the nominal g1, g2)"))
+    # Sampled-data control (docs/model.md#sampled_data); written only when set, so the configs
+    # and run ids of tasks that leave them at their defaults are those earlier versions wrote.
+    control_dt: float | None = setting(
+        None, "the controller's sample period Ts, a whole multiple of dt and eval_dt (None: "
+        "the plant step dt); eval_dt then refines only the plant", unit="s",
+        check=_check_control_dt, follows="objective", traced="control_dt",
+        to_param=_plant_step, flag=Flag(kind="number"))
+    integrator: str = setting(
+        "euler", "the plant's integration method over dt: euler or rk4",
+        check=_check_integrator, follows="objective",
+        flag=Flag(kind="str", choices=lambda: INTEGRATORS))
+    delay: int = setting(
+        0, "whole control samples between computing a torque and applying it (0 is applied "
+        "until the first arrives)", check=_check_delay, follows="objective",
+        flag=Flag(kind="int"))
 
     def __post_init__(self):
         check_fields(self, _default_of)
@@ -533,8 +600,20 @@ class Task:
     # ------------------------------------------------------------------ derived values
     @property
     def model(self) -> Model:
-        """The static structure of the rollout (selects the compiled program)."""
-        return Model(self.plant, self.controller, self.scenario, self.tuned)
+        """The static structure of the rollout at the tuning step (selects the compiled
+        program)."""
+        return self.model_at()
+
+    def model_at(self, dt: float | None = None) -> Model:
+        """The static structure of the rollout with the plant step ``dt`` (default: the
+        tuning step): the controller runs every control_dt / dt plant steps."""
+        step = self.dt if dt is None else dt
+        m = 1 if self.control_dt is None else _whole_multiple(self.control_dt, step)
+        if m is None:
+            raise ParameterError(f"{{control_dt}}={self.control_dt:g} s is not a whole "
+                                 f"multiple of the plant step {step:g} s", "control_dt")
+        return Model(self.plant, self.controller, self.scenario, self.tuned, m,
+                     self.integrator, self.delay)
 
     @property
     def num_dims(self) -> int:
@@ -635,8 +714,11 @@ RolloutParams.__module__ = __name__
 
 
 def _default_text(field: Field) -> str:
-    if field.setting.follows == "objective":
+    if field.setting.follows == "objective" and field.default is None:
         return "the objective's"
+    if field.setting.follows == "objective":
+        own = field._replace(setting=field.setting._replace(follows=None))
+        return f"{_default_text(own)} or the objective's"
     value = field.default
     if isinstance(value, str):
         return f'``"{value}"``'
@@ -655,7 +737,7 @@ Task.__doc__ = Task.__doc__.replace("{settings}", table(Task, _default_text).rep
 
 def _default_of(field: Field, resolved: Mapping):
     if field.setting.follows == "objective":
-        return resolved["objective"].defaults.get(field.name)
+        return resolved["objective"].defaults.get(field.name, field.default)
     return field.default
 
 
