@@ -215,18 +215,24 @@ def _value(x):
     return x() if callable(x) else x
 
 
+def _shown(v) -> str:
+    if v is None:
+        return "none"
+    if isinstance(v, tuple):
+        return " ".join(_shown(x) for x in v)
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
 def _default_text(f: TaskFlag, default) -> str:
     if f.setting is not None and f.setting.follows == "objective":
         from ieho_jax.sim.objectives import OBJECTIVES
 
-        def shown(v):
-            if v is None:
-                return "none"
-            return " ".join(f"{x:g}" for x in v) if isinstance(v, tuple) else f"{v:g}"
-
-        per = ", ".join(f"{n}: {shown(o.defaults.get(f.name))}" for n, o in OBJECTIVES.items()
+        per = ", ".join(f"{n}: {_shown(o.defaults[f.name])}" for n, o in OBJECTIVES.items()
                         if f.name in o.defaults)
-        return f"default: the objective's; {per}"
+        if f.default is None:
+            return f"default: the objective's; {per}"
+        own = _shown(default if default is not None else f.default)
+        return f"default {own}" + (f"; objectives that set it: {per}" if per else "")
     if default is None or f.spec.kind in ("on", "off"):
         return ""
     return f"default {default:g}" if isinstance(default, float) else f"default {default}"

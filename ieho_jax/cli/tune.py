@@ -123,6 +123,9 @@ def print_report(result, files) -> None:
     con.print()
     con.print(metrics_table(result.metrics, title=f"metrics at dt = {task['eval_dt']:g} s",
                             rho=task.get("rho"), horizon=task["T"]))
+    warning = result.discretisation_warning
+    if warning:
+        con.print(f"warning: {warning}", soft_wrap=True)
     rm = result.robust_metrics
     if rm:
         con.print()

@@ -182,6 +182,11 @@ def single_rollout_fitness(key, values, params, model: Model, num_steps: int,
 
 PAPER_OPTIONS = {"noise": None, "tau_max": None, "rho": 0.0}
 REALISTIC_OPTIONS = {"noise": (0.01, 0.02), "tau_max": 20.0, "rho": 1e-3}
+#: The realistic options on a sampled-data robot (docs/model.md#hardware_objective): the
+#: controller at 200 Hz with one sample of delay, the plant by RK4 at a step chosen by
+#: measurement (tuning and re-evaluation agree within 0.5 % for tuned stsm, smc and pid).
+HARDWARE_OPTIONS = {**REALISTIC_OPTIONS, "control_dt": 5e-3, "delay": 1, "integrator": "rk4",
+                    "dt": 5e-3, "eval_dt": 1e-3}
 _SINGLE = dict(smooth=True, backends=ALL_BACKENDS, noise_switch=True)
 
 _BUILT_IN = [
@@ -197,6 +202,15 @@ _BUILT_IN = [
         "ISE_x + ISE_y + 1e-3 * effort with noise (0.01 m/s, 0.02 rad/s) on u, omega and "
         "a 20 N m torque limit (docs/model.md#realistic_objective)",
         REALISTIC_OPTIONS,
+        single_rollout_fitness,
+        **_SINGLE,
+    ),
+    Objective(
+        "hardware",
+        "the realistic objective on a sampled-data robot: the controller every 5 ms (200 Hz) "
+        "on sampled, noisy measurements, its torques applied one sample late and held, the "
+        "plant by RK4 (docs/model.md#hardware_objective)",
+        HARDWARE_OPTIONS,
         single_rollout_fitness,
         **_SINGLE,
     ),

@@ -40,6 +40,7 @@ from __future__ import annotations
 import collections
 import math
 import time
+from collections.abc import Mapping
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -335,7 +336,7 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
     dt = task.eval_dt if dt is None else dt
     num_steps = task.num_steps(dt)
     params = task.params(dt)
-    model = task.model
+    model = task.model_at(dt)  # eval_dt refines the plant; the controller keeps control_dt
     g = _padded(np.asarray(values, float), params.dt.dtype)
     backend = check_resolved(backend)
     guard_rollout("re-evaluation", num_steps, g.shape[0], params.dt.dtype, noisy=True)
@@ -353,6 +354,38 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
         row["diverged"] = bool(columns["diverged"][i])
         out.append(row)
     return out, compile_s
+
+
+#: The relative difference between the winner's fitness at eval_dt and at the tuning step above
+#: which a result is flagged (the tuner may be exploiting the integration step).
+DISCRETISATION_RTOL = 0.02
+
+
+def discretisation_check(best: np.ndarray, task: Task, at_eval_dt: Mapping,
+                         tuning_fitness: float | None = None, backend: str = "xla") -> dict:
+    """How much the winner's fitness moves when the plant step is refined from dt to eval_dt.
+
+    at_eval_dt: the winner's metrics at eval_dt (fixed noise key). The fitness at dt is
+    ``tuning_fitness`` where that is the same number (a noise-free task: the tuning fitness
+    is deterministic), else the winner re-evaluated at dt with the same fixed key, so noise
+    cancels and only the step differs. Returns {"dt", "eval_dt", "fitness_at_dt",
+    "fitness_at_eval_dt", "relative_difference", "flagged", "compile_time_s"}; flagged when
+    the difference exceeds :data:`DISCRETISATION_RTOL`.
+    """
+    compile_s = 0.0
+    if tuning_fitness is None:
+        (at_dt,), compile_s = evaluate_values(np.asarray(best, float)[None], task, dt=task.dt,
+                                              backend=backend)
+        f_dt = at_dt["fitness"]
+    else:
+        f_dt = tuning_fitness
+    f_eval = at_eval_dt["fitness"]
+    finite = f_dt is not None and f_eval is not None and np.isfinite(f_dt) and np.isfinite(f_eval)
+    rel = abs(f_eval - f_dt) / max(abs(f_dt), np.finfo(float).tiny) if finite else None
+    return {"dt": task.dt, "eval_dt": task.eval_dt, "fitness_at_dt": f_dt,
+            "fitness_at_eval_dt": f_eval, "relative_difference": rel,
+            "flagged": bool(rel is not None and rel > DISCRETISATION_RTOL),
+            "compile_time_s": compile_s}
 
 
 def exact_fitness(values: np.ndarray, task: Task):

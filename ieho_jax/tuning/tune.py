@@ -26,6 +26,7 @@ from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
+from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine
@@ -70,6 +71,27 @@ class TuneResult:
     controller: str = "stsm"
     tuned: tuple = ("k1", "lam", "k2")
     backend: str = "xla"  # the rollout backend that ran the generations ("xla" or "pallas")
+    # The winner's fitness at the tuning step and at eval_dt (same fixed noise key), their
+    # relative difference and whether it exceeds 2 % (engine.discretisation_check); None
+    # when eval_dt equals dt.
+    discretisation: dict | None = None
+
+    @property
+    def discretisation_warning(self) -> str | None:
+        """One line when the winner's fitness moves by more than 2 % from the tuning step to
+        eval_dt (the tuner may be exploiting the integration step), else None."""
+        d = self.discretisation
+        if not d or not d["flagged"]:
+            return None
+        task = self.config.get("task", {})
+        hint = ("a smaller --dt" if task.get("control_dt") else
+                f"--control-dt {d['dt']:g} (the controller at its own rate, the plant finer) "
+                "or a smaller --dt")
+        return (f"the winner's fitness is {d['fitness_at_dt']:.6g} at the tuning step dt = "
+                f"{d['dt']:g} s but {d['fitness_at_eval_dt']:.6g} at eval_dt = "
+                f"{d['eval_dt']:g} s ({100 * d['relative_difference']:.1f} % apart, more "
+                f"than {100 * engine.DISCRETISATION_RTOL:g} %): the tuner may be exploiting "
+                f"the integration step; try {hint}")
 
     @property
     def best_values(self) -> dict:
@@ -225,6 +247,13 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
             devices, config) -> TuneResult:
     task = plan.task
     (metrics,), eval_compile_s = engine.evaluate_values(best[None], task, backend=plan.backend)
+    disc = None
+    if task.eval_dt != task.dt:
+        # A noise-free single-rollout task: the tuning fitness is the winner's fitness at dt.
+        exact = not plan.noisy and task.objective.fitness is single_rollout_fitness
+        disc = engine.discretisation_check(best, task, metrics,
+                                           best_fitness if exact else None, plan.backend)
+        eval_compile_s += disc.pop("compile_time_s")
     ensemble = task.objective.ensemble
     robust_metrics = robust_report(best, task) if ensemble is not None else None
     return TuneResult(
@@ -246,6 +275,7 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         controller=task.controller.name,
         tuned=tuple(task.tuned),
         backend=plan.backend,
+        discretisation=disc,
     )
 
 
