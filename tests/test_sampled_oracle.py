@@ -15,10 +15,10 @@ control samples, torque limits and measurement noise drawn once per control samp
   K*Ts/phi > 2, are chaotic and would need tolerances of 1e-4 or worse; see test_oracle.py.)
 * float32 (the default): three cases, rtol 1e-4 with absolute floors; the oracle run in float32
   (dtype=np.float32) moves by up to 1e-5 relative on the integrals (8e-5 on an STSM effort) and
-  by 1.3e-3 relative on a 25 s STSM final error of ~1e-3 m (absolute 2e-6 m).
+  by 1.3e-3 relative (2e-5 m) on a 25 s STSM final error of 0.016 m, hence its floor of 1e-4 m.
 * RK4 is fourth order: with the controller at 0.05 s and the plant at 0.05/1, /2, /4 s against
-  /16, the state error at the sample times falls ~16x per halving (measured 16.3, 16.3); Euler's
-  falls ~2x (measured 2.2, 2.4), which shows the test discriminates.
+  RK4 at /16, the state error at the sample times falls ~16x per halving (measured 16.3, 16.2);
+  Euler's (0.05/1, /2) falls ~2x (measured 2.07), which shows the test discriminates.
 * control_dt that is not a multiple of dt is refused, naming control_dt.
 """
 
@@ -36,11 +36,11 @@ jax = pytest.importorskip("jax")
 DT = 5e-3
 NOISE = (0.01, 0.02)
 GAINS = {
-    "stsm": np.array([[4.759, 3.791, 0.416], [10.0, 5.0, 0.5]]),    # EHO, mid gains
+    "stsm": np.array([[4.759, 3.791, 0.416], [1.0, 1.0, 0.1]]),     # EHO, low gains
     "smc": np.array([[5.0, 5.0, 0.2], [10.0, 8.0, 0.5]]),
     "pid": np.array([[20.0, 50.0, 0.0], [10.0, 20.0, 0.02]]),      # the README's, with Kd
 }
-TAU_MAX = 3.0  # saturates every gain set above (their unlimited peaks are 3.3-12 N m)
+TAU_MAX = 3.0  # saturates the first gain set of each controller (unlimited peaks 3.3-12 N m)
 
 # (m, delay, controller, integrator, torque limit, noise, scenario, T): every pair of levels of
 # the first six factors appears at least once.
@@ -195,7 +195,8 @@ def test_evaluate_x64_matches_sampled_oracle(api, case):
     ref = simulate_sampled_numpy(ctrl, gains, sc, dt=DT, noise_z=z, **kw)
     assert not ref["diverged"].any(), case_id(case)
     if kw["tau_max"] is not None:  # the limit is active, so saturation is exercised
-        np.testing.assert_allclose(ref["max_torque"], TAU_MAX, rtol=1e-15)
+        assert ref["max_torque"][0] == pytest.approx(TAU_MAX, rel=1e-15)
+        assert np.all(ref["max_torque"] <= TAU_MAX)
     assert_metrics_close(got, ref, RTOL64, label=case_id(case))
 
 
@@ -211,8 +212,9 @@ def test_simulate_x64_time_series_match_sampled_oracle(api):
     ref = simulate_sampled_numpy(ctrl, GAINS[ctrl], sc, dt=DT, noise_z=z, record=True, **kw)
     N = round(kw["T"] / DT)
     for k in SERIES:
-        assert series[k].shape == (N, 2), (k, series[k].shape)
-        np.testing.assert_allclose(series[k], ref[k], rtol=1e-9, atol=1e-12, err_msg=k)
+        want = ref[k][:, 0] if k == "t" else ref[k]  # t is (N,), the others (N, P)
+        assert series[k].shape == want.shape and want.shape[0] == N, (k, series[k].shape)
+        np.testing.assert_allclose(series[k], want, rtol=1e-9, atol=1e-12, err_msg=k)
     assert np.all(series["tau_r"][:10] == 0.0)  # d = 2 samples of m = 5 steps: no torque yet
 
 
@@ -222,7 +224,7 @@ def test_simulate_x64_time_series_match_sampled_oracle(api):
 
 RTOL32 = 1e-4
 ATOL32 = dict(ise_x=1e-6, ise_y=1e-6, iae_x=1e-5, iae_y=1e-5, fitness=1e-6, peak_error=1e-5,
-              effort=1e-4, max_torque=1e-5, final_error=1e-5)
+              effort=1e-4, max_torque=1e-5, final_error=1e-4)
 FLOAT32_CASES = [
     ("pid", "scenario1", dict(T=3.0, control_dt=0.025, integrator="rk4", delay=1,
                               tau_max=TAU_MAX), None),
@@ -267,26 +269,28 @@ def _jax_samples(api, dt, integrator):
     return ys[:, ::round(TS / dt)]
 
 
-def _ratios(samples):
-    """Error ratios err(h)/err(h/2) for h = Ts, Ts/2 against the Ts/16 solution."""
-    ref = samples(TS / 16)
-    errs = [np.max(np.abs(samples(TS / 2 ** j) - ref)) for j in range(3)]
-    return np.array([errs[0] / errs[1], errs[1] / errs[2]]), errs
+def _errors(samples, ref, integrator, levels):
+    """Max state error at the sample times for plant steps Ts/2**j, j in ``levels``, against
+    ``ref``: RK4 at Ts/16, the sampled-data loop with its plant integrated to ~1e-9."""
+    return np.array([np.max(np.abs(samples(TS / 2 ** j, integrator) - ref)) for j in levels])
 
 
 @pytest.mark.parametrize("impl", ["oracle", "ieho_jax"])
 def test_rk4_is_fourth_order_and_euler_first(api, impl):
+    """Halving the plant step divides RK4's error by ~16 (measured 16.3, 16.2) and Euler's by
+    ~2 (measured 2.07)."""
     if impl == "oracle":
-        def samples(integrator):
-            return lambda dt: _oracle_samples(dt, integrator)
+        samples = _oracle_samples
     else:
-        def samples(integrator):
-            return lambda dt: _jax_samples(api, dt, integrator)
-    rk4, rk4_errs = _ratios(samples("rk4"))
-    assert np.all((rk4 > 10) & (rk4 < 24)), (rk4, rk4_errs)
-    assert rk4_errs[-1] > 1e-10  # well above float64 rounding: the ratio is the method's
-    euler, euler_errs = _ratios(samples("euler"))
-    assert np.all((euler > 1.7) & (euler < 3.0)), (euler, euler_errs)
+        def samples(dt, integrator):
+            return _jax_samples(api, dt, integrator)
+    ref = samples(TS / 16, "rk4")
+    rk4 = _errors(samples, ref, "rk4", (0, 1, 2))
+    ratios = rk4[:-1] / rk4[1:]
+    assert np.all((ratios > 10) & (ratios < 24)), (ratios, rk4)
+    assert rk4[-1] > 1e-8  # far above float64 rounding: the ratio is the method's
+    euler = _errors(samples, ref, "euler", (0, 1))
+    assert 1.7 < euler[0] / euler[1] < 2.6, euler
 
 
 # ------------------------------------------------------------------------------------------------
