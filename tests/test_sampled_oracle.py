@@ -11,7 +11,8 @@ control samples, torque limits and measurement noise drawn once per control samp
   The gain sets are ones whose discrete loop is contracting at these sample periods: perturbing
   the start by 1e-13 moves the oracle's metrics by at most 1e-8 relative (measured; most by
   ~1e-12), so rounding-order differences between two correct implementations stay far below
-  1e-9. (Chattering gain sets, e.g. STSM's IEHO gains at control_dt = 0.05 s or SMC with
+  1e-9 (measured against ieho_jax at c01ea72: 1e-11 on the m = 1 STSM case, <= 1.2e-14 on the
+  others). (Chattering gain sets, e.g. STSM's IEHO gains at control_dt = 0.05 s or SMC with
   K*Ts/phi > 2, are chaotic and would need tolerances of 1e-4 or worse; see test_oracle.py.)
 * float32 (the default): three cases, rtol 1e-4 with absolute floors; the oracle run in float32
   (dtype=np.float32) moves by up to 1e-5 relative on the integrals (8e-5 on an STSM effort) and
