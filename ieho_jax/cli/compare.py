@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from ieho_jax.cli.common import (
@@ -45,7 +44,8 @@ def add(sub) -> None:
                    "with every algorithm, evaluate every winner (scenarios, chattering, the "
                    "held-out robust ensemble with model uncertainty) and write the study's "
                    "tables and figures; --tune then names only kinematic constants added to "
-                   "each controller's gains (the cascade, e.g. --tune k_x,k_y)")
+                   "each controller's gains (the cascade, e.g. --tune k_x,k_y), and --heldout "
+                   "sets the size of that held-out ensemble for any objective")
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",
                    help="show progress bars even with --json or when stderr is not a terminal")
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from ieho_jax.report.tables import write_compare_tables
     from ieho_jax.tuning import prepare_compare, run_compare, simulate_config, summarize
     from ieho_jax.tuning.compat import upgrade_compare_config
-    from ieho_jax.util.files import atomic_write_json
+    from ieho_jax.util.files import atomic_write_json, json_text
 
     t0 = time.perf_counter()
     if args.seeds < 1:
@@ -118,9 +118,9 @@ def run(args: argparse.Namespace) -> int:
     files.append(all_path)
     wall = time.perf_counter() - t0
     if args.json:
-        print(json.dumps({"out": args.out, "ran": ran, "resumed": resumed, "files": files,
+        print(json_text({"out": args.out, "ran": ran, "resumed": resumed, "files": files,
                           "representative": summary["representative"],
-                          "ranksum": summary["ranksum"], "wall_time_s": wall}))
+                          "ranksum": summary["ranksum"], "wall_time_s": wall}, indent=None))
         return 0
     from ieho_jax.report.terminal import console, gains_table, ranksum_terminal, sig
 
@@ -160,15 +160,16 @@ def run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0) -
     from ieho_jax.sim.api import simulate
     from ieho_jax.tuning import engine
     from ieho_jax.tuning.study import prepare_study, run_study, summarize_study
-    from ieho_jax.util.files import atomic_write_json
+    from ieho_jax.util.files import atomic_write_json, json_text
 
-    heldout = options.get("heldout")  # robust: the objective's held-out size is the study's
+    # --heldout: the study's held-out ensemble, for any objective (for the robust one also
+    # its own held-out setting: prepare_study passes it on)
     setup = prepare_study(
         [c.lower() for c in args.controllers], algorithms, args.scenarios, args.seeds,
         tuning_scenario=tuning_scenario, population_size=args.population_size,
         num_generations=args.num_generations, hyperparams=hyperparams,
         tuned=options.pop("tuned", None), bounds=options.pop("bounds", None),
-        **({"heldout": heldout} if heldout is not None else {}), **options,
+        heldout=options.pop("heldout", None), **options,
     )
     done = open_study_dir(args.out, setup)
     log = sys.stderr if args.json else sys.stdout
@@ -208,9 +209,9 @@ def run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0) -
     files.append(all_path)
     wall = time.perf_counter() - t0
     if args.json:
-        print(json.dumps({"out": args.out, "ran": ran, "files": files,
+        print(json_text({"out": args.out, "ran": ran, "files": files,
                           "representative": summary["representative"],
-                          "wall_time_s": wall}))
+                          "wall_time_s": wall}, indent=None))
         return 0
     for a in algorithms:
         for c, cell in summary["cells"][a].items():

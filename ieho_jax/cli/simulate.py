@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from ieho_jax.cli.common import (
     CLIError,
@@ -52,6 +51,7 @@ def default_values(task) -> tuple:
 def run(args: argparse.Namespace) -> int:
     from ieho_jax.sim.api import evaluate
     from ieho_jax.sim.task import make_task
+    from ieho_jax.util.files import json_text
 
     task = make_task(**task_kwargs(args))
     values = default_values(task) if args.gains is None else tuple(args.gains)
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                        f"({' '.join(task.tuned)}), got {len(values)}")
     metrics = evaluate(values, task=task).to_dict()
     if args.json:
-        print(json.dumps(metrics))
+        print(json_text(metrics, indent=None))
         return 0
     from ieho_jax.report.terminal import console, gains_table, metrics_table
 

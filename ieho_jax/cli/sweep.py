@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from ieho_jax.cli.common import (
@@ -120,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     hyperparams = clan_hyperparams(algorithms, args.num_clans)
     task_options = task_kwargs(args)
     from ieho_jax.tuning import prepare_sweep, run_sweep
+    from ieho_jax.util.files import json_text
 
     setup = prepare_sweep(
         args.out, algorithms, grid, args.scenarios, args.seeds,
@@ -142,11 +142,11 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("this part of the sweep holds no runs (more parts than batches)")
     best = min(records, key=lambda r: r["best_fitness"])
     if args.json:
-        print(json.dumps({"out": args.out, "runs": len(records), "ran": len(ran),
+        print(json_text({"out": args.out, "runs": len(records), "ran": len(ran),
                           "resumed": len(records) - len(ran), "best": {
                               k: best[k] for k in ("run_id", "algorithm", "scenario", "seed",
                                                    "grid", "best_gains", "best_fitness")},
-                          "wall_time_s": wall}))
+                          "wall_time_s": wall}, indent=None))
         return 0
     from ieho_jax.report.terminal import console, gains_table, sig
 

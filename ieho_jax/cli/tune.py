@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 
 from ieho_jax.cli.common import (
     CLIError,
@@ -66,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     options = task_kwargs(args)
     make_task(**options)  # every task flag checked (one line) before the run
     from ieho_jax.report.files import TUNE_OUTPUTS, write_tune_outputs
-    from ieho_jax.util.files import check_out_dir
+    from ieho_jax.util.files import check_out_dir, json_text
 
     if args.out:  # checked now, created only once the run has a result to write
         check_out_dir(args.out, TUNE_OUTPUTS)
@@ -88,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         traj = simulate_config(result.config, result.best_gains, result.scenario, every=every)
         out["files"] = write_tune_outputs(args.out, out, traj)
     if args.json:
-        print(json.dumps(out))
+        print(json_text(out, indent=None))
         return 0
     print_report(result, out.get("files", []))
     return 0

@@ -16,6 +16,7 @@ import numpy as np
 
 from ieho_jax.util.checks import check_int, jsonable
 from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.registry import check_name
 from ieho_jax.util.schema import stored_float
 
 from .base import (
@@ -51,10 +52,11 @@ OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
 
 def register_optimizer(name: str, factory: Callable[..., Strategy], *,
                        replace: bool = False) -> Callable[..., Strategy]:
-    """Make ``factory`` available under ``name`` wherever an algorithm name is accepted."""
-    if not isinstance(name, str) or not name or name != name.lower() or "+" in name:
-        raise ValueError(f"an optimiser name must be a non-empty lower-case string without "
-                         f"'+', got {name!r}")
+    """Make ``factory`` available under ``name`` wherever an algorithm name is accepted
+    (a lower-case safe name, :func:`~ieho_jax.util.registry.check_name`: it names files)."""
+    check_name(name, "optimiser")
+    if name != name.lower():
+        raise ParameterError(f"an optimiser's {{name}} must be lower-case, got {name!r}", "name")
     if not callable(factory):
         raise TypeError(f"factory must be callable, got {factory!r}")
     if name in OPTIMIZERS and not replace and OPTIMIZERS[name] is not factory:

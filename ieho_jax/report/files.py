@@ -38,8 +38,10 @@ from ieho_jax.util.files import (
     FileWarning,
     atomic_write_json,
     check_out_dir,
+    check_path_part,
     clean_temporaries,
     ensure_out_dir,
+    out_path,
     save_figure,
     warn_file,
 )
@@ -101,14 +103,27 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
 
 
 def compare_outputs(config: Mapping) -> list[str]:
-    """Every path (relative to the compare directory) a comparison of ``config`` writes."""
+    """Every path (relative to the compare directory) a comparison of ``config`` writes
+    (ValueError for an algorithm or scenario name that would put a file elsewhere)."""
     names = [CONFIG_FILE, "records.json"]
-    names += [f"{RECORDS_DIR}/{a}.json" for a in config["algorithms"]]
+    names += [f"{RECORDS_DIR}/{records_file(a)}" for a in config["algorithms"]]
     names += [f"{t}.{ext}" for t in ("table4", "table5", "ranksum") for ext in ("md", "csv")]
-    numbered = {"fixed_point": "fig4", "scenario1": "fig5", "scenario2": "fig6"}
     scenarios = ["fixed_point"] + [s for s in config["scenarios"] if s != "fixed_point"]
-    names += [f"{numbered.get(sc, 'fig')}_{sc}.png" for sc in scenarios]
+    names += [scenario_figure_file(sc) for sc in scenarios]
     return names + ["fig7_convergence.png"]
+
+
+_NUMBERED = {"fixed_point": "fig4", "scenario1": "fig5", "scenario2": "fig6"}
+
+
+def records_file(algorithm: str) -> str:
+    """``<algorithm>.json``, the file of an algorithm's records (checked to be a plain name)."""
+    return check_path_part(algorithm, "algorithm name") + ".json"
+
+
+def scenario_figure_file(scenario: str) -> str:
+    """``fig<N>_<scenario>.png``, a scenario's trajectory figure (a plain name, checked)."""
+    return f"{_NUMBERED.get(scenario, 'fig')}_{check_path_part(scenario, 'scenario name')}.png"
 
 
 TUNE_OUTPUTS = ("result.json", "convergence.png", "trajectory.png")
@@ -247,7 +262,7 @@ def open_compare_dir(out: str, config: Mapping,
     clean_temporaries(records_dir)
     records = []
     for algorithm in config["algorithms"]:
-        path = os.path.join(records_dir, f"{algorithm}.json")
+        path = out_path(records_dir, records_file(algorithm), what="algorithm name")
         records += read_records_file(path, config, algorithm)
     return records
 
@@ -259,7 +274,7 @@ def save_records(out: str, algorithm: str, records: Sequence[Mapping],
     The file's other records are kept; with ``config`` only its valid records (a corrupt
     file or record is replaced by the new ones, never merged with them).
     """
-    path = os.path.join(out, RECORDS_DIR, f"{algorithm}.json")
+    path = out_path(out, RECORDS_DIR, records_file(algorithm), what="algorithm name")
     if config is None:
         config = read_config(os.path.join(out, CONFIG_FILE))
     with warnings.catch_warnings():  # open_compare_dir reported the file's problems already
@@ -286,13 +301,12 @@ def write_compare_figures(out: str, records: Sequence[Mapping], summary: Mapping
     labels = [f"{display_name(a)} (seed {summary['representative'][a]})" for a in algorithms]
     disturbance = task_section(config).get("disturbance")
     paths = []
-    numbered = {"fixed_point": "fig4", "scenario1": "fig5", "scenario2": "fig6"}
     for sc, traj in trajectories.items():
         if sc == "fixed_point":
             fig = figures.fixed_point_figure(traj, labels, disturbance)
         else:
             fig = figures.tracking_figure(traj, labels, sc, disturbance)
-        path = os.path.join(out, f"{numbered.get(sc, 'fig')}_{sc}.png")
+        path = out_path(out, scenario_figure_file(sc))
         save_figure(fig, path)
         paths.append(path)
     histories = {

@@ -31,9 +31,10 @@ from ieho_jax.report.files import (
     json_round_trip,
     open_compare_dir,
     read_config,
+    records_file,
     save_records,
 )
-from ieho_jax.report.tables import run_description, smallest_p
+from ieho_jax.report.tables import ranksum_note, run_description
 from ieho_jax.report.text import csv_table, markdown_table, median_iqr_text, number_text
 from ieho_jax.tuning import study as _study
 from ieho_jax.util import schema
@@ -41,7 +42,9 @@ from ieho_jax.util.files import (
     atomic_write_json,
     atomic_write_text,
     check_out_dir,
+    check_path_part,
     ensure_out_dir,
+    out_path,
     save_figure,
     warn_file,
 )
@@ -52,21 +55,34 @@ KEY_QUANTITIES = ("tuning/fitness", "heldout/fitness", "heldout/chattering")
 
 
 def study_outputs(setup) -> list[str]:
-    """Every path (relative to the study directory) a study writes."""
+    """Every path (relative to the study directory) a study writes. ValueError for a
+    controller, scenario or algorithm name that would put a file outside the directory, or
+    a controller whose directory would be one of the study's own files."""
     names = [CONFIG_FILE, "records.json", "study_summary.json", "fig_heldout_boxplot.png",
              "fig_ise_effort.png"]
     names += [f"{t}.{ext}" for t in ("study_table", "study_gains", "study_ranksum")
               for ext in ("md", "csv")]
     first = next(iter(setup.compares.values()))
-    names += [f"fig_controllers_{first.eval_scenarios[-1]}_{a}.png"
+    names += [controllers_figure_file(first.eval_scenarios[-1], a)
               for a in first.config["algorithms"]]
+    for c in setup.compares:
+        check_path_part(c, "controller name")
+        if c in names:
+            raise ValueError(f"controller name {c!r} is the name of one of the study's own "
+                             "files; rename the controller")
     for c, cmp in setup.compares.items():
         names += [f"{c}/{name}" for name in _compare_dir_outputs(cmp.config)]
     return names
 
 
+def controllers_figure_file(scenario: str, algorithm: str) -> str:
+    """``fig_controllers_<scenario>_<algorithm>.png`` (both checked to be plain names)."""
+    return (f"fig_controllers_{check_path_part(scenario, 'scenario name')}_"
+            f"{check_path_part(algorithm, 'algorithm name')}.png")
+
+
 def _compare_dir_outputs(config) -> list[str]:
-    return [CONFIG_FILE] + [f"{RECORDS_DIR}/{a}.json" for a in config["algorithms"]]
+    return [CONFIG_FILE] + [f"{RECORDS_DIR}/{records_file(a)}" for a in config["algorithms"]]
 
 
 def open_study_dir(out: str, setup) -> dict:
@@ -89,7 +105,7 @@ def open_study_dir(out: str, setup) -> dict:
         atomic_write_json(path, config)
     done = {}
     for c, cmp in setup.compares.items():
-        sub = os.path.join(out, c)
+        sub = out_path(out, c, what="controller name")
         records = open_compare_dir(sub, cmp.config, outputs=_compare_dir_outputs(cmp.config))
         bad = []
         for r in records:
@@ -127,7 +143,7 @@ def check_study_evaluation(record, eval_scenarios, heldout: int) -> str | None:
 
 def save_study_records(out: str, controller: str, algorithm: str, records) -> str:
     """Add finished (evaluated) records to ``<controller>/records/<algorithm>.json``."""
-    return save_records(os.path.join(out, controller), algorithm, records)
+    return save_records(out_path(out, controller, what="controller name"), algorithm, records)
 
 
 # ----------------------------------------------------------------------------------------
@@ -211,9 +227,8 @@ def study_ranksum_table(summary: Mapping, setup) -> tuple[str, str]:
             for t in tests if t["quantity"] in keys]
     md = ("# Rank-sum tests between controllers at the same algorithm\n\n"
           f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
-          f"controller (lower is better); with {s} seeds each, complete separation gives "
-          f"p = {number_text(smallest_p(s))}. ISE per scenario, the tuning and held-out "
-          "fitness and the held-out chattering here; study_ranksum.csv has every quantity."
+          f"controller (lower is better). {ranksum_note(s)} ISE per scenario, the tuning and "
+          "held-out fitness and the held-out chattering here; study_ranksum.csv has every quantity."
           "\n\n" + markdown_table(header, rows))
     csv_text = csv_table([[t["algorithm"], t["quantity"], t["a"], t["b"], t["median_a"],
                            t["median_b"], t["n_a"], t["n_b"], t["U"], t["p_value"]]
@@ -258,7 +273,7 @@ def write_study_figures(out: str, results: Mapping[str, Sequence[Mapping]], summ
         fig = figures.controllers_figure(traj, labels, scenario, disturbance)
         fig.suptitle(f"{display_name(algorithm)}-tuned controllers on {scenario} "
                      f"({first.task.objective.name} objective)")
-        path = os.path.join(out, f"fig_controllers_{scenario}_{algorithm}.png")
+        path = out_path(out, controllers_figure_file(scenario, algorithm))
         save_figure(fig, path)
         paths.append(path)
     groups = {}

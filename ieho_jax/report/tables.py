@@ -177,12 +177,37 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
 
 
 def smallest_p(s: int) -> float:
-    """The p-value of two completely separated samples of size s (scipy's own method: exact
-    for small samples, the normal approximation for larger ones)."""
+    """The p-value of two completely separated samples of size s without ties (scipy's
+    default method: exact when s <= 8, the normal approximation for larger samples)."""
     from scipy.stats import mannwhitneyu
 
     return float(mannwhitneyu(range(s), range(s, 2 * s), alternative="two-sided").pvalue)
 
+
+def smallest_tied_p(s: int) -> float:
+    """The p-value of two completely separated samples of size s whose values are each all
+    equal (ties: scipy's normal approximation with tie correction, lower than without)."""
+    from scipy.stats import mannwhitneyu
+
+    return float(mannwhitneyu([0.0] * s, [1.0] * s, alternative="two-sided").pvalue)
+
+
+def ranksum_note(s: int) -> str:
+    """What the p of a rank-sum table is, for s values per sample (one sentence each)."""
+    method = "exact" if s <= 8 else "normal approximation"
+    note = (f"p is scipy.stats.mannwhitneyu's two-sided p-value (method 'auto': the exact "
+            f"distribution of U when a sample has at most 8 values and none is tied, "
+            f"otherwise the normal approximation with tie and continuity corrections). With "
+            f"{s} seeds each and no ties, complete separation gives p = "
+            f"{number_text(smallest_p(s))} ({method})")
+    tied = smallest_tied_p(s)
+    if s > 1 and tied < smallest_p(s):
+        how = ("switch to the normal approximation, where" if s <= 8
+               else "enter the tie correction, and")
+        note += (f"; tied values (e.g. runs that reach the same optimum) {how} complete "
+                 f"separation gives a smaller p, down to {number_text(tied)} when each "
+                 "sample's values are all equal")
+    return note + ". Every value of both samples the same: U = n_a n_b / 2, p = 1."
 
 def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
     """(Markdown, CSV) of the two-sided Mann-Whitney U (rank-sum) tests."""
@@ -198,8 +223,7 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
         f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
         "algorithm: lower is better for every quantity; p is the probability of a rank "
         "separation at least this large if both algorithms' results came from the same "
-        f"distribution. With {s} seeds each, complete separation gives p = "
-        f"{number_text(smallest_p(s))}. {run_description(config)}.\n\n"
+        f"distribution. {ranksum_note(s)} {run_description(config)}.\n\n"
         + markdown_table(header, rows)
     )
     csv_text = csv_table(

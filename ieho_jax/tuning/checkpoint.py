@@ -32,7 +32,7 @@ from ieho_jax.tuning import compat
 from ieho_jax.util import schema
 from ieho_jax.util.checks import differences_text
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
-from ieho_jax.util.files import atomic_write_bytes, check_out_file
+from ieho_jax.util.files import atomic_write_bytes, check_out_file, json_text
 from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.checkpoint/1"
@@ -75,7 +75,8 @@ def save(path: str, carry: Any, history: np.ndarray, done: int, fingerprint: Map
         "fingerprint": json.loads(json.dumps(fingerprint)),
     }
     buf = _io.BytesIO()
-    np.savez(buf, meta=np.asarray(json.dumps(meta)), history=np.asarray(history), **arrays)
+    np.savez(buf, meta=np.asarray(json_text(meta, indent=None)), history=np.asarray(history),
+             **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 

@@ -30,7 +30,7 @@ from typing import Mapping
 
 from ieho_jax.tuning.compat import upgrade_run_config
 from ieho_jax.util import schema
-from ieho_jax.util.files import check_out_file, try_lock, unlock, warn_file
+from ieho_jax.util.files import check_out_file, json_text, try_lock, unlock, warn_file
 from ieho_jax.util.schema import shortest_float32
 
 
@@ -210,7 +210,7 @@ def open_append(path: str) -> int:
 
 def append_record(fd: int, record: Mapping) -> None:
     """Append ``record`` as one line: one os.write of the whole line, then fsync."""
-    data = (json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n").encode("utf-8")
+    data = (json_text(record, compact=True) + "\n").encode("utf-8")
     written = os.write(fd, data)
     while written < len(data):  # regular files write everything at once; be safe anyway
         written += os.write(fd, data[written:])

@@ -24,12 +24,17 @@ def quartiles(values) -> dict:
 
 
 def ranksum(a, b) -> tuple[float, float]:
-    """(U, p) of the two-sided Mann-Whitney U test of samples a and b; when every value of
-    both is the same, (n_a n_b / 2, 1): no evidence either way (scipy would return NaN)."""
+    """(U, p) of the two-sided Mann-Whitney U test of samples a and b (U of ``a``):
+    ``scipy.stats.mannwhitneyu(a, b, alternative="two-sided")``, whose default method is the
+    exact distribution of U when a sample has at most 8 values and no value is tied, and
+    otherwise the normal approximation with tie and continuity corrections. When every value
+    of both samples is exactly the same, (n_a n_b / 2, 1): no evidence either way (older scipy
+    returns NaN there). Values that differ, however little, are ranked as they are."""
     from scipy.stats import mannwhitneyu
 
-    if np.allclose(a, a[0]) and np.allclose(b, a[0]):
-        return len(a) * len(b) / 2.0, 1.0
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.size and np.all(a == a[0]) and np.all(b == a[0]):
+        return a.size * b.size / 2.0, 1.0
     res = mannwhitneyu(a, b, alternative="two-sided")
     return float(res.statistic), float(res.pvalue)
 

@@ -30,6 +30,7 @@ from ieho_jax.physics import kinematic as _kin
 from ieho_jax.physics.controllers import get_controller
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble, simulate
+from ieho_jax.sim.objectives import get_objective, setting_names
 from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
@@ -93,7 +94,7 @@ class StudySetup(NamedTuple):
 
 
 def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None, bounds=None,
-                  heldout: int = _ens.DEFAULT_HELDOUT, **compare_kwargs) -> StudySetup:
+                  heldout: int | None = None, **compare_kwargs) -> StudySetup:
     """Check every input of a study (nothing compiles).
 
     Args:
@@ -103,7 +104,10 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         controller (``controller`` and ``tuned`` excepted).
       tuned: kinematic constants (k_x, k_y, l_x, l_y) tuned with each controller's gains.
       bounds: {name: (lower, upper)} overrides of the added constants' bounds.
-      heldout: size of the held-out robust ensemble every winner is evaluated on.
+      heldout: size of the held-out robust ensemble every winner is evaluated on, for any
+        objective (default: the objective's own ``heldout`` setting if it has one, else
+        ``ensemble.DEFAULT_HELDOUT``). For an objective with a ``heldout`` setting (robust)
+        it is that setting too: a study has one held-out ensemble.
     """
     for name in ("controller", "task"):
         if compare_kwargs.get(name) is not None:
@@ -118,7 +122,16 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         if stray:
             raise ParameterError(f"{{bounds}} given for {', '.join(stray)}, not among the added "
                              f"constants ({', '.join(extra) or 'none'})", "bounds")
-    heldout = _ens.check_ensemble(heldout, "heldout")
+    objective = compare_kwargs.get("objective")
+    if objective is not None and "heldout" in setting_names(objective):
+        if heldout is None:
+            own = getattr(get_objective(objective), "ensemble", None)
+            heldout = own.heldout if own is not None else None
+        compare_kwargs["heldout"] = heldout
+    heldout = _ens.check_ensemble(_ens.DEFAULT_HELDOUT if heldout is None else heldout,
+                                  "heldout")
+    if "heldout" in compare_kwargs:
+        compare_kwargs["heldout"] = heldout
     compares = {}
     for name in controllers:
         gains = get_controller(name).gain_names
@@ -239,10 +252,12 @@ def _quartiles(values) -> dict:
 
 
 def study_value(record: Mapping, evaluation: str, metric: str) -> float:
-    """One number of a record: its tuning fitness, or a study metric of one evaluation."""
+    """One number of a record: its tuning fitness, or a study metric of one evaluation (NaN
+    for an unavailable one: stored as null, e.g. the peak error after 15 s when T < 15 s)."""
     if evaluation == "tuning":
         return float(record["best_fitness"])
-    return float(record["study"][evaluation][metric])
+    value = record["study"][evaluation][metric]
+    return float("nan") if value is None else float(value)
 
 
 def quantities(eval_scenarios: Sequence[str]) -> list[tuple[str, str]]:

@@ -148,12 +148,15 @@ def jsonable(value):
 
 
 def unavailable_as_none(value):
-    """A metric value (or list/dict of them) for JSON: a non-finite float (an unavailable
-    metric, e.g. peak_error when T < 15 s) becomes None, so JSON holds null, never NaN."""
+    """A metric value (or list/tuple/dict of them) for JSON: a non-finite float (an
+    unavailable metric, e.g. peak_error when T < 15 s) becomes None, so JSON holds null,
+    never NaN."""
     if isinstance(value, Mapping):
         return {k: unavailable_as_none(v) for k, v in value.items()}
     if isinstance(value, list):
         return [unavailable_as_none(v) for v in value]
+    if isinstance(value, tuple):
+        return tuple(unavailable_as_none(v) for v in value)
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

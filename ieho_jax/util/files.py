@@ -4,6 +4,13 @@ Every write goes to a temporary file in the same directory, is ``fsync``-ed, the
 ``os.replace``-d over the target: a reader (or an interrupted run) sees the old file or the
 new one.
 
+Every JSON file (and every JSON line of a sweep file) is encoded by :func:`json_text`: an
+unavailable metric (a non-finite float, e.g. peak_error when T < 15 s) is written as null and
+the text is standard JSON, never NaN or Infinity.
+
+Every path built from a name (a controller's, a scenario's, an algorithm's) goes through
+:func:`out_path`, which refuses a name that would put the file outside its directory.
+
 Outputs are checked before a run (:func:`check_out_dir`, :func:`check_out_file`) without
 creating anything, so a refused run leaves nothing behind and an accepted one cannot lose
 its result to an unwritable path at the end.
@@ -24,6 +31,8 @@ import tempfile
 import warnings
 from collections.abc import Iterable, Iterator
 from typing import Any
+
+from ieho_jax.util.checks import unavailable_as_none
 
 try:  # POSIX; elsewhere files are not locked (one file per process is then required)
     import fcntl
@@ -69,8 +78,45 @@ def atomic_write_text(path: str, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def json_text(obj: Any, *, indent: int | None = 1, compact: bool = False) -> str:
+    """The one JSON encoding of every file this package writes (and of ``--json`` output):
+    non-finite floats (unavailable metrics) as null, anything else JSON cannot hold exactly
+    refused (``allow_nan=False``: the text is standard JSON, never NaN or Infinity).
+    ``compact``: one line without spaces (a sweep file's line)."""
+    separators = (",", ":") if compact else None
+    return json.dumps(unavailable_as_none(obj), indent=None if compact else indent,
+                      separators=separators, allow_nan=False)
+
+
 def atomic_write_json(path: str, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=True) + "\n")
+    """Write ``obj`` as :func:`json_text` to ``path`` atomically."""
+    atomic_write_text(path, json_text(obj) + "\n")
+
+
+def check_path_part(part: str, what: str = "name") -> str:
+    """``part`` if it is one plain file or directory name (not empty, '.', '..', no path
+    separator or NUL), so that a path joined from it stays in its directory; ValueError."""
+    bad = (not isinstance(part, str) or part in ("", ".", "..") or "/" in part or "\0" in part
+           or (os.sep != "/" and os.sep in part) or (os.altsep is not None and os.altsep in part))
+    if bad:
+        raise ValueError(f"{what} {part!r} cannot be part of a file name (it would put the "
+                         "file outside its output directory); use a name of letters, digits, "
+                         "'_', '-' and '.'")
+    return part
+
+
+def out_path(out, *parts: str, what: str = "name") -> str:
+    """``os.path.join(out, *parts)`` where each part is a name built from a user's value
+    (a controller, scenario or algorithm name): refused (ValueError) unless every part is a
+    plain name (:func:`check_path_part`) and the path lies inside ``out``."""
+    for part in parts:
+        check_path_part(part, what)
+    out = os.fspath(out)
+    path = os.path.join(out, *parts)
+    base = os.path.abspath(out)
+    if os.path.commonpath([base, os.path.abspath(path)]) != base:  # pragma: no cover - guard
+        raise ValueError(f"{what} {'/'.join(parts)!r} would put a file outside {out!r}")
+    return path
 
 
 def save_figure(fig, path: str, dpi: int = 120) -> None:

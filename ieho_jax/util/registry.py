@@ -3,13 +3,40 @@
 ``resolve(value_or_name)`` returns a registered value by name, or checks and returns a value
 passed directly, so every entry point accepts either; ``register(value)`` makes a value
 available by its ``name`` everywhere (the CLI's choices included).
+
+A registered name becomes part of file names (a study's ``<controller>/`` directory, a
+figure's ``fig_<scenario>.png``, ``records/<algorithm>.json``), so it must be a safe name
+(:func:`check_name`): a letter or ``_`` first, then letters, digits, ``_``, ``-`` and ``.``,
+no ``..``, at most 64 characters. A value passed directly, unregistered, may carry any name;
+every path built from a name is checked where it is built
+(:func:`ieho_jax.util.files.out_path`).
 """
 
 from __future__ import annotations
 
+import re
 from typing import Callable, Generic, TypeVar
 
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
+
 T = TypeVar("T")
+
+_SAFE_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_.\-]{0,63}")
+
+
+def check_name(name, kind: str) -> str:
+    """``name`` if it is a safe name to register (see the module docstring); a one-line
+    :class:`~ieho_jax.util.errors.ParameterError` naming ``{name}`` otherwise."""
+    article = "an" if kind[0] in "aeiou" else "a"
+    if not isinstance(name, str):
+        raise ParameterTypeError(f"{article} {kind}'s {{name}} must be a str, got "
+                                 f"{type(name).__name__} {name!r}", "name")
+    if not _SAFE_NAME.fullmatch(name) or ".." in name:
+        raise ParameterError(
+            f"{article} {kind}'s {{name}} must start with a letter or '_' and hold only "
+            f"letters, digits, '_', '-' and '.' (no '..', at most 64 characters: it becomes "
+            f"part of file names), got {name!r}", "name")
+    return name
 
 
 def _same(a, b) -> bool:
@@ -28,7 +55,7 @@ class Registry(dict, Generic[T]):
         self.value_type = value_type
         self.check = check
         for value in initial:
-            self[value.name] = value
+            self[check_name(value.name, kind)] = value
 
     def validate(self, value: T) -> T:
         """The registry's type and a non-empty name, then the kind's own ``check`` (which
@@ -42,8 +69,10 @@ class Registry(dict, Generic[T]):
         return self.check(value)
 
     def register(self, value: T, *, replace: bool = False) -> T:
-        """Make ``value`` available by its name wherever a name of this kind is accepted."""
+        """Make ``value`` available by its name wherever a name of this kind is accepted
+        (a safe name: :func:`check_name`)."""
         value = self.validate(value)
+        check_name(value.name, self.kind)
         existing = super().get(value.name)
         if existing is not None and not replace and not _same(existing, value):
             raise ValueError(f"a {self.kind} named {value.name!r} is already registered "
