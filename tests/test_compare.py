@@ -163,3 +163,43 @@ def test_unwritable_out(tmp_path, capsys):
     blocker.write_text("x")
     assert run_cli(["compare", "--out", str(blocker / "o"), *CLI_TINY]) == 2
     assert "cannot write to output directory" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------
+# Rank-sum tests: what scipy computes, and the note that says so
+
+
+@pytest.mark.parametrize("a, b, expected", [
+    # close but completely separated values are ranked, not taken as all equal (the old
+    # np.allclose test turned both into U = 2, p = 1)
+    ([1.0, 1.000001], [1.000003, 1.000004], (0.0, 1 / 3)),
+    ([1e-9, 2e-9], [3e-9, 4e-9], (0.0, 1 / 3)),
+    ([0.0, 1.0], [2.0, 3.0], (0.0, 1 / 3)),          # exact: no ties, 2 values each
+    ([0.0, 0.0], [2.0, 3.0], (0.0, 0.22067136)),     # ties: the normal approximation
+    ([0.0, 0.0], [2.0, 2.0], (0.0, 0.19393085)),
+    ([0.5, 0.5], [0.5, 0.5], (2.0, 1.0)),            # every value the same: no evidence
+])
+def test_ranksum_is_scipys_two_sided_test(a, b, expected):
+    from scipy.stats import mannwhitneyu
+
+    from ieho_jax.tuning.stats import ranksum
+
+    u, p = ranksum(a, b)
+    assert (u, p) == pytest.approx(expected, rel=1e-7)
+    if len(set(a + b)) > 1:
+        ref = mannwhitneyu(a, b, alternative="two-sided")
+        assert (u, p) == (float(ref.statistic), float(ref.pvalue))
+
+
+def test_ranksum_note_states_the_method_and_the_tied_case():
+    """The note said the smallest p for 2 seeds is 0.33333 while tied rows showed 0.22067
+    and 0.19393: it states scipy's exact / normal-approximation choice and the tied case."""
+    from ieho_jax.report.tables import ranksum_table
+
+    config = tune_mod.prepare_compare(["pso"], ["scenario2"], 2, population_size=8,
+                                      num_generations=2, T=1.0, dt=0.01, eval_dt=0.01).config
+    md, _ = ranksum_table({"ranksum": []}, config)
+    text = " ".join(md.split())
+    assert "p = 0.33333 (exact)" in text and "0.19393" in text
+    assert "normal approximation with tie and continuity corrections" in text
+    assert "U = n_a n_b / 2, p = 1" in text

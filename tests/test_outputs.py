@@ -159,3 +159,102 @@ def test_sweep_run_ids_agree_between_float32_and_x64(tmp_path):
     narrow = ids()
     with x64():
         assert ids() == narrow
+
+
+# ----------------------------------------------------------------------------------------
+# Paths built from names stay inside the output directory
+
+
+def _strict_json(text):
+    """json.loads that refuses NaN / Infinity (what standard JSON readers do)."""
+    def refuse(token):
+        raise ValueError(f"non-standard JSON token {token}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_an_algorithm_name_cannot_put_records_outside_out(tmp_path):
+    """An unregistered factory carries any name (its __name__): '../../evil' made
+    records/<name>.json land outside --out; refused before anything is created."""
+    from ieho_jax.optimizers.pso import make_pso
+
+    def factory(population_size, num_dims, **kw):
+        return make_pso(population_size, num_dims, **kw)
+
+    factory.__name__ = "../../evil"
+    setup = prepare_compare([factory], ["scenario2"], 1, **SMALL)
+    assert setup.config["algorithms"] == ["../../evil"]
+    with pytest.raises(ValueError, match="algorithm name '../../evil' cannot be part of a file"):
+        report_files.open_compare_dir(str(tmp_path / "out"), setup.config)
+    with pytest.raises(ValueError, match="cannot be part of a file"):
+        report_files.save_records(str(tmp_path / "out"), "../../evil", [], setup.config)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("scenario", ["x/../../escaped", "..", "."])
+def test_a_scenario_name_cannot_put_a_figure_outside_out(scenario, tmp_path):
+    config = prepare_compare(["pso"], ["scenario2"], 1, **SMALL).config
+    config = {**config, "scenarios": [scenario]}
+    with pytest.raises(ValueError, match="scenario name .* cannot be part of a file"):
+        report_files.open_compare_dir(str(tmp_path / "out"), config)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("controller, match", [
+    ("../evil", "cannot be part of a file"),
+    (".", "cannot be part of a file"),
+    ("config.json", "the name of one of the study's own files"),
+    ("records.json", "the name of one of the study's own files"),
+])
+def test_a_controller_name_cannot_leave_or_collide_with_the_study_dir(controller, match,
+                                                                        tmp_path):
+    """A study's <controller>/ directory: '../evil' wrote outside --out, '.' collided with
+    the study's config.json (a value passed unregistered may still carry such a name)."""
+    from ieho_jax.report import study as report_study
+    from ieho_jax.tuning.study import prepare_study
+
+    setup = prepare_study(["stsm"], ["pso"], ["scenario2"], 1, **SMALL)
+    setup = setup._replace(compares={controller: setup.compares["stsm"]},
+                           controllers=(controller,))
+    with pytest.raises(ValueError, match=match):
+        report_study.open_study_dir(str(tmp_path / "out"), setup)
+    assert list(tmp_path.iterdir()) == []
+    if controller in ("../evil", "."):
+        with pytest.raises(ValueError, match=match):
+            report_study.save_study_records(str(tmp_path / "out"), controller, "pso", [])
+
+
+def test_out_path_joins_plain_names_only(tmp_path):
+    from ieho_jax.util.files import out_path
+
+    assert out_path(str(tmp_path), "pid", "records", "pso.json") == str(
+        tmp_path / "pid" / "records" / "pso.json")
+    for bad in ("", ".", "..", "a/b", "../x", "/abs", "a\0b"):
+        with pytest.raises(ValueError, match="cannot be part of a file name"):
+            out_path(str(tmp_path), bad)
+
+
+# ----------------------------------------------------------------------------------------
+# One JSON writer: unavailable metrics as null, never NaN or Infinity
+
+
+def test_every_json_writer_writes_null_for_unavailable_numbers(tmp_path):
+    from ieho_jax.tuning.records import append_record, open_append
+    from ieho_jax.util.files import atomic_write_json, json_text
+
+    nan, inf = float("nan"), float("inf")
+    value = {"peak_error": nan, "rows": [1.0, inf, -inf], "pair": (nan, 2.0),
+             "nested": {"x": [{"y": nan}]}}
+    expected = {"peak_error": None, "rows": [1.0, None, None], "pair": [None, 2.0],
+                "nested": {"x": [{"y": None}]}}
+    path = tmp_path / "a.json"
+    atomic_write_json(str(path), value)
+    assert _strict_json(path.read_text()) == expected
+    fd = open_append(str(tmp_path / "s.jsonl"))
+    try:
+        append_record(fd, value)
+    finally:
+        os.close(fd)
+    (line,) = (tmp_path / "s.jsonl").read_text().splitlines()
+    assert _strict_json(line) == expected
+    assert _strict_json(json_text(value, indent=None)) == expected

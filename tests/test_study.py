@@ -72,6 +72,79 @@ def test_study_writes_tables_figures_and_records(tiny_study):
     assert len(ranks) == 1 and {ranks[0]["a"], ranks[0]["b"]} == {"stsm", "pid"}
 
 
+def _strict_json(path):
+    """A file's JSON, refusing NaN / Infinity (not standard JSON)."""
+    def refuse(token):
+        raise ValueError(f"{path} holds {token}")
+
+    return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def test_study_files_are_standard_json_with_null_for_unavailable_metrics(tiny_study):
+    """T = 2 s < 15 s: the peak error after 15 s is unavailable, written as null (it was
+    NaN in records.json, study_summary.json and every controller's records)."""
+    out, _ = tiny_study
+    paths = sorted(out.rglob("*.json"))
+    assert {p.name for p in paths} >= {"records.json", "study_summary.json", "pso.json"}
+    for path in paths:
+        _strict_json(path)
+    for c in ("stsm", "pid"):
+        for r in _strict_json(out / c / "records" / "pso.json"):
+            assert r["study"]["heldout"]["peak_error"] is None
+            assert r["study"]["scenario2"]["peak_error"] is None
+            assert r["study"]["heldout"]["fitness"] > 0
+    summary = _strict_json(out / "study_summary.json")
+    assert summary["cells"]["pso"]["pid"]["heldout/peak_error"]["median"] is None
+
+
+class _Stop(Exception):
+    pass
+
+
+@pytest.mark.parametrize("objective", ["realistic", "robust"])
+def test_study_heldout_flag_for_every_objective(objective, tmp_path, monkeypatch):
+    """--heldout sets the study's held-out ensemble for any objective (refused before for a
+    non-robust one; a crash, 'multiple values for keyword argument', for the robust one);
+    for the robust objective it is the objective's own held-out setting too."""
+    seen = {}
+
+    def stop(setup, **kwargs):
+        seen["setup"] = setup
+        raise _Stop
+
+    monkeypatch.setattr(study, "run_study", stop)
+    with pytest.raises(_Stop):
+        run_cli(["compare", "--controllers", "stsm,pid", "--objective", objective,
+                 "--heldout", "3", *TINY, "--out", str(tmp_path / "out")])
+    setup = seen["setup"]
+    assert setup.heldout == 3 and setup.config["heldout"] == 3
+    for cmp in setup.compares.values():
+        ensemble = cmp.task.objective.ensemble
+        assert (ensemble.heldout if ensemble is not None else None) == (
+            3 if objective == "robust" else None)
+    assert study.prepare_study(["stsm"], ["pso"], objective=objective).heldout == DEFAULT_HELDOUT
+
+
+@pytest.mark.slow  # a whole study (two controllers, robust ensembles): about a minute
+def test_the_issues_robust_study_command_runs(tmp_path):
+    """``compare --controllers stsm,pid --objective robust --heldout 3 --out D`` (always
+    failed before), on a tiny budget: every winner evaluated on 3 held-out realisations."""
+    out = tmp_path / "D"
+    tiny = ["--algorithms", "pso", "--seeds", "2", "--population-size", "8",
+            "--num-generations", "2", "--T", "1", "--dt", "0.02", "--eval-dt", "0.02",
+            "--scenarios", "scenario2", "--ensemble", "2"]
+    assert run_cli(["compare", "--controllers", "stsm,pid", "--objective", "robust",
+                    "--heldout", "3", *tiny, "--out", str(out)]) == 0
+    config = _strict_json(out / "config.json")
+    assert config["heldout"] == 3
+    assert {c["task"]["objective"]["heldout"] for c in config["compare"].values()} == {3}
+    for c in ("stsm", "pid"):
+        for r in _strict_json(out / c / "records" / "pso.json"):
+            assert len(r["study"]["heldout"]["fitness_per_realisation"]) == 3
+    for path in out.rglob("*.json"):
+        _strict_json(path)
+
+
 def test_study_evaluation_recomputed_independently(tiny_study):
     """Chattering is the torques' total variation; the held-out ensemble uses the realistic
     conditions with model uncertainty (different from the same ensemble without it)."""

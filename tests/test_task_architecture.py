@@ -275,6 +275,45 @@ def test_registered_optimizer_runs_by_name_and_as_a_factory():
         OPTIMIZERS.pop("my_pso", None)
 
 
+UNSAFE_NAMES = ["../evil", ".", "..", "x/../../escaped", "a b", "a,b", "-x", "x..y", "x" * 65,
+                "\u00e9t\u00e9", 3]
+
+
+def _unsafe_registrations(name):
+    stsm = ieho_jax.CONTROLLERS["stsm"]
+    return [
+        ("controller", lambda: ieho_jax.register_controller(stsm._replace(name=name))),
+        ("scenario", lambda: ieho_jax.register_scenario(ELLIPSE._replace(name=name))),
+        ("objective", lambda: ieho_jax.register_objective(
+            ieho_jax.Objective(name, "test", {}, lambda key, v, p, m, n: v[:, 0]))),
+        ("optimiser", lambda: ieho_jax.register_optimizer(name, OPTIMIZERS["pso"])),
+    ]
+
+
+@pytest.mark.parametrize("name", UNSAFE_NAMES, ids=repr)
+def test_registration_refuses_names_that_are_not_safe_file_name_parts(name):
+    """A registered name becomes part of file names ('../evil' wrote outside --out, '.'
+    collided with a study's config.json): refused at registration, in one line."""
+    registries = (ieho_jax.CONTROLLERS, ieho_jax.SCENARIOS, ieho_jax.OBJECTIVES, OPTIMIZERS)
+    before = [dict(r) for r in registries]
+    for kind, register in _unsafe_registrations(name):
+        with pytest.raises((ValueError, TypeError)) as info:
+            register()
+        message = str(info.value)
+        assert "\n" not in message and "name" in message, (kind, message)
+    assert [dict(r) for r in registries] == before
+
+
+def test_every_built_in_and_documented_name_is_a_safe_name():
+    from ieho_jax.util.registry import check_name
+
+    documented = ["pd", "test_pd", "line", "test_ellipse", "quadratic", "test_ise_x", "hill",
+                  "my_pso", "slow_pso", "mine", "a.b-c_2", "_x"]
+    registries = (ieho_jax.CONTROLLERS, ieho_jax.SCENARIOS, ieho_jax.OBJECTIVES, OPTIMIZERS)
+    for name in [n for r in registries for n in r] + documented:
+        assert check_name(name, "controller") == name
+
+
 @pytest.mark.parametrize("call", [
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], controller="nope"),
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], scenario="nope"),
