@@ -29,12 +29,14 @@ from __future__ import annotations
 import functools
 import inspect
 import math
+import numbers
 from typing import Any, Callable, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
 
 from ieho_jax.physics.fastmath import materialise
+from ieho_jax.physics.kinematic import KinematicParams
 from ieho_jax.util.registry import Registry
 
 
@@ -329,30 +331,95 @@ PID = Controller(
 
 
 GAIN_DOMAINS = ("real", "nonnegative", "positive")
+#: Names a gain may not take: the kinematic law's constants (docs/model.md#tuned_parameters).
+#: Tuned names share one namespace (``tuned=("k1", "k_x")``), so a gain called ``a`` would
+#: also set the kinematic law's ``a`` (docs/model.md#kinematic_law).
+RESERVED_GAIN_NAMES = KinematicParams._fields
+
+
+def _real(value) -> float | None:
+    """``value`` as a float when it is a real number (not a bool, not a string), else None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, numbers.Real):
+        return float(value)
+    dtype, shape = getattr(value, "dtype", None), getattr(value, "shape", None)
+    if shape == () and dtype is not None and (jnp.issubdtype(dtype, jnp.floating)
+                                              or jnp.issubdtype(dtype, jnp.integer)):
+        return float(value)
+    return None
+
+
+def check_constants(owner: str, params) -> None:
+    """A controller's constants (``default_params`` or a task's ``controller_params``): real
+    finite numbers, and stsm's ``k2_sign`` ±1 (the sign of eq. 22)."""
+    if isinstance(params, STSMParams) and _real(params.k2_sign) not in (1.0, -1.0):
+        raise ValueError(f"{owner}: k2_sign must be +1 (eq. 22 as derived) or -1 (as printed), "
+                         f"got {params.k2_sign!r}")
+
+
+def _check_gain(name: str, g) -> None:
+    if not isinstance(g, Gain):
+        raise TypeError(f"controller {name!r}: gains must be Gain values "
+                        f"(ieho_jax.Gain(name, lower, upper, ...)), got {g!r}")
+    if not isinstance(g.name, str) or not g.name.isidentifier():
+        raise ValueError(f"controller {name!r}: a gain name must be an identifier (letters, "
+                         f"digits and _, not starting with a digit), got {g.name!r}")
+    if g.name in RESERVED_GAIN_NAMES:
+        raise ValueError(f"controller {name!r}: gain name {g.name!r} is reserved for the "
+                         f"kinematic law's constants ({', '.join(RESERVED_GAIN_NAMES)}); "
+                         "rename the gain")
+    lo, hi = _real(g.lower), _real(g.upper)
+    default = None if g.default is None else _real(g.default)
+    if lo is None or hi is None or (g.default is not None and default is None):
+        raise TypeError(f"controller {name!r}: gain {g.name} needs real numbers for its bounds "
+                        f"and default, got ({g.lower!r}, {g.upper!r}), default {g.default!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"controller {name!r}: gain {g.name} needs finite "
+                         f"bounds lower < upper, got ({g.lower}, {g.upper})")
+    if default is not None and not math.isfinite(default):
+        raise ValueError(f"controller {name!r}: gain {g.name} needs a finite default (or "
+                         f"None: the box midpoint), got {g.default!r}")
+    if g.domain not in GAIN_DOMAINS:
+        raise ValueError(f"controller {name!r}: gain {g.name} has domain "
+                         f"{g.domain!r}; choose one of {', '.join(GAIN_DOMAINS)}")
+    if not (g.accepts(lo) and g.accepts(g.value)):
+        raise ValueError(f"controller {name!r}: gain {g.name} must be "
+                         f"{g.domain}, but its default bounds or value are not")
 
 
 def check_controller(controller: Controller) -> Controller:
-    """Validate a Controller's gains and law (the registry checks its type and name)."""
+    """Validate a Controller's gains, constants and law (the registry checks its type and
+    name); a one-line error for each problem, before anything compiles."""
+    name = controller.name
+    if not isinstance(controller.gains, (tuple, list)):
+        raise TypeError(f"controller {name!r}: gains must be a tuple of Gain values, got "
+                        f"{type(controller.gains).__name__}")
     if not controller.gains:
-        raise ValueError(f"controller {controller.name!r} declares no gains")
+        raise ValueError(f"controller {name!r} declares no gains")
+    for g in controller.gains:
+        _check_gain(name, g)
     names = [g.name for g in controller.gains]
     if len(set(names)) != len(names):
-        raise ValueError(f"controller {controller.name!r} repeats a gain name: {names}")
-    for g in controller.gains:
-        if not isinstance(g, Gain):
-            raise TypeError(f"controller {controller.name!r}: gains must be Gain values, got {g!r}")
-        lo, hi = float(g.lower), float(g.upper)
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ValueError(f"controller {controller.name!r}: gain {g.name} needs finite "
-                             f"bounds lower < upper, got ({g.lower}, {g.upper})")
-        if g.domain not in GAIN_DOMAINS:
-            raise ValueError(f"controller {controller.name!r}: gain {g.name} has domain "
-                             f"{g.domain!r}; choose one of {', '.join(GAIN_DOMAINS)}")
-        if not (g.accepts(lo) and g.accepts(g.value)):
-            raise ValueError(f"controller {controller.name!r}: gain {g.name} must be "
-                             f"{g.domain}, but its default bounds or value are not")
+        raise ValueError(f"controller {name!r} repeats a gain name: {names}")
+    params = controller.default_params
+    if not (isinstance(params, tuple) and (hasattr(params, "_fields") or params == ())):
+        raise TypeError(f"controller {name!r}: default_params must be a NamedTuple of numbers "
+                        f"(e.g. STSMParams(k2_sign=1.0)) or (), got {type(params).__name__}")
+    for field, value in zip(getattr(params, "_fields", ()), params):
+        v = _real(value)
+        if v is None or not math.isfinite(v):
+            raise ValueError(f"controller {name!r}: constant {field} must be a finite real "
+                             f"number, got {value!r}")
+    check_constants(f"controller {name!r}", params)
+    if not isinstance(controller.smooth, bool):
+        raise TypeError(f"controller {name!r}: smooth must be True or False, got "
+                        f"{controller.smooth!r}")
+    if not isinstance(controller.description, str):
+        raise TypeError(f"controller {name!r}: description must be a string, got "
+                        f"{controller.description!r}")
     if not callable(controller.law) or not callable(controller.init):
-        raise TypeError(f"controller {controller.name!r}: law and init must be callables")
+        raise TypeError(f"controller {name!r}: law and init must be callables")
     try:
         _check_law(controller)
     except TypeError as exc:
@@ -372,49 +439,75 @@ def _signature_error(fn, name: str, what: str, expected: str, *args) -> None:
         pass
 
 
+def _floating(leaf) -> bool:
+    return jnp.issubdtype(leaf.dtype, jnp.floating)
+
+
+def _returned(x) -> str:
+    """What a user function returned, for a one-line message: shape and dtype, or the type."""
+    if hasattr(x, "shape") and hasattr(x, "dtype"):
+        return f"shape {tuple(x.shape)} {x.dtype}"
+    return type(x).__name__
+
+
 @functools.lru_cache(maxsize=256)
 def _check_law(controller: Controller) -> None:
-    """The law's and init's signatures (:class:`ControlLaw`, :class:`StateInit`) and what the
-    law returns, traced abstractly for two candidates (``jax.eval_shape``: nothing compiles),
-    once per controller value."""
+    """The law's and init's signatures (:class:`ControlLaw`, :class:`StateInit`) and what
+    they return (shapes and real floating dtypes), traced abstractly for two candidates
+    (``jax.eval_shape``: nothing compiles), once per controller value; with ``smooth`` the
+    law's smooth form too."""
     name = controller.name
     _signature_error(controller.init, name, "init", "(shape, dtype)", 0, 0)
     _signature_error(controller.law, name, "law", "(gains, inp, state, ctx)", 0, 0, 0, 0)
     shape, dtype = (2,), jnp.float32
-    state = jax.eval_shape(lambda: controller.init(shape, dtype))
+    try:
+        state = jax.eval_shape(lambda: controller.init(shape, dtype))
+    except Exception as exc:  # noqa: BLE001 - any failure of the user's init while tracing
+        raise TypeError(f"controller {name!r}: init(shape, dtype) fails on shape {shape}: "
+                        f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
     for leaf in jax.tree.leaves(state):
-        if leaf.shape != shape:
-            raise ValueError(f"controller {name!r}: init(shape, dtype) must build arrays of "
-                             f"that shape (the population's), got one of shape {leaf.shape}")
+        if leaf.shape != shape or not _floating(leaf):
+            raise ValueError(f"controller {name!r}: init(shape, dtype) must build floating "
+                             f"arrays of that shape (the population's), got {_returned(leaf)} "
+                             f"for init({shape}, float32)")
     column = jax.ShapeDtypeStruct(shape, dtype)
     scalar = jax.ShapeDtypeStruct((), dtype)
     inp = ControllerInput(column, column, column, column)
     numbers = (scalar,) * 7  # dt, g1, g2, 1/g1, 1/g2, tau_max, smooth_eps
     params = jax.tree.map(lambda v: scalar, controller.default_params)
     gains = tuple(column for _ in controller.gains)
+    for smooth in (False, True) if controller.smooth else (False,):
+        _check_law_output(controller, smooth, gains, inp, state, numbers, params)
+
+
+def _check_law_output(controller, smooth, gains, inp, state, numbers, params) -> None:
+    name, shape = controller.name, inp.e_v.shape
+    where = " with ctx.smooth=True (pass smooth=False if it has no smooth form)" if smooth else ""
 
     def law(g, i, s, n, p):
-        ctx = ControllerContext(*n[:6], params=p, smooth_eps=n[6], smooth=False)
+        ctx = ControllerContext(*n[:6], params=p, smooth_eps=n[6], smooth=smooth)
         return controller.law(g, i, s, ctx)
 
     try:
         out = jax.eval_shape(law, gains, inp, state, numbers, params)
     except Exception as exc:  # noqa: BLE001 - any failure of the user's law while tracing
         raise TypeError(f"controller {name!r}: its law fails on {len(gains)} gains shaped like "
-                        f"the population: {type(exc).__name__}: "
+                        f"the population{where}: {type(exc).__name__}: "
                         f"{' '.join(str(exc).split())[:160]}") from None
     if not (isinstance(out, tuple) and len(out) == 3):
-        raise TypeError(f"controller {name!r}: law must return (U1, U2, next_state)")
+        raise TypeError(f"controller {name!r}: law must return (U1, U2, next_state), got "
+                        f"{type(out).__name__}{f' of {len(out)}' if isinstance(out, tuple) else ''}"
+                        f"{where}")
     u1, u2, next_state = out
     for label, u in (("U1", u1), ("U2", u2)):
-        if getattr(u, "shape", None) != shape:
-            raise ValueError(f"controller {name!r}: law must return {label} shaped like the "
-                             f"population {shape}, got {getattr(u, 'shape', u)}")
+        if getattr(u, "shape", None) != shape or not _floating(u):
+            raise ValueError(f"controller {name!r}: law must return {label} as floating arrays "
+                             f"shaped like the population {shape}, got {_returned(u)}{where}")
     if jax.tree.structure(next_state) != jax.tree.structure(state) or any(
-            a.shape != b.shape for a, b in zip(jax.tree.leaves(next_state),
-                                               jax.tree.leaves(state))):
-        raise ValueError(f"controller {name!r}: law must return a next_state of the structure "
-                         "and shapes init builds")
+            a.shape != b.shape or not _floating(a) for a, b in zip(
+                jax.tree.leaves(next_state), jax.tree.leaves(state))):
+        raise ValueError(f"controller {name!r}: law must return a next_state of the structure, "
+                         f"shapes and floating dtypes init builds{where}")
 
 
 #: The controllers by name (``stsm``, ``smc``, ``pid`` and any registered with

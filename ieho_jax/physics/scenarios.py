@@ -72,8 +72,34 @@ _BUILT_IN = [
 ]
 
 
+class BroadcastReference:
+    """A reference some of whose parts are numbers (``return 1.0, 1.0, 0.0, 0.0``, a fixed
+    point): each part broadcast to the shape and dtype of ``t``. :func:`check_scenario` wraps
+    such a reference in one; two wrappers of the same function are equal (and hash alike)."""
+
+    def __init__(self, reference: Callable):
+        self.__wrapped__ = reference
+
+    def __call__(self, t):
+        t = jnp.asarray(t)
+        return tuple(jnp.broadcast_to(jnp.asarray(part, t.dtype), t.shape)
+                     for part in self.__wrapped__(t))
+
+    def __eq__(self, other):
+        return isinstance(other, BroadcastReference) and self.__wrapped__ == other.__wrapped__
+
+    def __hash__(self):
+        return hash((BroadcastReference, self.__wrapped__))
+
+    def __repr__(self):
+        return f"BroadcastReference({self.__wrapped__!r})"
+
+
 def check_scenario(scenario: Scenario) -> Scenario:
-    """Validate a Scenario's reference and start pose (the registry checks its type and name)."""
+    """Validate a Scenario's reference and start pose (the registry checks its type and name).
+
+    Returns the scenario as the package holds it: a reference returning plain numbers for some
+    parts is wrapped in a :class:`BroadcastReference`."""
     if not callable(scenario.reference):
         raise TypeError(f"scenario {scenario.name!r}: reference must be a function of t")
     try:
@@ -84,31 +110,54 @@ def check_scenario(scenario: Scenario) -> Scenario:
         raise ValueError(f"scenario {scenario.name!r}: start must be a finite (x, y, psi), "
                          f"got {scenario.start!r}")
     try:
-        _check_reference(scenario.name, scenario.reference)
+        broadcast = _check_reference(scenario.name, scenario.reference)
     except TypeError as exc:
         if "unhashable" not in str(exc):
             raise
-        _check_reference.__wrapped__(scenario.name, scenario.reference)
+        broadcast = _check_reference.__wrapped__(scenario.name, scenario.reference)
+    if broadcast:
+        return scenario._replace(reference=BroadcastReference(scenario.reference))
     return scenario
 
 
+def _describe(part) -> str:
+    if hasattr(part, "shape") and hasattr(part, "dtype"):
+        return f"shape {tuple(part.shape)} {part.dtype}"
+    return type(part).__name__
+
+
 @functools.lru_cache(maxsize=256)
-def _check_reference(name: str, reference) -> None:
-    """What a reference returns for a vector of times, traced abstractly (nothing compiles),
-    once per reference: four arrays shaped like ``t``."""
-    t = jax.ShapeDtypeStruct((3,), jnp.float32)
-    try:
-        out = jax.eval_shape(reference, t)
-    except Exception as exc:  # noqa: BLE001 - any failure of the user's reference
-        raise TypeError(f"scenario {name!r}: reference(t) fails on a vector of times: "
-                        f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
-    if not (isinstance(out, (tuple, list)) and len(out) == 4):
-        raise TypeError(f"scenario {name!r}: reference(t) must return (x_d, y_d, x_d_dot, "
-                        "y_d_dot)")
-    for part in out:
-        if getattr(part, "shape", None) != (3,):
-            raise ValueError(f"scenario {name!r}: reference(t) must return arrays shaped like "
-                             f"t (3,), got {getattr(part, 'shape', part)}")
+def _check_reference(name: str, reference) -> bool:
+    """What a reference returns for a vector of times and for one time, traced abstractly
+    (nothing compiles), once per reference: four real floating arrays shaped like ``t``, or
+    numbers (True: broadcast them, see :class:`BroadcastReference`)."""
+    broadcast = False
+    for shape in ((3,), ()):
+        t = jax.ShapeDtypeStruct(shape, jnp.float32)
+        what = "a vector of times" if shape else "a scalar time (it must be elementwise in t)"
+        try:
+            out = jax.eval_shape(reference, t)
+        except Exception as exc:  # noqa: BLE001 - any failure of the user's reference
+            raise TypeError(f"scenario {name!r}: reference(t) fails on {what}: "
+                            f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}") from None
+        if not (isinstance(out, (tuple, list)) and len(out) == 4):
+            raise TypeError(f"scenario {name!r}: reference(t) must return (x_d, y_d, x_d_dot, "
+                            f"y_d_dot), got {type(out).__name__}"
+                            f"{f' of {len(out)}' if isinstance(out, (tuple, list)) else ''}")
+        for label, part in zip(("x_d", "y_d", "x_d_dot", "y_d_dot"), out):
+            dtype = getattr(part, "dtype", None)
+            number = getattr(part, "weak_type", False) and part.shape == ()  # a Python number
+            if dtype is None or not (jnp.issubdtype(dtype, jnp.floating) or (
+                    number and jnp.issubdtype(dtype, jnp.integer))):
+                raise TypeError(f"scenario {name!r}: reference(t) must return real floating "
+                                f"values, got {label} of {_describe(part)}")
+            if part.shape != shape:
+                if part.shape != ():
+                    raise ValueError(f"scenario {name!r}: reference(t) must return arrays "
+                                     f"shaped like t {shape} (or numbers), got {label} of "
+                                     f"{_describe(part)}")
+                broadcast = True
+    return broadcast
 
 
 #: The scenarios by name (``fixed_point``, ``scenario1``, ``scenario2`` and any registered

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import warnings
 from functools import partial
 from typing import TYPE_CHECKING, Mapping, NamedTuple
 
@@ -245,14 +246,19 @@ class Ensemble:
 
     def __post_init__(self):
         check_fields(self, _ensemble_default)
+        _warn_unused_alpha(self)
 
     def replace(self, **given) -> "Ensemble":
         """New settings, checked again; ``ranges`` not given starts from the defaults when
-        ``uncertainty`` changes (factor ranges exist only with model uncertainty)."""
+        ``uncertainty`` changes (factor ranges exist only with model uncertainty). A
+        ``cvar_alpha`` given with a risk other than cvar is kept but warns (it has no effect)."""
         unknown = sorted(set(given) - set(names_of(Ensemble)))
         if unknown:
             raise TypeError(f"unknown ensemble setting(s) {', '.join(unknown)}")
-        return build(Ensemble, resolve(Ensemble, self, given, _ensemble_default))
+        new = build(Ensemble, resolve(Ensemble, self, given, _ensemble_default))
+        if given.get("cvar_alpha") is not None:
+            _warn_unused_alpha(new)
+        return new
 
     @property
     def has_uncertainty(self) -> bool:
@@ -271,6 +277,15 @@ class Ensemble:
 
 def _ensemble_default(field, resolved):
     return field.default
+
+
+def _warn_unused_alpha(settings: Ensemble) -> None:
+    """Warn when ``cvar_alpha`` is set away from its default while ``risk`` is not cvar (it
+    is kept and written, as earlier versions did, so their files still read)."""
+    if settings.risk != "cvar" and settings.cvar_alpha != DEFAULT_CVAR_ALPHA:
+        warnings.warn(f"cvar_alpha={settings.cvar_alpha:g} has no effect with "
+                      f"risk={settings.risk!r}: it applies to risk='cvar'", UserWarning,
+                      stacklevel=3)
 
 
 # ----------------------------------------------------------------------------------------

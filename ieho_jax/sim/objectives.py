@@ -47,8 +47,11 @@ line.
 from __future__ import annotations
 
 import inspect
+import json
 from functools import lru_cache, partial
 from typing import Any, Callable, Mapping, NamedTuple, Protocol
+
+import jax.numpy as jnp
 
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.ensemble import Ensemble
@@ -80,7 +83,8 @@ class Objective(NamedTuple):
 
     name: str
     description: str
-    defaults: Mapping[str, Any]  # task settings it supplies when not given: noise, tau_max, rho
+    defaults: Mapping[str, Any] | None  # task settings it supplies when not given (noise,
+    # tau_max, rho); None: none
     fitness: Callable[..., Any]  # FitnessFn
     settings: Mapping[str, Any] | None = None  # JSON-able settings, written in configs
     smooth: bool | None = None  # fitness takes smooth=True (None: read from its signature)
@@ -159,7 +163,8 @@ class Objective(NamedTuple):
         fitness = self.fitness
 
         def bound(key, values, params, num_steps):
-            return fitness(key, values, params, model, num_steps, **flags)
+            return _checked_costs(self.name, fitness(key, values, params, model, num_steps,
+                                                     **flags), values)
 
         return bound
 
@@ -249,15 +254,50 @@ def _takes(parameters: Mapping, name: str) -> bool:
                                      for p in parameters.values())
 
 
+def _checked_costs(name: str, costs, values):
+    """A fitness's result, checked where it is bound (shapes and dtypes are static: checked
+    once, when the call is traced): (P,) real floating costs, else a one-line error."""
+    size = getattr(values, "shape", (None,))[0]
+    shape, dtype = getattr(costs, "shape", None), getattr(costs, "dtype", None)
+    if dtype is None or not jnp.issubdtype(dtype, jnp.floating):
+        got = f"{dtype} values" if dtype is not None else type(costs).__name__
+        raise TypeError(f"objective {name!r}: fitness must return real floating costs, one per "
+                        f"candidate, got {got}")
+    if size is not None and tuple(shape) != (size,):
+        raise ValueError(f"objective {name!r}: fitness must return costs shaped ({size},), one "
+                         f"per candidate, got shape {tuple(shape)}")
+    return costs
+
+
+def _check_settings(name: str, settings) -> None:
+    """An objective's settings are written in configs: None or a dict of JSON values."""
+    if settings is None:
+        return
+    try:
+        if not isinstance(settings, Mapping) or not all(isinstance(k, str) for k in settings):
+            raise TypeError
+        json.dumps(dict(settings), allow_nan=False)
+    except (TypeError, ValueError):
+        raise TypeError(f"objective {name!r}: settings must be None or a dict of JSON values "
+                        f"(finite numbers, strings, lists, dicts: they are written in configs), "
+                        f"got {settings!r}"[:300]) from None
+
+
 def check_objective(objective: Objective) -> Objective:
     """Validate an Objective and return it with every capability declared (the registry
-    checks its type and name): its defaults, that its fitness takes the five arguments, and
-    each capability left as None read from the fitness's signature (once)."""
+    checks its type and name): its defaults (None: none), its settings (JSON), that its
+    fitness takes the five arguments, and each capability left as None read from the
+    fitness's signature (once). What the fitness returns is checked where it is bound
+    (:meth:`Objective.bind`)."""
     name = objective.name
     if not callable(objective.fitness):
         raise TypeError(f"objective {name!r}: fitness must be callable")
+    if objective.defaults is None:
+        objective = objective._replace(defaults={})
     if not isinstance(objective.defaults, Mapping):
-        raise TypeError(f"objective {name!r}: defaults must be a dict of task settings")
+        raise TypeError(f"objective {name!r}: defaults must be a dict of task settings "
+                        f"({', '.join(DEFAULTABLE)}) or None, got {objective.defaults!r}")
+    _check_settings(name, objective.settings)
     unknown = sorted(set(objective.defaults) - set(DEFAULTABLE))
     if unknown:
         raise ValueError(f"objective {name!r}: unknown option(s) {unknown}; objectives may "

@@ -33,7 +33,12 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ieho_jax.physics import kinematic as _kin
-from ieho_jax.physics.controllers import CONTROLLERS, Controller, get_controller
+from ieho_jax.physics.controllers import (
+    CONTROLLERS,
+    Controller,
+    check_constants,
+    get_controller,
+)
 from ieho_jax.physics.disturbance import DisturbanceParams, resolve_disturbance
 from ieho_jax.physics.kinematic import KinematicParams, resolve_kinematic
 from ieho_jax.physics.robot import ROBOT, Plant, RobotParams
@@ -98,6 +103,12 @@ def _check_tuned(tuned, resolved) -> tuple:
         return controller.gain_names
     if isinstance(tuned, str):
         tuned = tuple(t for t in tuned.replace(" ", ",").split(",") if t)
+    if isinstance(tuned, (set, frozenset, Mapping)):  # no order (a dict: values meaningless)
+        raise ParameterTypeError(f"{{tuned}} must be a sequence of names in tuning order (a "
+                                 f"tuple or list), not a {type(tuned).__name__}"
+                                 + (" (search boxes go in {bounds}, fixed values in {gains})"
+                                    if isinstance(tuned, Mapping) else ""),
+                                 "tuned", "bounds", "gains")
     try:
         tuned = tuple(tuned)
     except TypeError:
@@ -178,11 +189,26 @@ def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
     return tuple(float(v) for v in lower), tuple(float(v) for v in upper)
 
 
+class _Recorded(dict):
+    """Gains whose tuned entries are recorded values (a stored config's, or the base task's
+    merged with the given ones), not values the user gave for a tuned gain."""
+
+
 def _merge_gains(given, prior, resolved):
     """Gains given as a dict update the base task's gains (the same controller)."""
     if isinstance(given, Mapping) and prior is not None:
-        return {**dict(zip(resolved["controller"].gain_names, prior)), **given}
+        _refuse_tuned_gains(given, resolved)
+        return _Recorded({**dict(zip(resolved["controller"].gain_names, prior)), **given})
     return given
+
+
+def _refuse_tuned_gains(gains: Mapping, resolved) -> None:
+    """A value given for a tuned gain would be ignored (the tuned column replaces it)."""
+    tuned = [name for name in gains if name in resolved["tuned"]]
+    if tuned:
+        raise ParameterError(f"{{gains}} given for tuned gain(s) {', '.join(tuned)}, whose "
+                             "values come from the search: leave them out of {gains} or out of "
+                             "{tuned}", "gains", "tuned")
 
 
 def _check_gains(gains, resolved) -> tuple:
@@ -191,10 +217,12 @@ def _check_gains(gains, resolved) -> tuple:
     if gains is None:
         return tuple(values)
     if isinstance(gains, tuple) and len(gains) == len(values):  # the held form
-        gains = dict(zip(controller.gain_names, gains))
+        gains = _Recorded(zip(controller.gain_names, gains))
     if not isinstance(gains, Mapping):
         raise ParameterTypeError(f"{{gains}} must be a dict {{gain name: value}} of the values "
                                  f"used where a gain is not tuned, got {gains!r}", "gains")
+    if not isinstance(gains, _Recorded):
+        _refuse_tuned_gains(gains, resolved)
     names = controller.gain_names
     for name, value in gains.items():
         if name not in names:
@@ -235,8 +263,12 @@ def _check_controller_params(given, resolved):
             params = params._replace(**given)
     if params:
         for name, v in params._asdict().items():
-            check_real(f"controller constant {name}", v)
+            check_real(f"controller_params {name}", v, param="controller_params")
         params = type(params)(*(float(v) for v in params))
+        try:
+            check_constants(f"controller {controller.name!r}", params)
+        except ValueError as exc:
+            raise ParameterError(f"{{controller_params}} of {exc}", "controller_params") from None
     return params
 
 
@@ -471,9 +503,10 @@ class Task:
         reset_with=("controller", "tuned"), written="always", to_json=_bounds_json,
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
-        None, "{gain name: value} of the controller gains used where a gain is not tuned",
+        None, "{gain name: value} of the controller gains used where a gain is not tuned "
+        "(a tuned gain is refused)",
         check=_check_gains, reset_with=("controller",), merge=_merge_gains, traced="gains",
-        written="always", to_json=_gains_json, flag=None)
+        written="always", to_json=_gains_json, from_json=_Recorded, flag=None)
     dt: float = setting(DEFAULT_DT, "explicit-Euler step", unit="s",
                         check=_positive("dt", "s"), traced="dt", written="always")
     T: float = setting(DEFAULT_T, "horizon", unit="s", check=_positive("T", "s"),
