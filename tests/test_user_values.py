@@ -242,17 +242,19 @@ def test_k2_sign_must_be_plus_or_minus_one(sign):
     assert make_task(controller_params={"k2_sign": -1}).controller_params.k2_sign == -1.0
 
 
-def test_gains_for_a_tuned_gain_are_refused_but_recorded_gains_read_back():
-    with pytest.raises(ParameterError, match="tuned gain\\(s\\) k1") as info:
-        make_task(gains={"k1": 3.0})
-    assert info.value.parameter == "gains"
+def test_gains_for_a_tuned_gain_warn_but_recorded_gains_read_back_silently():
+    """Ignored but recorded (a test of 0.2 configs relies on it): a warning, not an error."""
+    with pytest.warns(UserWarning, match="tuned gain\\(s\\) k1 are ignored"):
+        assert make_task(gains={"k1": 3.0}).gains[0] == 3.0
     base = make_task(tuned=("k1",), gains={"lam": 3.0})
-    with pytest.raises(ParameterError, match="tuned gain\\(s\\) k1"):
+    with pytest.warns(UserWarning, match="tuned gain\\(s\\) k1 are ignored"):
         base.replace(gains={"k1": 2.0})
-    wider = base.replace(tuned=("k1", "lam"))  # lam's fixed value is the base task's, kept
-    assert wider.gains[1] == 3.0
-    assert make_task(wider.to_config()) == wider  # configs hold every gain, tuned or not
-    assert make_task(wider, literal_k2_sign=True).controller_params.k2_sign == -1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        wider = base.replace(tuned=("k1", "lam"))  # lam's fixed value is the base task's, kept
+        assert wider.gains[1] == 3.0
+        assert make_task(wider.to_config()) == wider  # configs hold every gain, tuned or not
+        assert make_task(wider, literal_k2_sign=True).controller_params.k2_sign == -1.0
 
 
 def test_cvar_alpha_with_risk_mean_or_worst_warns():
@@ -282,9 +284,12 @@ def _shaped(kind, x):
           suppress_health_check=[HealthCheck.too_slow])
 @given(name=names, gain_names=st.lists(names, min_size=0, max_size=3),
        lower=bound, upper=bound, default=st.one_of(st.none(), bound),
-       u_shape=shapes, state_shape=shapes, params=st.sampled_from([(), STSMParams(), {}, (1,)]))
+       u_shape=shapes, state_shape=shapes, params=st.sampled_from([(), STSMParams(), {}, (1,)]),
+       container=st.sampled_from([tuple, list, iter]), plain=st.booleans(),
+       smooth=st.sampled_from([True, False, "no", 1]))
 def test_random_registrations_register_and_evaluate_or_fail_cleanly(
-        name, gain_names, lower, upper, default, u_shape, state_shape, params):
+        name, gain_names, lower, upper, default, u_shape, state_shape, params, container, plain,
+        smooth):
     """Each random controller either registers and evaluates to finite metrics, or is refused
     with a one-line ParameterError / TypeError / ValueError (never an internal error)."""
     def init(shape, dtype):
@@ -294,8 +299,9 @@ def test_random_registrations_register_and_evaluate_or_fail_cleanly(
         u = sum(g * inp.e_v for g in gains) if gains else inp.e_v
         return _shaped(u_shape, u), u, state
 
-    gains = tuple(Gain(n, lower, upper, default=default) for n in gain_names)
-    ctl = Controller(name, gains, init, law, params)
+    gains = container([(n, lower, upper) if plain else Gain(n, lower, upper, default=default)
+                       for n in gain_names])
+    ctl = Controller(name, gains, init, law, params, smooth=smooth)
     before = set(CONTROLLERS)
     try:
         held = ieho_jax.register_controller(ctl)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
@@ -197,18 +198,19 @@ class _Recorded(dict):
 def _merge_gains(given, prior, resolved):
     """Gains given as a dict update the base task's gains (the same controller)."""
     if isinstance(given, Mapping) and prior is not None:
-        _refuse_tuned_gains(given, resolved)
+        _warn_tuned_gains(given, resolved)
         return _Recorded({**dict(zip(resolved["controller"].gain_names, prior)), **given})
     return given
 
 
-def _refuse_tuned_gains(gains: Mapping, resolved) -> None:
-    """A value given for a tuned gain would be ignored (the tuned column replaces it)."""
+def _warn_tuned_gains(gains: Mapping, resolved) -> None:
+    """A value given for a tuned gain is ignored (the tuned column replaces it) but recorded
+    in the task and its config, as earlier versions did: say so."""
     tuned = [name for name in gains if name in resolved["tuned"]]
     if tuned:
-        raise ParameterError(f"{{gains}} given for tuned gain(s) {', '.join(tuned)}, whose "
-                             "values come from the search: leave them out of {gains} or out of "
-                             "{tuned}", "gains", "tuned")
+        warnings.warn(f"gains given for tuned gain(s) {', '.join(tuned)} are ignored (the "
+                      "search sets them; they are only recorded): leave them out of gains or "
+                      "out of tuned", UserWarning, stacklevel=6)
 
 
 def _check_gains(gains, resolved) -> tuple:
@@ -222,7 +224,7 @@ def _check_gains(gains, resolved) -> tuple:
         raise ParameterTypeError(f"{{gains}} must be a dict {{gain name: value}} of the values "
                                  f"used where a gain is not tuned, got {gains!r}", "gains")
     if not isinstance(gains, _Recorded):
-        _refuse_tuned_gains(gains, resolved)
+        _warn_tuned_gains(gains, resolved)
     names = controller.gain_names
     for name, value in gains.items():
         if name not in names:
@@ -504,7 +506,7 @@ class Task:
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
         None, "{gain name: value} of the controller gains used where a gain is not tuned "
-        "(a tuned gain is refused)",
+        "(one given for a tuned gain is ignored, with a warning)",
         check=_check_gains, reset_with=("controller",), merge=_merge_gains, traced="gains",
         written="always", to_json=_gains_json, from_json=_Recorded, flag=None)
     dt: float = setting(DEFAULT_DT, "explicit-Euler step", unit="s",
