@@ -244,7 +244,7 @@ import jax, jax.numpy as jnp
 from ieho_jax.sim.kernel import pallas_rollout
 from ieho_jax.sim.task import make_task
 for controller in ("stsm", "smc", "pid"):
-    for objective in ("paper", "realistic"):
+    for objective in ("paper", "realistic", "hardware"):  # hardware: RK4, one sample's delay
         t = make_task(controller=controller, objective=objective, scenario="scenario2")
         f = lambda v, p, k: pallas_rollout(v, p, t.model, t.num_steps(), k, noisy=t.noisy,
                                            interpret=False, unroll=2).fitness
@@ -252,6 +252,11 @@ for controller in ("stsm", "smc", "pid"):
         text = jax.jit(f).trace(v, t.params(), jax.random.key(0)).lower(
             lowering_platforms=("cuda",)).as_text()
         assert "__gpu$xla.gpu.triton" in text, (controller, objective)
+t = make_task(objective="hardware", dt=1e-3)  # sampled-data: 5 plant steps per control sample
+f = lambda v, p, k: pallas_rollout(v, p, t.model, t.num_steps(), k, interpret=False).fitness
+text = jax.jit(f).trace(jnp.zeros((64, 3)), t.params(), jax.random.key(0)).lower(
+    lowering_platforms=("cuda",)).as_text()
+assert "__gpu$xla.gpu.triton" in text and t.model.substeps == 5
 t = make_task(T=2.0, dt=1e-5)  # 200,000 steps: the compensated (Kahan) carry
 f = lambda v, p, k: pallas_rollout(v, p, t.model, t.num_steps(), k, interpret=False).fitness
 jax.jit(f).trace(jnp.zeros((64, 3)), t.params(), jax.random.key(0)).lower(
