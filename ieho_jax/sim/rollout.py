@@ -1,10 +1,14 @@
 """The batched closed-loop rollout (docs/model.md#discretisation), composed from the model's values.
 
-One explicit-Euler step composes, in the order of docs/model.md#discretisation,
+One control sample composes, in the order of docs/model.md#discretisation and
+docs/model.md#sampled_data,
 
-    reference (scenario) → kinematic law → controller law → torque limit → plant derivatives with
-    the disturbance → Euler update
+    reference (scenario) → kinematic law → controller law → torque limit → delay line, then m
+    plant steps with the torque held: metrics → plant derivatives with the disturbance →
+    Euler or RK4 update
 
+(:func:`make_control`, then :func:`make_plant_step`; with the controller at the plant step,
+m = 1, Euler and no delay, this is the one explicit-Euler step of the paper's loop)
 from a static :class:`Model` (plant, controller, scenario, tuned parameter names) and traced
 :class:`RolloutParams` (every number: new values never recompile). :func:`rollout` scans the
 step over N time steps for a whole population at once; every function in the step is
@@ -555,8 +559,8 @@ def rollout(values, p: RolloutParams, model: Model, num_steps: int, noise_key=No
         maths, measured on GPU by benchmarks/gpu.py).
 
     Returns:
-      (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL and the distance error
-      at the start of each step.
+      (Metrics, ys | None); ys (record=True): (N, 8, P) x, y, ψ, u, ω, τR, τL (the applied
+      torques) and the distance error at the start of each plant step.
     """
     if noise_key is None:
         noise_key = jax.random.key(0)
