@@ -14,6 +14,7 @@ from precision import x64
 import ieho_jax
 from ieho_jax.optimizers.eho import auto_clans
 from ieho_jax.sim import limits
+from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.rollout import needs_compensation, rollout
 from ieho_jax.sim.task import make_task
 
@@ -120,6 +121,34 @@ def test_x64_accepts_what_only_float32_cannot_hold():
 def test_hyperparameter_overflow_is_refused():
     with pytest.raises(ValueError, match="r0 must be finite in float32"):
         ieho_jax.tune(**TUNE, r0=1e39)
+
+
+@pytest.mark.parametrize("options, match", [
+    (dict(bounds={"k1": (0.0, 1e39)}), r"bounds of k1 \(0, 1e\+39\) overflow float32"),
+    (dict(bounds={"k1": (1e-50, 1e-46)}), r"bounds of k1 .* are \(0, 0\) in float32, an empty"),
+    (dict(bounds={"k_x": (1e-50, 1.0)}, tuned=("k1", "lam", "k2", "k_x")),
+     r"bounds of k_x .* outside the values"),
+    (dict(objective="robust", ranges={"u_amp": (1e38, 1e39)}), r"ranges u_amp .* overflows"),
+    (dict(objective="robust", ranges={"u_amp": (-3e38, 3e38)}), r"ranges u_amp .* overflows"),
+    (dict(objective="robust", risk="cvar", cvar_alpha=1e-300), r"cvar_alpha=1e-300 is below"),
+    (dict(objective="robust", cvar_alpha=1e-300), r"cvar_alpha=1e-300 is below"),
+])
+def test_bounds_ranges_and_alpha_checked_after_the_cast(options, match):
+    """Issue 27 item 4: each refused in one line before anything compiles (it ran with
+    best_gains [inf, ...], penalised every candidate, or gave NaN fitness)."""
+    for attempt in range(2):  # the second: nothing compiles (the first may build eager ops)
+        before = compiles()
+        with pytest.raises(ieho_jax.ParameterError, match=match) as info:
+            ieho_jax.tune("pso", **TUNE, seed=0, **options)
+    assert "\n" not in str(info.value) and compiles() == before
+    with x64():  # float64 holds them (the collapsed box and 1e-300 included)
+        make_task(**options).params()
+
+
+def test_evaluate_ensemble_ranges_checked_after_the_cast():
+    with pytest.raises(ieho_jax.ParameterError, match="ranges u_amp"):
+        evaluate_ensemble(GAINS, **TINY, num_realisations=2,
+                          ranges={"u_amp": (1e38, 1e39)})
 
 
 # ----------------------------------------------------------------------------------------

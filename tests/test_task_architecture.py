@@ -325,6 +325,23 @@ def test_task_replace_and_objective_defaults():
     assert mine.tau_max == 8.0  # given by the user: kept
 
 
+def test_new_tuned_or_bounds_keep_the_base_tasks_custom_bounds():
+    """Issue 27 item 8: overrides merge with the base task (as gains= does); a new controller
+    still starts from its own bounds."""
+    base = make_task(bounds={"k1": (1.0, 2.0)})
+    wider = make_task(base, tuned=("k1", "lam", "k2", "k_x"))  # what tune(task=...) does
+    assert wider.bounds == ((1.0, 0.01, 0.0, 0.05), (2.0, 30.0, 1.0, 5.0))
+    more = base.replace(bounds={"lam": (1.0, 3.0)})
+    assert more.bounds == ((1.0, 1.0, 0.0), (2.0, 3.0, 1.0))
+    both = base.replace(tuned=("lam", "k1"), bounds={"lam": (1.0, 3.0)})
+    assert both.bounds == ((1.0, 1.0), (3.0, 2.0))
+    assert base.replace(tuned=("lam", "k2")).bounds == make_task(tuned=("lam", "k2")).bounds
+    assert base.replace(controller="pid").bounds == make_task(controller="pid").bounds
+    arrays = base.replace(bounds=((0.5, 0.5, 0.0), (1.0, 1.0, 0.5)))  # a whole box replaces
+    assert arrays.bounds == ((0.5, 0.5, 0.0), (1.0, 1.0, 0.5))
+    assert from_config(wider.to_config()) == wider
+
+
 @pytest.mark.parametrize("name", ["tune_robust.json", "tune_hybrid.json"])
 def test_tune_config_of_the_earlier_version_reruns(name):
     old = json.loads((LEGACY / name).read_text())

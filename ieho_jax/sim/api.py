@@ -173,6 +173,7 @@ def evaluate_ensemble(values=None, scenario=None, dt=None, *,
     arr = check_values(values, t)
     key = _ens.heldout_key() if key is None else resolve_key(key)
     params = t.params()
+    _ens.check_ranges_cast(ranges, params.dt.dtype)
     batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
     guard_rollout("evaluate_ensemble", t.num_steps(), batch.shape[0], params.dt.dtype,
                   noisy=True, record=True, realisations=num)

@@ -162,6 +162,21 @@ def check_ranges(ranges, uncertainty: bool = True) -> tuple:
     return tuple(out)
 
 
+def check_ranges_cast(ranges: tuple, dtype) -> None:
+    """Checked ``ranges`` whose bounds and widths (hi - lo, drawn as lo + (hi - lo) u) are
+    finite in the compute ``dtype``; a one-line ParameterError naming the range."""
+    f = np.dtype(dtype)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for name, lo, hi in ranges:
+            lo_c, hi_c = np.asarray(lo, f), np.asarray(hi, f)
+            if not np.all(np.isfinite([lo_c, hi_c, hi_c - lo_c])):
+                raise ParameterError(
+                    f"{{ranges}} {name} ({lo:g}, {hi:g}) overflows {f.name} (largest "
+                    f"{np.finfo(f).max:.3g}, for both ends and their difference); use a "
+                    "smaller range" + (" or enable float64" if f == np.float32 else ""),
+                    "ranges")
+
+
 def ranges_dict(ranges: tuple) -> dict:
     """JSON form of checked ranges; factor ranges only when model uncertainty is on."""
     out = {name: [lo, hi] for name, lo, hi in ranges}
@@ -253,6 +268,18 @@ class Ensemble:
         if unknown:
             raise TypeError(f"unknown ensemble setting(s) {', '.join(unknown)}")
         return build(Ensemble, resolve(Ensemble, self, given, _ensemble_default))
+
+    def check_cast(self, dtype) -> None:
+        """The traced numbers of the settings in the compute dtype, like the task's
+        (:meth:`ieho_jax.Task.params`): every range and its width finite, and ``cvar_alpha``
+        a normal number (``1e-300`` is 0 in float32: every fitness NaN); one line."""
+        check_ranges_cast(self.ranges, dtype)
+        f = np.dtype(dtype)
+        if not self.cvar_alpha >= np.finfo(f).tiny:  # the reports show a CVaR whatever the risk
+            raise ParameterError(f"{{cvar_alpha}}={self.cvar_alpha:g} is below the smallest "
+                                 f"normal {f.name} ({np.finfo(f).tiny:.3g}); use a larger "
+                                 "value (any alpha <= 1/ensemble already averages only the "
+                                 "worst realisation)", "cvar_alpha")
 
     @property
     def has_uncertainty(self) -> bool:

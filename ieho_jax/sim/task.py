@@ -178,6 +178,22 @@ def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
     return tuple(float(v) for v in lower), tuple(float(v) for v in upper)
 
 
+def _bounds_by_name(base) -> dict:
+    """The base task's bounds as {tuned name: (lower, upper)} (what ``_merge_bounds`` keeps)."""
+    return {n: (lo, hi) for n, lo, hi in zip(base.tuned, *base.bounds)}
+
+
+def _merge_bounds(given, prior, resolved):
+    """The base task's bounds of the names still tuned, updated by bounds given as a dict
+    (bounds given as two arrays replace them; a new controller resets them instead)."""
+    kept = {n: b for n, b in prior.items() if n in resolved["tuned"]}
+    if given is None:
+        return kept or None
+    if isinstance(given, Mapping):
+        return {**kept, **given}
+    return given
+
+
 def _merge_gains(given, prior, resolved):
     """Gains given as a dict update the base task's gains (the same controller)."""
     if isinstance(given, Mapping) and prior is not None:
@@ -468,7 +484,8 @@ class Task:
     bounds: tuple = setting(
         None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
         "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
-        reset_with=("controller", "tuned"), written="always", to_json=_bounds_json,
+        reset_with=("controller",), merge=_merge_bounds, merge_with=("tuned",),
+        prior=_bounds_by_name, written="always", to_json=_bounds_json,
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
         None, "{gain name: value} of the controller gains used where a gain is not tuned",
@@ -590,6 +607,9 @@ class Task:
                 leaves[s.traced] = _as_arrays(value, f)
         params = RolloutParams(**leaves)
         _check_cast(params, f, unlimited_torque=self.tau_max is None)
+        _check_box_cast(self, f)
+        if self.objective.ensemble is not None:
+            self.objective.ensemble.check_cast(f)
         return params
 
     def replace(self, **changes) -> "Task":
@@ -774,6 +794,28 @@ def _check_cast(params, dtype, unlimited_torque: bool) -> None:
                     f"{label} overflows {np.dtype(dtype).name} (largest "
                     f"{np.finfo(dtype).max:.3g}); use a smaller value"
                     + (" or enable float64" if np.dtype(dtype) == np.float32 else ""), param)
+
+
+def _check_box_cast(task: Task, dtype) -> None:
+    """The search box in the compute dtype: finite, not collapsed, inside each name's domain
+    (``k1=(1e-50, 1e-46)`` is (0, 0) in float32, ``k1=(0, 1e39)`` overflows)."""
+    f = np.dtype(dtype)
+    hint = " or enable float64" if f == np.float32 else ""
+    with np.errstate(over="ignore", under="ignore"):
+        lower, upper = (np.asarray(b, float).astype(f) for b in task.bounds)
+    for name, lo, hi, lo_cast, hi_cast in zip(task.tuned, *task.bounds, lower, upper):
+        if not (np.isfinite(lo_cast) and np.isfinite(hi_cast)):
+            raise ParameterError(f"{{bounds}} of {name} ({lo:g}, {hi:g}) overflow {f.name} "
+                                 f"(largest {np.finfo(f).max:.3g}); use smaller bounds{hint}",
+                                 "bounds")
+        gain = _gain(name, task.controller)
+        inside = (lo_cast > 0 if gain is None else gain.accepts(float(lo_cast)))
+        if not lo_cast < hi_cast or not inside:
+            raise ParameterError(f"{{bounds}} of {name} ({lo:g}, {hi:g}) are ({float(lo_cast):g}, "
+                                 f"{float(hi_cast):g}) in {f.name}, "
+                                 + ("an empty box" if not lo_cast < hi_cast else
+                                    "outside the values it may take")
+                                 + f"; use bounds that {f.name} resolves{hint}", "bounds")
 
 
 _PARAM_OF = {f.setting.traced: f.name for f in _TRACED}

@@ -20,6 +20,10 @@ A field's :class:`Setting` (its ``metadata["setting"]``) holds
 * ``reset_with``: earlier fields whose change resets this one to its default when it is not
   given again (a new controller starts from its own gains); ``merge(given, prior,
   resolved)``: how a given value updates the base's (``prior``) when it was not reset;
+  ``merge_with``: earlier fields whose change, when this one is not given, merges the base's
+  value into the new value of those fields (``merge(None, prior, resolved)``: a new list of
+  tuned names keeps the base's bounds of the names still tuned); ``prior(base)``: the base's
+  value as ``merge`` sees it (default: the field's value; e.g. bounds as {name: (lo, hi)});
 * ``follows``: the name of an earlier field whose value supplies this one's default (a
   setting left at that default follows it when it changes, e.g. an objective's noise);
 * ``none_is_value``: whether ``None`` given for it is a value (else it means "not given");
@@ -81,6 +85,8 @@ class Setting(NamedTuple):
     to_param: Callable[[Any, Mapping], Any] | None = None
     reset_with: tuple = ()
     merge: Callable[[Any, Any, Mapping], Any] | None = None
+    merge_with: tuple = ()
+    prior: Callable[[Any], Any] | None = None
     follows: str | None = None
     none_is_value: bool = False
     written: str = "when_set"
@@ -134,8 +140,9 @@ def same(a, b) -> bool:
 def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], Any]) -> dict:
     """Every setting of ``cls`` checked, in declaration order: the given value (``merge``-d
     into the base's when the field declares it), else the base's (unless a field it resets
-    with changed, or it follows a field that changed while it was at that field's default),
-    else the default.
+    with changed, or it follows a field that changed while it was at that field's default;
+    merged into the new values of the fields it ``merge_with`` when they changed), else the
+    default.
 
     ``default_of(field, resolved)`` gives a field's default (its declared default, or for a
     ``follows`` field the value its leader supplies). Returns {name: checked value}.
@@ -146,12 +153,15 @@ def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], An
         s = f.setting
         check = s.check if s.check is not None else (lambda v, r: v)
         reset = base is None or bool(changed & set(s.reset_with))
+        prior = (lambda: s.prior(base) if s.prior is not None else getattr(base, f.name))
         if f.name in given and is_given(f, given[f.name]):
             value = given[f.name]
             if s.merge is not None and not reset:
-                value = s.merge(value, getattr(base, f.name), resolved)
+                value = s.merge(value, prior(), resolved)
         elif reset:
             value = default_of(f, resolved)
+        elif s.merge is not None and changed & set(s.merge_with):
+            value = s.merge(None, prior(), resolved)
         elif s.follows is not None and s.follows in changed:
             old = getattr(base, f.name)
             before = {**resolved, s.follows: getattr(base, s.follows)}
