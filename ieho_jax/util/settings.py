@@ -137,6 +137,11 @@ def same(a, b) -> bool:
         return False
 
 
+def _prior(s: Setting, f: Field, base):
+    """The base's value of a field as its ``merge`` sees it."""
+    return s.prior(base) if s.prior is not None else getattr(base, f.name)
+
+
 def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], Any]) -> dict:
     """Every setting of ``cls`` checked, in declaration order: the given value (``merge``-d
     into the base's when the field declares it), else the base's (unless a field it resets
@@ -153,15 +158,14 @@ def resolve(cls, base, given: Mapping, default_of: Callable[[Field, Mapping], An
         s = f.setting
         check = s.check if s.check is not None else (lambda v, r: v)
         reset = base is None or bool(changed & set(s.reset_with))
-        prior = (lambda: s.prior(base) if s.prior is not None else getattr(base, f.name))
         if f.name in given and is_given(f, given[f.name]):
             value = given[f.name]
             if s.merge is not None and not reset:
-                value = s.merge(value, prior(), resolved)
+                value = s.merge(value, _prior(s, f, base), resolved)
         elif reset:
             value = default_of(f, resolved)
         elif s.merge is not None and changed & set(s.merge_with):
-            value = s.merge(None, prior(), resolved)
+            value = s.merge(None, _prior(s, f, base), resolved)
         elif s.follows is not None and s.follows in changed:
             old = getattr(base, f.name)
             before = {**resolved, s.follows: getattr(base, s.follows)}
