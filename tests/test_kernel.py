@@ -183,6 +183,33 @@ def test_backend_choice():
                        10, block=3)
 
 
+def test_auto_falls_back_to_the_scan_for_a_user_objective(monkeypatch):
+    """Issue 27 item 9: on a GPU (forced here) "auto" runs a user objective written to the
+    documented signature (no ``backend=``) on the scan, saying so once; "pallas" asked for
+    explicitly is still refused."""
+    import ieho_jax
+    from ieho_jax.sim import kernel
+    from ieho_jax.sim.rollout import rollout
+
+    def mine(key, values, params, model, num_steps):
+        return rollout(values, params, model, num_steps, key)[0].fitness
+
+    obj = ieho_jax.Objective("mine_item9", "the paper's fitness", {}, mine)
+    monkeypatch.setattr(kernel, "on_gpu", lambda: True)
+    small = dict(objective=obj, population_size=4, num_generations=1, T=1.0, seed=0)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        r = tune("pso", **small)
+        again = ieho_jax.compare(["pso"], ["scenario1"], [0], objective=obj, T=1.0,
+                                 population_size=4, num_generations=1)
+    assert r.backend == "xla" and again[0]["backend"] == "xla"
+    said = [w for w in record if "mine_item9" in str(w.message)]
+    assert len(said) == 1 and "using the scan" in str(said[0].message)
+    assert said[0].filename == __file__  # points at the user's call
+    with pytest.raises(ValueError, match="does not support backend='pallas'"):
+        tune("pso", backend="pallas", **small)
+
+
 def test_interpret_mode_says_so_once():
     if jax.default_backend() == "gpu":
         pytest.skip("compiled, not interpreted, on a GPU")

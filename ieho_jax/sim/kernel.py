@@ -52,7 +52,7 @@ from ieho_jax.sim.rollout import (
     unstack_carry,
     value_columns,
 )
-from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.errors import ParameterError, caller_stacklevel
 
 if TYPE_CHECKING:  # the traced numbers are declared by the task's settings
     from ieho_jax.sim.task import RolloutParams
@@ -102,6 +102,21 @@ def resolve_backend(backend=DEFAULT_BACKEND, *, needs_gradients: bool = False,
             warnings.warn(f"{name}='pallas' on {jax.default_backend()}: the kernel runs in "
                           "Pallas interpret mode (slow; for checking correctness)", stacklevel=3)
     return backend
+
+
+def resolve_for(backend, supported, what: str, **kwargs) -> str:
+    """:func:`resolve_backend` for a value (an objective) that runs on the backends
+    ``supported``: "auto" falls back to the scan where the value lacks the kernel, and says
+    so once per value (a warning); an explicit backend is left to the value to refuse."""
+    resolved = resolve_backend(backend, **kwargs)
+    if resolved != "xla" and check_backend(backend) == "auto" and resolved not in supported:
+        if ("auto", what) not in _WARNED:
+            _WARNED.add(("auto", what))
+            warnings.warn(f"backend='auto': {what} does not support the {resolved!r} kernel "
+                          f"(it runs on {', '.join(supported)}); using the scan ('xla')",
+                          stacklevel=caller_stacklevel())
+        return "xla"
+    return resolved
 
 
 def check_resolved(backend) -> str:

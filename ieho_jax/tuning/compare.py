@@ -20,7 +20,7 @@ from ieho_jax.optimizers.registry import OPTIMIZERS, algorithm_name, get_factory
 from ieho_jax.physics.scenarios import get_scenario
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.api import simulate
-from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import Task, make_task, option_names, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.budget import Budget
@@ -99,7 +99,7 @@ def prepare_compare(
 ) -> CompareSetup:
     """Check every input of :func:`compare` (nothing compiles) and return its setup."""
     algorithms = check_algorithms(algorithms)
-    backend = resolve_backend(backend)
+    check_backend(backend)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     opts, unknown = task_options(task_opts)
@@ -118,6 +118,7 @@ def prepare_compare(
     if the_task.start is not None:
         raise ParameterError("compare evaluates several scenarios: each starts from its own "
                              "pose ({start} not allowed)", "start")
+    backend = engine.task_backend(backend, the_task)
     scenarios = check_scenarios(scenarios)
     eval_scenarios = (FIXED_POINT,) + tuple(s for s in dict.fromkeys(scenarios)
                                             if s != FIXED_POINT)

@@ -51,7 +51,7 @@ from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import build_strategy
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
-from ieho_jax.sim.kernel import check_resolved, rollout_metrics
+from ieho_jax.sim.kernel import check_resolved, resolve_for, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES
 from ieho_jax.sim.task import RolloutParams, Task
@@ -123,6 +123,15 @@ class Plan(NamedTuple):
     def noisy(self) -> bool:
         """Whether the fitness needs the noise path (noise on, or an ensemble objective)."""
         return self.task.noisy or self.task.objective.needs_noise_key
+
+
+def task_backend(backend, task: Task, **kwargs) -> str:
+    """The resolved rollout backend of runs of ``task`` (kwargs: ``needs_gradients``):
+    "auto" takes the scan for an objective that does not support the kernel (a warning,
+    once per objective), e.g. a user's objective written without ``backend=``."""
+    objective = task.objective
+    return resolve_for(backend, objective.backends or ("xla",), f"objective {objective.name!r}",
+                       **kwargs)
 
 
 def plan_strategy(algorithm, task: Task, population_size: int, num_generations: int,

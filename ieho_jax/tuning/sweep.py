@@ -28,7 +28,7 @@ import numpy as np
 
 from ieho_jax.optimizers.registry import algorithm_name, get_factory, static_option_names
 from ieho_jax.sharding import num_devices
-from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
+from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import make_task, option_names, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.budget import Budget
@@ -144,7 +144,7 @@ def prepare_sweep(
         raise ParameterTypeError(f"{{out}} must be a file path, got {out!r}", "out")
     out = os.fspath(out)
     algorithms = check_algorithms(algorithms)
-    backend = resolve_backend(backend)
+    check_backend(backend)
     scenarios = check_scenarios(scenarios)
     if len(set(scenarios)) != len(scenarios):
         raise ParameterError(f"{{scenarios}} must not repeat, got {list(scenarios)}", "scenarios")
@@ -167,6 +167,7 @@ def prepare_sweep(
     if "scenario" in opts:
         raise TypeError("sweep tunes on every scenario of scenarios=[...]; scenario= is not used")
     the_task = make_task(task, scenario=scenarios[0], **opts)
+    backend = engine.task_backend(backend, the_task)
     names = [algorithm_name(a) for a in algorithms]
     fixed = dict(hyperparams or {})
     stray = sorted(set(fixed) - set(names))

@@ -25,7 +25,7 @@ from ieho_jax.optimizers import hybrid as _hybrid
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
-from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
+from ieho_jax.sim.kernel import DEFAULT_BACKEND
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine
@@ -200,7 +200,8 @@ def tune(
         raise ParameterError(f"tune runs one seed; the {{budget}} holds {len(budget.seeds)} "
                              "(compare and sweep run several)", "budget")
     seed = budget.seed
-    backend = resolve_backend(backend, needs_gradients=_grad.is_gradient_algorithm(algorithm))
+    backend = engine.task_backend(backend, the_task,
+                                  needs_gradients=_grad.is_gradient_algorithm(algorithm))
     if _grad.is_gradient_algorithm(algorithm):
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")

@@ -12,7 +12,9 @@ placeholders; any other brace in the text (``{name: (lo, hi)}``) is left as it i
 
 from __future__ import annotations
 
+import os
 import re
+import sys
 from collections.abc import Callable
 
 
@@ -59,4 +61,14 @@ class ParameterTypeError(ParameterError, TypeError):
     """A parameter of the wrong type (a ``TypeError`` as well as a :class:`ParameterError`)."""
 
 
-__all__ = ["ParameterError", "ParameterTypeError"]
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` for ``warnings.warn`` called by the caller of this function that
+    points at the first frame outside the package (the user's call)."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+__all__ = ["ParameterError", "ParameterTypeError", "caller_stacklevel"]
