@@ -163,20 +163,28 @@ def evaluate_winners(values, setup: CompareSetup, heldout: int) -> list[dict]:
     "diverged_fraction"}}``.
     """
     values = np.atleast_2d(np.asarray(values, float))
+    n, size = values.shape[0], engine.EVAL_BATCH
+    # One batch layout for any number of rows: batches of EVAL_BATCH rows, the last padded
+    # by repeating its last row. A record evaluated again alone when a study resumes gets
+    # the same numbers, to the last bit, as in the batch that first evaluated it.
+    if n > size:
+        return [row for i in range(0, n, size)
+                for row in evaluate_winners(values[i:i + size], setup, heldout)]
+    values = np.concatenate([values, np.repeat(values[-1:], size - n, 0)])
     task: Task = setup.task
-    out = [dict() for _ in range(values.shape[0])]
+    out = [dict() for _ in range(n)]
     for sc in setup.eval_scenarios:
         t = task.replace(scenario=sc)
         traj = simulate(values, task=t, dt=t.eval_dt,
                         key=engine.eval_key() if t.noisy else None)
         tv = total_variation(traj.tau_r, traj.tau_l)
         tv = np.where(np.asarray(traj.metrics.diverged), task.penalty, tv)
-        for i in range(values.shape[0]):
+        for i in range(n):
             out[i][sc] = _scenario_metrics(traj.metrics, tv, i)
     robust = task.replace(objective="robust")
     per = evaluate_ensemble(values, task=robust, dt=task.eval_dt, num_realisations=heldout,
                             uncertainty=True)
-    for i in range(values.shape[0]):
+    for i in range(n):
         col = {k: np.asarray(v)[:, i] for k, v in per.items()}
         row = {
             "fitness": float(np.mean(col["fitness"])),
