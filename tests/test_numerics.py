@@ -76,6 +76,40 @@ def test_long_float32_rollout_matches_x64_with_compensated_sums():
 # Item 2: memory guard and absurd step counts
 
 
+def test_report_sizes_are_checked_before_the_run(monkeypatch):
+    """Issue 27 item 5: an oversized held-out ensemble is refused before the tuning run (it
+    was refused after it), naming the knob that applies."""
+    from ieho_jax.tuning import engine, study
+
+    monkeypatch.setattr(limits, "memory_limit", lambda device=None: (1e9, "test limit"))
+
+    small = dict(T=1.0, dt=1e-2, eval_dt=1e-2, objective="robust", ensemble=2)
+    with pytest.raises(ValueError, match=r"pso run .*or realisations$"):  # a huge ensemble
+        ieho_jax.tune("pso", population_size=4, num_generations=1,
+                      **{**small, "ensemble": 10**6})
+    with pytest.raises(ValueError, match=r"or fewer num_realisations$"):
+        evaluate_ensemble(GAINS, **TINY, num_realisations=10**6)
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(engine, "run_generations", no_run)
+    with pytest.raises(ieho_jax.ParameterError, match=r"held-out evaluation .*1,000,000 "
+                       r"realisations.*test limit; .*or a smaller heldout$") as info:
+        ieho_jax.tune("pso", population_size=4, num_generations=1, heldout=10**6, **small)
+    assert info.value.parameter == "heldout"
+    for adam in ("adam", "ieho+adam"):  # gradient tuning reports the same way
+        with pytest.raises(ValueError, match="a smaller heldout"):
+            ieho_jax.tune(adam, population_size=4, num_generations=2, heldout=10**6,
+                          T=1.0, dt=1e-2, eval_dt=1e-2, objective="robust")
+    with pytest.raises(ValueError, match=r"held-out evaluation .*a smaller heldout"):
+        study.prepare_study(["stsm"], ["pso"], heldout=10**6, T=1.0, dt=1e-2, eval_dt=1e-2)
+    monkeypatch.setattr(limits, "memory_limit", lambda device=None: (1e8, "test limit"))
+    with pytest.raises(ValueError, match=r"re-evaluation .*1,000,000 candidates"):
+        ieho_jax.compare(["pso"], ["scenario1"], 10**6, population_size=4,
+                         num_generations=1, T=1.0, dt=1e-2)
+
+
 def test_absurd_step_counts_are_refused_in_one_line():
     for T in (1e9, 1e300):
         with pytest.raises(ValueError, match="exceeds the limit"):

@@ -176,7 +176,8 @@ def evaluate_ensemble(values=None, scenario=None, dt=None, *,
     _ens.check_ranges_cast(ranges, params.dt.dtype)
     batch = jnp.asarray(np.atleast_2d(arr), params.dt.dtype)
     guard_rollout("evaluate_ensemble", t.num_steps(), batch.shape[0], params.dt.dtype,
-                  noisy=True, record=True, realisations=num)
+                  noisy=True, record=True, realisations=num,
+                  fewer=("fewer {num_realisations}", "num_realisations"))
     out = _ens.ensemble_metrics(batch, params, key, model=t.model, num_steps=t.num_steps(),
                                 num=num, ranges=ranges)
     out = {k: np.asarray(v) for k, v in out.items()}

@@ -167,19 +167,28 @@ def memory_limit(device=None) -> tuple[float, str]:
         return math.inf, "unknown"
 
 
-def check_memory(nbytes: float, what: str) -> None:
-    """Refuse a call whose estimated memory ``nbytes`` exceeds :func:`memory_limit`."""
+def check_memory(nbytes: float, what: str, fewer: str = "fewer candidates",
+                 *parameters: str) -> None:
+    """Refuse a call whose estimated memory ``nbytes`` exceeds :func:`memory_limit`; the
+    message suggests a larger dt, a shorter T or ``fewer`` (the knob that applies, naming
+    ``parameters`` in braces)."""
     limit, source = memory_limit()
     if nbytes > limit:
-        raise ValueError(f"{what} needs about {_gb(nbytes)} but {_gb(limit)} is the {source}; "
-                         "use a larger dt, a shorter T or fewer candidates")
+        raise ParameterError(f"{what} needs about {_gb(nbytes)} but {_gb(limit)} is the "
+                             f"{source}; use a larger dt, a shorter T or {fewer}", *parameters)
 
 
-def guard_rollout(what: str, num_steps: int, population: int, dtype, **kwargs) -> None:
+def guard_rollout(what: str, num_steps: int, population: int, dtype, *,
+                  fewer: tuple | None = None, **kwargs) -> None:
     """:func:`check_memory` of :func:`rollout_bytes` (kwargs: noisy, record, carry_rows,
-    realisations, seeds, devices, grad), before anything compiles."""
+    realisations, seeds, devices, grad), before anything compiles. fewer: (text, parameter
+    names) of the knob the message suggests (default: fewer candidates, or realisations)."""
     check_num_steps(num_steps)
-    extra = [f"{kwargs[k]} {k}" for k in ("realisations", "seeds", "devices")
+    extra = [f"{kwargs[k]:,} {k}" for k in ("realisations", "seeds", "devices")
              if kwargs.get(k, 1) > 1]
     detail = ", ".join([f"{num_steps:,} steps", f"{population:,} candidates", *extra])
-    check_memory(rollout_bytes(num_steps, population, dtype, **kwargs), f"{what} ({detail})")
+    if fewer is None:
+        fewer = ("fewer candidates" + (" or realisations" if kwargs.get("realisations", 1) > 1
+                                       else ""),)
+    check_memory(rollout_bytes(num_steps, population, dtype, **kwargs), f"{what} ({detail})",
+                 *fewer)

@@ -132,6 +132,7 @@ def prepare_compare(
                                    hyperparams.get(name), devices, backend)
         for a, name in zip(algorithms, names)
     }
+    engine.guard_reports(the_task, len(budget.seeds))
     first = next(iter(plans.values()))
     config = jsonable({
         "format": FORMAT,

@@ -259,6 +259,16 @@ def build_run(plan: Plan, batched: bool):
                                    fitness_takes_key=True, fitness_takes_data=True)
 
 
+def guard_run(plan: Plan, seeds: int = 1) -> None:
+    """Refuse, before anything compiles, a run of ``seeds`` seeds whose history or rollouts
+    would not fit in memory."""
+    ndev = num_devices(plan.mesh)
+    check_generations(plan.num_generations, seeds)
+    guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
+                  plan.params.dt.dtype, noisy=plan.noisy, devices=ndev, seeds=seeds,
+                  grad=plan.kind == "gradient", realisations=plan.task.objective.realisations)
+
+
 def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoint=None,
                     starts=None):
     """Run the plan's generations in chunks. keys: () or (S,) typed keys.
@@ -270,12 +280,7 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
     """
     batched = keys.ndim == 1
-    ndev = num_devices(plan.mesh)
-    check_generations(plan.num_generations, keys.shape[0] if batched else 1)
-    guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
-                  plan.params.dt.dtype, noisy=plan.noisy, devices=ndev,
-                  seeds=keys.shape[0] if batched else 1, grad=plan.kind == "gradient",
-                  realisations=plan.task.objective.realisations)
+    guard_run(plan, keys.shape[0] if batched else 1)
     name = _run_name(plan, batched)
     dtype = plan.params.dt.dtype
     lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
@@ -362,6 +367,22 @@ def evaluate_values(values: np.ndarray, task: Task, dt: float | None = None,
         row["diverged"] = bool(columns["diverged"][i])
         out.append(row)
     return out, compile_s
+
+
+def guard_reports(task: Task, rows: int, *, heldout: int | None = None,
+                  record: bool = False) -> None:
+    """Refuse, before a run compiles, the report of its ``rows`` winners when it would not
+    fit: their re-evaluation at the task's eval_dt (:func:`evaluate_values`, in batches
+    padded to EVAL_BATCH; ``record``: with trajectories, as a study's evaluation) and, with
+    ``heldout``, the held-out ensemble of that many realisations (``tune``'s robust report,
+    a study's held-out evaluation)."""
+    num_steps = task.num_steps(task.eval_dt)
+    dtype = task.params(task.eval_dt).dt.dtype
+    batch = rows + (-rows) % EVAL_BATCH
+    guard_rollout("re-evaluation", num_steps, batch, dtype, noisy=True, record=record)
+    if heldout is not None:
+        guard_rollout("held-out evaluation", num_steps, rows, dtype, noisy=True, record=True,
+                      realisations=heldout, fewer=("a smaller {heldout}", "heldout"))
 
 
 def exact_fitness(values: np.ndarray, task: Task):

@@ -125,6 +125,9 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         compares[name] = prepare_compare(*args, controller=name, tuned=gains + extra,
                                          bounds=dict(bounds) if bounds else None,
                                          **compare_kwargs)
+        # the study's evaluation of the winners, in batches of EVAL_BATCH (evaluate_winners)
+        engine.guard_reports(compares[name].task, engine.EVAL_BATCH, heldout=heldout,
+                             record=True)
     config = {
         "format": FORMAT,
         "controllers": list(controllers),

@@ -205,10 +205,13 @@ def tune(
     if _grad.is_gradient_algorithm(algorithm):
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")
+        guard_report(the_task)
         return _tune_gradient(algorithm, the_task, budget.population_size,
                               budget.num_generations, seed, hp, progress, t0)
     plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
                                 budget.num_generations, hp, devices, backend)
+    engine.guard_run(plan)
+    guard_report(the_task)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
     callback, close = progress_callback(progress, f"{plan.algorithm} {the_task.scenario.name}")
     try:
@@ -248,6 +251,12 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         tuned=tuple(task.tuned),
         backend=plan.backend,
     )
+
+
+def guard_report(task: Task) -> None:
+    """Refuse, before the run compiles, a final report (:func:`_result`) that would not fit."""
+    ensemble = task.objective.ensemble
+    engine.guard_reports(task, 1, heldout=None if ensemble is None else ensemble.heldout)
 
 
 def robust_report(best, task: Task) -> dict:
