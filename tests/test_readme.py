@@ -68,11 +68,12 @@ def test_readme_user_optimizer_runs_as_written():
     try:
         exec(compile(block, "README.md", "exec"), namespace)
         hill = namespace["hill"]
-        assert hill.algorithm == "make_hill" and len(hill.history) == 10
+        assert hill.algorithm == "hill" and len(hill.history) == 10  # the strategy's name
         assert all(a >= b for a, b in zip(hill.history, hill.history[1:]))  # best-so-far
         assert hill.best_fitness < 1.0 and hill.num_evaluations == 400
         assert ieho_jax.OPTIMIZERS["hill"] is namespace["make_hill"]
         again = ieho_jax.tune("hill", population_size=40, num_generations=10, T=20.0, seed=0)
         assert again.best_solution == hill.best_solution  # by name: the same run
+        assert ieho_jax.tune(**hill.config).best_solution == hill.best_solution  # README
     finally:
         ieho_jax.OPTIMIZERS.pop("hill", None)

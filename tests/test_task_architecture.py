@@ -275,6 +275,27 @@ def test_registered_optimizer_runs_by_name_and_as_a_factory():
         OPTIMIZERS.pop("my_pso", None)
 
 
+def test_user_optimizer_records_its_strategy_name():
+    """Issue 27 item 10: tune(factory) records the strategy's name (not the factory's), and
+    its config reruns once that name is registered; before, it says so in one line."""
+    def make_mine(population_size, num_dims, *, num_generations=60):
+        s = ieho_jax.get_optimizer("pso", population_size, num_dims,
+                                   num_generations=num_generations)
+        return s._replace(name="item10_pso")
+
+    r = tune(make_mine, population_size=8, num_generations=1, T=1.0)
+    assert r.algorithm == r.config["algorithm"] == "item10_pso"
+    with pytest.raises(ValueError, match=r"register_optimizer\('item10_pso', factory\)") as info:
+        tune(**r.config)
+    assert "\n" not in str(info.value)
+    ieho_jax.register_optimizer("item10_pso", make_mine)
+    try:
+        again = tune(**r.config)
+        assert again.history == r.history and again.best_gains == r.best_gains
+    finally:
+        OPTIMIZERS.pop("item10_pso", None)
+
+
 @pytest.mark.parametrize("call", [
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], controller="nope"),
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], scenario="nope"),

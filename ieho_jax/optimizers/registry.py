@@ -76,12 +76,15 @@ def get_factory(algorithm) -> Callable[..., Strategy]:
     except KeyError:
         raise ValueError(
             f"unknown algorithm {algorithm!r}; available: {sorted(OPTIMIZERS)}, or a gradient "
-            f"optimiser: an optax name (adam, sgd, adamw, ...) or 'ieho+adam' (tune only)"
+            f"optimiser: an optax name (adam, sgd, adamw, ...) or 'ieho+adam' (tune only); a "
+            f"user's optimiser must be registered (register_optimizer({algorithm!r}, factory))"
+            " before a config naming it can be rerun"
         ) from None
 
 
 def algorithm_name(algorithm) -> str:
-    """The name an algorithm is recorded under (a factory's registered name, else its own)."""
+    """The name an algorithm is known by before its strategy is built (a factory's registered
+    name, else the factory's own); a run records its strategy's (:func:`build_strategy`)."""
     if isinstance(algorithm, str):
         get_factory(algorithm)
         return algorithm.lower()
@@ -89,6 +92,19 @@ def algorithm_name(algorithm) -> str:
         if factory is algorithm:
             return name
     return getattr(algorithm, "__name__", type(algorithm).__name__)
+
+
+def recorded_name(algorithm, strategy: Strategy) -> str:
+    """The name a run of ``algorithm`` records: a registered name as given, else (a factory
+    passed itself) the name under which that factory is registered, else its strategy's
+    own ``Strategy.name`` — which a config reruns once the factory is registered under it
+    (``register_optimizer(strategy.name, factory)``)."""
+    if isinstance(algorithm, str):
+        return algorithm.lower()
+    for name, factory in OPTIMIZERS.items():
+        if factory is algorithm:
+            return name
+    return str(strategy.name)
 
 
 def static_option_names(algorithm) -> list[str]:
@@ -127,7 +143,7 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
     both kinds.
     """
     factory = get_factory(algorithm)
-    name = algorithm_name(algorithm)
+    name = algorithm_name(algorithm)  # for messages until the strategy names itself
     population_size = check_int("population_size", population_size, 2)
     num_generations = check_int("num_generations", num_generations, 1)
     hyperparams = dict(hyperparams or {})
@@ -140,6 +156,7 @@ def build_strategy(algorithm, population_size, num_dims: int, num_generations,
         raise TypeError(f"the factory of {name!r} must return a Strategy, got "
                         f"{type(strategy).__name__}")
     strategy = with_invariants(check_strategy(strategy))
+    name = recorded_name(algorithm, strategy)
     valid = list(strategy.default_params._fields)
     unknown = [k for k in numeric if k not in valid]
     if unknown:

@@ -48,7 +48,7 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
-from ieho_jax.optimizers.registry import build_strategy
+from ieho_jax.optimizers.registry import build_strategy, get_factory
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
 from ieho_jax.sim.kernel import check_resolved, resolve_for, rollout_metrics
@@ -118,6 +118,7 @@ class Plan(NamedTuple):
     chunks: tuple
     space: str = "log"  # gradient runs: latent coordinates
     backend: str = "xla"  # rollouts: "xla" (the scan) or "pallas" (the kernel), resolved
+    factory: Any = None  # the strategy's factory (identifies its compiled programs)
 
     @property
     def noisy(self) -> bool:
@@ -145,7 +146,7 @@ def plan_strategy(algorithm, task: Task, population_size: int, num_generations: 
     return Plan(name, "strategy", strategy, None, hyper, record, task,
                 strategy.population_size, strategy.num_generations, task.num_steps(),
                 task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations),
-                backend=check_resolved(backend))
+                backend=check_resolved(backend), factory=get_factory(algorithm))
 
 
 def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
@@ -241,7 +242,8 @@ def per_shard(objective: Callable, mesh) -> Callable:
 def _run_name(plan: Plan, batched: bool) -> tuple:
     task = plan.task
     if plan.strategy is not None:
-        ident = (plan.strategy.name, tuple(sorted(plan.strategy.options.items())))
+        # the factory too: a user's strategy may share a built-in's name and options
+        ident = (plan.factory, plan.strategy.name, tuple(sorted(plan.strategy.options.items())))
     else:
         ident = (plan.tx, plan.space)
     return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
