@@ -169,15 +169,15 @@ def test_controller_study_script_tiny(tmp_path):
 def test_resumed_study_evaluation_is_bitwise_the_uninterrupted_one():
     """Issue 27 item 12: a record whose study evaluation was lost is evaluated again alone,
     with the batch layout of the run that first evaluated it: the same numbers to the bit."""
-    setup = study.prepare_study(["stsm"], ["pso"], seeds=2, population_size=4,
-                                num_generations=1, T=1.0, dt=0.01, eval_dt=0.01,
-                                scenarios=["scenario2"], heldout=3, objective="realistic")
+    setup = study.prepare_study(["stsm"], ["pso"], seeds=3, population_size=8,
+                                num_generations=2, T=2.0, dt=0.01, eval_dt=0.01,
+                                scenarios=["scenario2"], heldout=4, objective="realistic")
     full = study.run_study(setup)["stsm"]
     damaged = json.loads(json.dumps(full))
     del damaged[1]["study"], damaged[1]["study_heldout"]
     redone = []
     again = study.run_study(setup, done={"stsm": damaged},
                             on_batch=lambda c, a, records: redone.extend(records))
-    assert [r["seed"] for r in redone] == [0, 1]  # the batch, its seed 1 evaluated again
+    assert [r["seed"] for r in redone] == [0, 1, 2]  # the batch, its seed 1 evaluated again
     same = [json.dumps(r, sort_keys=True) for r in (again["stsm"], full)]
     assert same[0] == same[1]  # every number, NaN (no peak_error at T < 15 s) included
