@@ -14,6 +14,7 @@ from precision import x64
 import ieho_jax
 from ieho_jax.optimizers.eho import auto_clans
 from ieho_jax.sim import limits
+from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.rollout import needs_compensation, rollout
 from ieho_jax.sim.task import make_task
 
@@ -75,6 +76,40 @@ def test_long_float32_rollout_matches_x64_with_compensated_sums():
 # Item 2: memory guard and absurd step counts
 
 
+def test_report_sizes_are_checked_before_the_run(monkeypatch):
+    """Issue 27 item 5: an oversized held-out ensemble is refused before the tuning run (it
+    was refused after it), naming the knob that applies."""
+    from ieho_jax.tuning import engine, study
+
+    monkeypatch.setattr(limits, "memory_limit", lambda device=None: (1e9, "test limit"))
+
+    small = dict(T=1.0, dt=1e-2, eval_dt=1e-2, objective="robust", ensemble=2)
+    with pytest.raises(ValueError, match=r"pso run .*or realisations$"):  # a huge ensemble
+        ieho_jax.tune("pso", population_size=4, num_generations=1,
+                      **{**small, "ensemble": 10**6})
+    with pytest.raises(ValueError, match=r"or fewer num_realisations$"):
+        evaluate_ensemble(GAINS, **TINY, num_realisations=10**6)
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(engine, "run_generations", no_run)
+    with pytest.raises(ieho_jax.ParameterError, match=r"held-out evaluation .*1,000,000 "
+                       r"realisations.*test limit; .*or a smaller heldout$") as info:
+        ieho_jax.tune("pso", population_size=4, num_generations=1, heldout=10**6, **small)
+    assert info.value.parameter == "heldout"
+    for adam in ("adam", "ieho+adam"):  # gradient tuning reports the same way
+        with pytest.raises(ValueError, match="a smaller heldout"):
+            ieho_jax.tune(adam, population_size=4, num_generations=2, heldout=10**6,
+                          T=1.0, dt=1e-2, eval_dt=1e-2, objective="robust")
+    with pytest.raises(ValueError, match=r"held-out evaluation .*a smaller heldout"):
+        study.prepare_study(["stsm"], ["pso"], heldout=10**6, T=1.0, dt=1e-2, eval_dt=1e-2)
+    monkeypatch.setattr(limits, "memory_limit", lambda device=None: (1e8, "test limit"))
+    with pytest.raises(ValueError, match=r"re-evaluation .*1,000,000 candidates"):
+        ieho_jax.compare(["pso"], ["scenario1"], 10**6, population_size=4,
+                         num_generations=1, T=1.0, dt=1e-2)
+
+
 def test_absurd_step_counts_are_refused_in_one_line():
     for T in (1e9, 1e300):
         with pytest.raises(ValueError, match="exceeds the limit"):
@@ -120,6 +155,34 @@ def test_x64_accepts_what_only_float32_cannot_hold():
 def test_hyperparameter_overflow_is_refused():
     with pytest.raises(ValueError, match="r0 must be finite in float32"):
         ieho_jax.tune(**TUNE, r0=1e39)
+
+
+@pytest.mark.parametrize("options, match", [
+    (dict(bounds={"k1": (0.0, 1e39)}), r"bounds of k1 \(0, 1e\+39\) overflow float32"),
+    (dict(bounds={"k1": (1e-50, 1e-46)}), r"bounds of k1 .* are \(0, 0\) in float32, an empty"),
+    (dict(bounds={"k_x": (1e-50, 1.0)}, tuned=("k1", "lam", "k2", "k_x")),
+     r"bounds of k_x .* outside the values"),
+    (dict(objective="robust", ranges={"u_amp": (1e38, 1e39)}), r"ranges u_amp .* overflows"),
+    (dict(objective="robust", ranges={"u_amp": (-3e38, 3e38)}), r"ranges u_amp .* overflows"),
+    (dict(objective="robust", risk="cvar", cvar_alpha=1e-300), r"cvar_alpha=1e-300 is below"),
+    (dict(objective="robust", cvar_alpha=1e-300), r"cvar_alpha=1e-300 is below"),
+])
+def test_bounds_ranges_and_alpha_checked_after_the_cast(options, match):
+    """Issue 27 item 4: each refused in one line before anything compiles (it ran with
+    best_gains [inf, ...], penalised every candidate, or gave NaN fitness)."""
+    for attempt in range(2):  # the second: nothing compiles (the first may build eager ops)
+        before = compiles()
+        with pytest.raises(ieho_jax.ParameterError, match=match) as info:
+            ieho_jax.tune("pso", **TUNE, seed=0, **options)
+    assert "\n" not in str(info.value) and compiles() == before
+    with x64():  # float64 holds them (the collapsed box and 1e-300 included)
+        make_task(**options).params()
+
+
+def test_evaluate_ensemble_ranges_checked_after_the_cast():
+    with pytest.raises(ieho_jax.ParameterError, match="ranges u_amp"):
+        evaluate_ensemble(GAINS, **TINY, num_realisations=2,
+                          ranges={"u_amp": (1e38, 1e39)})
 
 
 # ----------------------------------------------------------------------------------------

@@ -314,6 +314,27 @@ def test_every_built_in_and_documented_name_is_a_safe_name():
         assert check_name(name, "controller") == name
 
 
+def test_user_optimizer_records_its_strategy_name():
+    """Issue 27 item 10: tune(factory) records the strategy's name (not the factory's), and
+    its config reruns once that name is registered; before, it says so in one line."""
+    def make_mine(population_size, num_dims, *, num_generations=60):
+        s = ieho_jax.get_optimizer("pso", population_size, num_dims,
+                                   num_generations=num_generations)
+        return s._replace(name="item10_pso")
+
+    r = tune(make_mine, population_size=8, num_generations=1, T=1.0)
+    assert r.algorithm == r.config["algorithm"] == "item10_pso"
+    with pytest.raises(ValueError, match=r"register_optimizer\('item10_pso', factory\)") as info:
+        tune(**r.config)
+    assert "\n" not in str(info.value)
+    ieho_jax.register_optimizer("item10_pso", make_mine)
+    try:
+        again = tune(**r.config)
+        assert again.history == r.history and again.best_gains == r.best_gains
+    finally:
+        OPTIMIZERS.pop("item10_pso", None)
+
+
 @pytest.mark.parametrize("call", [
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], controller="nope"),
     lambda: ieho_jax.evaluate([1.0, 2.0, 0.1], scenario="nope"),
@@ -362,6 +383,23 @@ def test_task_replace_and_objective_defaults():
     assert paper.noise is None and paper.tau_max is None and paper.rho == 0.0
     mine = make_task(objective="realistic", tau_max=8.0).replace(objective="paper")
     assert mine.tau_max == 8.0  # given by the user: kept
+
+
+def test_new_tuned_or_bounds_keep_the_base_tasks_custom_bounds():
+    """Issue 27 item 8: overrides merge with the base task (as gains= does); a new controller
+    still starts from its own bounds."""
+    base = make_task(bounds={"k1": (1.0, 2.0)})
+    wider = make_task(base, tuned=("k1", "lam", "k2", "k_x"))  # what tune(task=...) does
+    assert wider.bounds == ((1.0, 0.01, 0.0, 0.05), (2.0, 30.0, 1.0, 5.0))
+    more = base.replace(bounds={"lam": (1.0, 3.0)})
+    assert more.bounds == ((1.0, 1.0, 0.0), (2.0, 3.0, 1.0))
+    both = base.replace(tuned=("lam", "k1"), bounds={"lam": (1.0, 3.0)})
+    assert both.bounds == ((1.0, 1.0), (3.0, 2.0))
+    assert base.replace(tuned=("lam", "k2")).bounds == make_task(tuned=("lam", "k2")).bounds
+    assert base.replace(controller="pid").bounds == make_task(controller="pid").bounds
+    arrays = base.replace(bounds=((0.5, 0.5, 0.0), (1.0, 1.0, 0.5)))  # a whole box replaces
+    assert arrays.bounds == ((0.5, 0.5, 0.0), (1.0, 1.0, 0.5))
+    assert from_config(wider.to_config()) == wider
 
 
 @pytest.mark.parametrize("name", ["tune_robust.json", "tune_hybrid.json"])

@@ -49,10 +49,10 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
-from ieho_jax.optimizers.registry import build_strategy
+from ieho_jax.optimizers.registry import build_strategy, get_factory
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
-from ieho_jax.sim.kernel import check_resolved, rollout_metrics
+from ieho_jax.sim.kernel import check_resolved, resolve_for, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES
 from ieho_jax.sim.task import RolloutParams, Task
@@ -119,11 +119,21 @@ class Plan(NamedTuple):
     chunks: tuple
     space: str = "log"  # gradient runs: latent coordinates
     backend: str = "xla"  # rollouts: "xla" (the scan) or "pallas" (the kernel), resolved
+    factory: Any = None  # the strategy's factory (identifies its compiled programs)
 
     @property
     def noisy(self) -> bool:
         """Whether the fitness needs the noise path (noise on, or an ensemble objective)."""
         return self.task.noisy or self.task.objective.needs_noise_key
+
+
+def task_backend(backend, task: Task, **kwargs) -> str:
+    """The resolved rollout backend of runs of ``task`` (kwargs: ``needs_gradients``):
+    "auto" takes the scan for an objective that does not support the kernel (a warning,
+    once per objective), e.g. a user's objective written without ``backend=``."""
+    objective = task.objective
+    return resolve_for(backend, objective.backends or ("xla",), f"objective {objective.name!r}",
+                       **kwargs)
 
 
 def plan_strategy(algorithm, task: Task, population_size: int, num_generations: int,
@@ -137,7 +147,7 @@ def plan_strategy(algorithm, task: Task, population_size: int, num_generations: 
     return Plan(name, "strategy", strategy, None, hyper, record, task,
                 strategy.population_size, strategy.num_generations, task.num_steps(),
                 task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations),
-                backend=check_resolved(backend))
+                backend=check_resolved(backend), factory=get_factory(algorithm))
 
 
 def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,
@@ -233,7 +243,8 @@ def per_shard(objective: Callable, mesh) -> Callable:
 def _run_name(plan: Plan, batched: bool) -> tuple:
     task = plan.task
     if plan.strategy is not None:
-        ident = (plan.strategy.name, tuple(sorted(plan.strategy.options.items())))
+        # the factory too: a user's strategy may share a built-in's name and options
+        ident = (plan.factory, plan.strategy.name, tuple(sorted(plan.strategy.options.items())))
     else:
         ident = (plan.tx, plan.space)
     return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
@@ -251,6 +262,16 @@ def build_run(plan: Plan, batched: bool):
                                    fitness_takes_key=True, fitness_takes_data=True)
 
 
+def guard_run(plan: Plan, seeds: int = 1) -> None:
+    """Refuse, before anything compiles, a run of ``seeds`` seeds whose history or rollouts
+    would not fit in memory."""
+    ndev = num_devices(plan.mesh)
+    check_generations(plan.num_generations, seeds)
+    guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
+                  plan.params.dt.dtype, noisy=plan.noisy, devices=ndev, seeds=seeds,
+                  grad=plan.kind == "gradient", realisations=plan.task.objective.realisations)
+
+
 def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoint=None,
                     starts=None):
     """Run the plan's generations in chunks. keys: () or (S,) typed keys.
@@ -262,12 +283,7 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
     """
     batched = keys.ndim == 1
-    ndev = num_devices(plan.mesh)
-    check_generations(plan.num_generations, keys.shape[0] if batched else 1)
-    guard_rollout(f"{plan.algorithm} run", plan.num_steps, -(-plan.population_size // ndev),
-                  plan.params.dt.dtype, noisy=plan.noisy, devices=ndev,
-                  seeds=keys.shape[0] if batched else 1, grad=plan.kind == "gradient",
-                  realisations=plan.task.objective.realisations)
+    guard_run(plan, keys.shape[0] if batched else 1)
     name = _run_name(plan, batched)
     dtype = plan.params.dt.dtype
     lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
@@ -386,6 +402,22 @@ def discretisation_check(best: np.ndarray, task: Task, at_eval_dt: Mapping,
             "fitness_at_eval_dt": f_eval, "relative_difference": rel,
             "flagged": bool(rel is not None and rel > DISCRETISATION_RTOL),
             "compile_time_s": compile_s}
+
+
+def guard_reports(task: Task, rows: int, *, heldout: int | None = None,
+                  record: bool = False) -> None:
+    """Refuse, before a run compiles, the report of its ``rows`` winners when it would not
+    fit: their re-evaluation at the task's eval_dt (:func:`evaluate_values`, in batches
+    padded to EVAL_BATCH; ``record``: with trajectories, as a study's evaluation) and, with
+    ``heldout``, the held-out ensemble of that many realisations (``tune``'s robust report,
+    a study's held-out evaluation)."""
+    num_steps = task.num_steps(task.eval_dt)
+    dtype = task.params(task.eval_dt).dt.dtype
+    batch = rows + (-rows) % EVAL_BATCH
+    guard_rollout("re-evaluation", num_steps, batch, dtype, noisy=True, record=record)
+    if heldout is not None:
+        guard_rollout("held-out evaluation", num_steps, rows, dtype, noisy=True, record=True,
+                      realisations=heldout, fewer=("a smaller {heldout}", "heldout"))
 
 
 def exact_fitness(values: np.ndarray, task: Task):

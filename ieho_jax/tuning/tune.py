@@ -25,7 +25,7 @@ from ieho_jax.optimizers import hybrid as _hybrid
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
-from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
+from ieho_jax.sim.kernel import DEFAULT_BACKEND
 from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
@@ -222,14 +222,18 @@ def tune(
         raise ParameterError(f"tune runs one seed; the {{budget}} holds {len(budget.seeds)} "
                              "(compare and sweep run several)", "budget")
     seed = budget.seed
-    backend = resolve_backend(backend, needs_gradients=_grad.is_gradient_algorithm(algorithm))
+    backend = engine.task_backend(backend, the_task,
+                                  needs_gradients=_grad.is_gradient_algorithm(algorithm))
     if _grad.is_gradient_algorithm(algorithm):
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")
+        guard_report(the_task)
         return _tune_gradient(algorithm, the_task, budget.population_size,
                               budget.num_generations, seed, hp, progress, t0)
     plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
                                 budget.num_generations, hp, devices, backend)
+    engine.guard_run(plan)
+    guard_report(the_task)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
     callback, close = progress_callback(progress, f"{plan.algorithm} {the_task.scenario.name}")
     try:
@@ -277,6 +281,12 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         backend=plan.backend,
         discretisation=disc,
     )
+
+
+def guard_report(task: Task) -> None:
+    """Refuse, before the run compiles, a final report (:func:`_result`) that would not fit."""
+    ensemble = task.objective.ensemble
+    engine.guard_reports(task, 1, heldout=None if ensemble is None else ensemble.heldout)
 
 
 def robust_report(best, task: Task) -> dict:
