@@ -466,12 +466,16 @@ def make_plant_step(values, model: Model, p: RolloutParams, *, record: bool = Fa
 
         k1 = derivatives(plant, c, s, d_u, d_w)
         if rk4:
+            k1 = materialise(*k1)
             d_u_mid, d_w_mid, d_u_end, d_w_end = row[-4:]
 
             def stage(z, k, h, d_u, d_w):
-                z = PlantState(*(v + h * kv for v, kv in zip(z, k)))
+                # Each stage's state, cos and sin computed once for all their consumers (XLA
+                # would otherwise recompute them inside every fusion that reads them).
+                z = PlantState(*materialise(*(v + h * kv for v, kv in zip(z, k))))
                 sin_z, cos_z = sincos(z.psi)
-                return derivatives(z, cos_z, sin_z, d_u, d_w)
+                cos_z, sin_z = materialise(cos_z, sin_z)
+                return materialise(*derivatives(z, cos_z, sin_z, d_u, d_w))
 
             k2 = stage(plant, k1, half_dt, d_u_mid, d_w_mid)
             k3 = stage(plant, k2, half_dt, d_u_mid, d_w_mid)
