@@ -39,3 +39,18 @@ def test_rollout_throughput_smoke(tmp_path):
     for row in report["rows"]:
         assert row["jax_run_s"] > 0 and row["numpy_run_s"] > 0
         assert row["fitness0_jax"] == pytest.approx(row["fitness0_numpy"], rel=1e-3)
+
+
+def test_sampled_data_benchmark_smoke(tmp_path):
+    out = tmp_path / "report.json"
+    proc = subprocess.run(
+        [sys.executable, os.path.join(BENCH, "sampled_data.py"), "--layouts", "euler-5ms",
+         "rk4-1ms/5ms", "--P", "4", "--T", "0.2", "--repeats", "1", "--devices", "1",
+         "--json", str(out)],
+        capture_output=True, text=True, timeout=300, cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "| layout | devices |" in proc.stdout
+    (run,) = json.loads(out.read_text())["runs"]
+    assert set(run["results"]) == {"euler-5ms", "rk4-1ms/5ms"}
+    assert all(r["run_s"] > 0 and r["ns_per_robot_step"] > 0 for r in run["results"].values())
