@@ -15,7 +15,8 @@ import jax
 import numpy as np
 
 from ieho_jax.util.checks import check_int, jsonable
-from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.fingerprint import definition_hash
 from ieho_jax.util.registry import check_name
 from ieho_jax.util.schema import stored_float
 
@@ -48,6 +49,45 @@ OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
     "de": make_de,
     "cmaes": make_cmaes,
 }
+
+
+#: The optimisers this package defines (identified by name alone in configs).
+BUILT_IN_OPTIMIZERS: dict[str, Callable[..., Strategy]] = dict(OPTIMIZERS)
+
+
+def algorithm_identity(algorithm) -> str | None:
+    """None for a built-in optimiser under its own name, else the fingerprint of the factory's
+    definition (:mod:`ieho_jax.util.fingerprint`), which configs record besides the name."""
+    factory = get_factory(algorithm)
+    if BUILT_IN_OPTIMIZERS.get(algorithm_name(algorithm)) is factory:
+        return None
+    return definition_hash(factory)
+
+
+def check_algorithm_identity(algorithm, recorded: str | None) -> None:
+    """A one-line ParameterError when the optimiser a config names (``algorithm``) is not
+    the one it recorded (``recorded``: its ``algorithm_fingerprint``, None for a built-in)."""
+    if recorded is not None and not isinstance(recorded, str):
+        raise ParameterTypeError(f"{{algorithm_fingerprint}} must be a string, got "
+                                 f"{recorded!r}", "algorithm_fingerprint")
+    if isinstance(algorithm, str) and algorithm.lower() not in OPTIMIZERS:
+        was = " (the run used an unregistered optimiser)" if recorded is not None else ""
+        raise ParameterError(f"the config's {{algorithm}} {algorithm!r} is not registered{was}: "
+                             "register the same optimiser (register_optimizer) before using "
+                             "the config", "algorithm")
+    actual = algorithm_identity(algorithm)
+    if actual == recorded:
+        return
+    name = algorithm_name(algorithm)
+    if recorded is None:
+        raise ParameterError(f"the config's {{algorithm}} {name!r} is the built-in one, but "
+                             f"{name!r} is now registered with another factory (fingerprint "
+                             f"{actual}): register the built-in back under {name!r}, or "
+                             "register yours under a new name", "algorithm")
+    now = "the built-in" if actual is None else f"fingerprint {actual}"
+    raise ParameterError(f"the config's {{algorithm}} {name!r} (fingerprint {recorded}) is not "
+                         f"the optimiser registered under that name now ({now}): register the "
+                         f"same factory under {name!r}, or give it a new name", "algorithm")
 
 
 def register_optimizer(name: str, factory: Callable[..., Strategy], *,

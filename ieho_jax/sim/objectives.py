@@ -343,8 +343,9 @@ def check_objective(objective: Objective) -> Objective:
 
 #: The objectives by name (``paper``, ``realistic``, ``robust`` and any registered with
 #: :func:`register_objective`); see docs/model.md#metrics.
-OBJECTIVES: Registry[Objective] = Registry("objective", Objective, check_objective,
-                                           _BUILT_IN + [robust_objective()])
+OBJECTIVES: Registry[Objective] = Registry(
+    "objective", Objective, check_objective, _BUILT_IN + [robust_objective()],
+    like_builtin=lambda builtin, value: builtin.from_config(dict(value.settings or {})))
 register_objective = OBJECTIVES.register
 
 

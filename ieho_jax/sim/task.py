@@ -723,9 +723,11 @@ class Task:
 
         Every field declared ``written="always"`` is written; a newer setting only when it
         differs from its default, so configs (and the run ids hashed from them) of tasks that
-        leave it at its default stay as earlier versions wrote them.
+        leave it at its default stay as earlier versions wrote them. A controller, scenario or
+        objective that is not the built-in of its name is also identified by its fingerprint
+        (``controller_fingerprint`` ..., :func:`identities`).
         """
-        return jsonable({"format": FORMAT, **to_config(self)})
+        return jsonable({"format": FORMAT, **to_config(self), **identities(self)})
 
 
 def _as_arrays(value, dtype):
@@ -933,12 +935,51 @@ def num_steps_for(T: float, dt: float, dt_name: str = "dt") -> int:
 EARLIER_FORMATS: list[Callable[[Mapping], dict | None]] = []
 
 
+#: The values a config names that are identified by more than their name: field -> registry.
+IDENTIFIED = {"controller": CONTROLLERS, "scenario": SCENARIOS, "objective": OBJECTIVES}
+#: The config key of a field's fingerprint (written only for a value that is not the built-in
+#: of its name, so configs of built-in values are those earlier versions wrote).
+FINGERPRINT_KEYS = {field: f"{field}_fingerprint" for field in IDENTIFIED}
+
+
+def identities(task: Task) -> dict:
+    """{``<field>_fingerprint``: fingerprint} of the task's controller, scenario and objective
+    that are not the built-in value of their name (:meth:`Registry.identity`)."""
+    out = {}
+    for field, registry in IDENTIFIED.items():
+        identity = registry.identity(getattr(task, field))
+        if identity is not None:
+            out[FINGERPRINT_KEYS[field]] = identity
+    return out
+
+
+def _check_identities(config: Mapping, built: Task | None) -> None:
+    """Before (``built`` None) or after a task config is read: each named value registered
+    and the one the config recorded (see :meth:`Registry.check_registered` and
+    :meth:`Registry.check_recorded`)."""
+    for field, registry in IDENTIFIED.items():
+        recorded = config.get(FINGERPRINT_KEYS[field])
+        if recorded is not None and not isinstance(recorded, str):
+            raise ParameterTypeError(f"the config's {FINGERPRINT_KEYS[field]} must be a string, "
+                                     f"got {recorded!r}", field)
+        if built is None:
+            name = config.get(field, _field(field).default)
+            if field == "objective":
+                name = (name or {"name": "paper"}).get("name", "paper") if isinstance(
+                    name, Mapping) else name
+            registry.check_registered(name, recorded, field)
+        else:
+            registry.check_recorded(getattr(built, field), recorded, field)
+
+
 def from_config(config: Mapping) -> Task:
     """Rebuild a task from :meth:`Task.to_config` output (or a config an earlier version
     wrote, through :data:`EARLIER_FORMATS`).
 
     Controllers, scenarios and objectives are looked up by name: a user-defined one must be
-    registered (``register_controller`` ...) before its config can be read back.
+    registered (``register_controller`` ...) before its config can be read back, with the
+    definition the config recorded (its fingerprint; a one-line ParameterError otherwise, so
+    a config never silently reruns another value of the same name).
     """
     if not isinstance(config, Mapping):
         raise TypeError(f"a task config must be a dict, got {type(config).__name__}")
@@ -952,11 +993,16 @@ def from_config(config: Mapping) -> Task:
     if config["format"] != FORMAT:
         raise ValueError(f"unknown task config format {config['format']!r} (this version "
                          f"reads {FORMAT!r})")
-    options = config_options(Task, {k: v for k, v in config.items() if k != "format"}, "task")
+    stored = {k: v for k, v in config.items()
+              if k != "format" and k not in FINGERPRINT_KEYS.values()}
+    options = config_options(Task, stored, "task")
+    _check_identities(config, None)
     objective = dict(config.get("objective") or {"name": "paper"})
     name = objective.pop("name", "paper")
     options["objective"] = get_objective(name).from_config(objective)
-    return make_task(**options)
+    task = make_task(**options)
+    _check_identities(config, task)
+    return task
 
 
 def check_values(values, task: Task) -> np.ndarray:

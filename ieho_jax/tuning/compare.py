@@ -132,6 +132,7 @@ def prepare_compare(
         for a, name in zip(algorithms, names)
     }
     first = next(iter(plans.values()))
+    fingerprints = {a: p.identity for a, p in plans.items() if p.identity is not None}
     config = jsonable({
         "format": FORMAT,
         "algorithms": names,
@@ -141,6 +142,9 @@ def prepare_compare(
         "num_generations": first.num_generations,
         "hyperparams": {a: p.hyper_record for a, p in plans.items()},
         "task": the_task.to_config(),
+        # optimisers that are not the built-in of their name, by fingerprint (written only
+        # for them: configs of built-in optimisers stay as earlier versions wrote them)
+        **({"algorithm_fingerprints": fingerprints} if fingerprints else {}),
     })
     return CompareSetup(plans, budget.seeds, eval_scenarios, the_task, config)
 

@@ -104,6 +104,8 @@ def legacy_tune_fingerprint(plan, seed: int) -> dict | None:
     task = plan.task
     if task.controller.name != "stsm" or task.tuned != ("k1", "lam", "k2"):
         return None
+    if plan.identity is not None or _task.identities(task):
+        return None  # 0.1.0 knew only built-in values: its checkpoints are of those
     ens = task.objective.ensemble
     robust = None
     if ens is not None:

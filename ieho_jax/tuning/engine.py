@@ -49,7 +49,7 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
-from ieho_jax.optimizers.registry import build_strategy
+from ieho_jax.optimizers.registry import algorithm_identity, build_strategy
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
 from ieho_jax.sim.kernel import check_resolved, rollout_metrics
@@ -119,6 +119,9 @@ class Plan(NamedTuple):
     chunks: tuple
     space: str = "log"  # gradient runs: latent coordinates
     backend: str = "xla"  # rollouts: "xla" (the scan) or "pallas" (the kernel), resolved
+    # the optimiser's fingerprint when it is not the built-in of its name (registry.
+    # algorithm_identity; configs record it), else None
+    identity: str | None = None
 
     @property
     def noisy(self) -> bool:
@@ -137,7 +140,7 @@ def plan_strategy(algorithm, task: Task, population_size: int, num_generations: 
     return Plan(name, "strategy", strategy, None, hyper, record, task,
                 strategy.population_size, strategy.num_generations, task.num_steps(),
                 task.params(), population_mesh(devices), chunk_sizes(strategy.num_generations),
-                backend=check_resolved(backend))
+                backend=check_resolved(backend), identity=algorithm_identity(algorithm))
 
 
 def plan_gradient(name: str, tx, task: Task, num_starts: int, num_steps: int, *,

@@ -22,6 +22,7 @@ import numpy as np
 
 from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers import hybrid as _hybrid
+from ieho_jax.optimizers.registry import check_algorithm_identity
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
@@ -117,9 +118,16 @@ class TuneResult:
 
 
 def tune_config(plan: engine.Plan, seed: int, **extra) -> dict:
-    """The JSON config of a run: ``tune(**config)`` reruns it."""
+    """The JSON config of a run: ``tune(**config)`` reruns it.
+
+    An optimiser that is not the built-in of its name is identified by its fingerprint too
+    (``algorithm_fingerprint``; ``tune`` refuses a config whose optimiser is not the one
+    registered under that name now), as the task's values are (:meth:`Task.to_config`).
+    """
+    identity = {} if plan.identity is None else {"algorithm_fingerprint": plan.identity}
     return jsonable({
         "algorithm": plan.algorithm,
+        **identity,
         "population_size": plan.population_size,
         "num_generations": plan.num_generations,
         "seed": seed,
@@ -212,6 +220,8 @@ def tune(
       (key ``engine.EVAL_NOISE_SEED``), the same for every call.
     """
     t0 = time.perf_counter()
+    if "algorithm_fingerprint" in options:  # a config's record of a user optimiser
+        check_algorithm_identity(algorithm, options.pop("algorithm_fingerprint"))
     task_opts, hp = _split_options(options, hyperparams)
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)

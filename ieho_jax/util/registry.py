@@ -10,6 +10,12 @@ figure's ``fig_<scenario>.png``, ``records/<algorithm>.json``), so it must be a 
 no ``..``, at most 64 characters. A value passed directly, unregistered, may carry any name;
 every path built from a name is checked where it is built
 (:func:`ieho_jax.util.files.out_path`).
+
+A name alone does not identify a value: :meth:`Registry.identity` is None for the built-in
+value of a name (the values the registry starts with) and the value's fingerprint
+(:mod:`ieho_jax.util.fingerprint`) for any other (a user's value, registered or not, or a
+replaced registration); configs record it, and :meth:`Registry.check_recorded` refuses a
+config whose recorded identity is not that of the value registered under its name now.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import re
 from typing import Callable, Generic, TypeVar
 
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.fingerprint import definition_hash
 
 T = TypeVar("T")
 
@@ -49,13 +56,23 @@ def _same(a, b) -> bool:
 class Registry(dict, Generic[T]):
     """name -> value, for values of ``value_type`` that have a ``name``."""
 
-    def __init__(self, kind: str, value_type: type, check: Callable[[T], T], initial=()):
+    def __init__(self, kind: str, value_type: type, check: Callable[[T], T], initial=(), *,
+                 exclude: tuple = ("description",),
+                 like_builtin: Callable[[T, T], T] | None = None):
+        """``initial``: the built-in values; ``exclude``: fields left out of a value's
+        fingerprint; ``like_builtin(builtin, value)``: the built-in of ``value``'s name set up
+        as ``value`` is (e.g. an objective with the same settings), which ``value`` is
+        compared with to tell whether it is that built-in."""
         super().__init__()
         self.kind = kind
         self.value_type = value_type
         self.check = check
+        self.exclude = tuple(exclude)
+        self.like_builtin = like_builtin
+        self.builtin: dict = {}
         for value in initial:
             self[check_name(value.name, kind)] = value
+            self.builtin[value.name] = value
 
     def validate(self, value: T) -> T:
         """The registry's type and a non-empty name, then the kind's own ``check`` (which
@@ -79,6 +96,59 @@ class Registry(dict, Generic[T]):
                              "(pass replace=True to replace it)")
         self[value.name] = value
         return value
+
+    def fingerprint(self, value: T) -> str:
+        """The fingerprint of a value's definition (:mod:`ieho_jax.util.fingerprint`)."""
+        return definition_hash(value, self.exclude)
+
+    def identity(self, value: T) -> str | None:
+        """None when ``value`` is the built-in value of its name (set up as it is), else its
+        fingerprint: what a config records besides the name."""
+        builtin = self.builtin.get(value.name)
+        if builtin is None:
+            return self.fingerprint(value)
+        if value is builtin:
+            return None
+        mine = self.fingerprint(value)
+        try:
+            ref = builtin if self.like_builtin is None else self.like_builtin(builtin, value)
+            if ref is value or mine == self.fingerprint(ref):
+                return None
+            if mine == self.fingerprint(self.validate(ref)):  # as the package holds it
+                return None
+        except (TypeError, ValueError):  # not set up like any form of the built-in
+            pass
+        return mine
+
+    def check_registered(self, name, recorded: str | None, param: str) -> None:
+        """Before a config is read: its value's ``name`` must be registered (one line saying
+        to register it otherwise)."""
+        if isinstance(name, str) and name in self:
+            return
+        how = f"register_{self.kind.replace('optimiser', 'optimizer')}"
+        was = " (the run used an unregistered value)" if recorded is not None else ""
+        raise ParameterError(
+            f"the config's {{{param}}} {name!r} is not registered{was}: register the same "
+            f"{self.kind} ({how}) before using the config", param)
+
+    def check_recorded(self, value: T, recorded: str | None, param: str) -> None:
+        """After a config is read: a one-line ParameterError when the value registered under
+        the config's name now is not the one the config recorded (``recorded``: the
+        identity stored, None for a built-in)."""
+        actual = self.identity(value)
+        if actual == recorded:
+            return
+        name = value.name
+        if recorded is None:
+            raise ParameterError(
+                f"the config's {{{param}}} {name!r} is the built-in one, but {name!r} is now "
+                f"registered with another definition (fingerprint {actual}): register the "
+                f"built-in back under {name!r}, or register yours under a new name", param)
+        now = "the built-in" if actual is None else f"fingerprint {actual}"
+        raise ParameterError(
+            f"the config's {{{param}}} {name!r} (fingerprint {recorded}) is not the {self.kind} "
+            f"registered under that name now ({now}): register the same definition under "
+            f"{name!r}, or give it a new name", param)
 
     def resolve(self, value) -> T:
         """A registered value by name, or a value of the registry's type itself (checked)."""
