@@ -38,8 +38,6 @@ LIBRARIES = frozenset({"jax", "jaxlib", "numpy", "scipy", "optax", "ieho_jax", "
                        "equinox", "builtins"}) | frozenset(sys.stdlib_module_names)
 
 _MAX_DEPTH = 12
-_CACHE: dict = {}  # id(value) -> (value, exclude, fingerprint); the value kept alive
-_CACHE_SIZE = 256
 
 
 def _is_library(module: str | None) -> bool:
@@ -137,7 +135,7 @@ def _canon(x, seen: set, depth: int, root: bool = False):
         return _ref(x)
     wrapped = getattr(x, "__wrapped__", None)
     if callable(x) and wrapped is not None and wrapped is not x:
-        return ("wrapped", _canon(wrapped, seen, depth + 1, root))
+        return _canon(wrapped, seen, depth + 1, root)  # the function it wraps
     cls = type(x)
     if not root and _is_library(cls.__module__):
         return ("object", cls.__module__, cls.__qualname__)
@@ -159,20 +157,13 @@ def definition_hash(value, exclude: Iterable[str] = ()) -> str:
     ``exclude`` (e.g. a description, or settings written in the config anyway). Every function
     of the value is taken by its code, wherever it is defined."""
     exclude = tuple(exclude)
-    hit = _CACHE.get(id(value))
-    if hit is not None and hit[0] is value and hit[1] == exclude:
-        return hit[2]
     if isinstance(value, tuple) and hasattr(value, "_fields"):
         canon = ("namedtuple", type(value).__qualname__,
                  tuple((f, _canon(v, {id(value)}, 1, root=True))
                        for f, v in zip(value._fields, value) if f not in exclude))
     else:
         canon = _canon(value, set(), 0, root=True)
-    digest = hashlib.sha256(repr(canon).encode("utf-8")).hexdigest()[:16]
-    if len(_CACHE) >= _CACHE_SIZE:
-        _CACHE.clear()
-    _CACHE[id(value)] = (value, exclude, digest)
-    return digest
+    return hashlib.sha256(repr(canon).encode("utf-8")).hexdigest()[:16]
 
 
 __all__ = ["LIBRARIES", "definition_hash"]
