@@ -73,8 +73,8 @@ def check_algorithm_identity(algorithm, recorded: str | None) -> None:
     if isinstance(algorithm, str) and algorithm.lower() not in OPTIMIZERS:
         was = " (the run used an unregistered optimiser)" if recorded is not None else ""
         raise ParameterError(f"the config's {{algorithm}} {algorithm!r} is not registered{was}: "
-                             "register the same optimiser (register_optimizer) before using "
-                             "the config", "algorithm")
+                             f"register the same optimiser first, register_optimizer("
+                             f"{algorithm!r}, factory)", "algorithm")
     actual = algorithm_identity(algorithm)
     if actual == recorded:
         return
