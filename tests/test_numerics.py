@@ -215,6 +215,29 @@ def test_unset_num_clans_is_chosen_and_said_once():
     assert ieho_jax.tune(**TUNE).config["hyperparams"]["num_clans"] == 4
 
 
+def test_num_clans_warning_points_at_the_users_call():
+    """The automatic num_clans warning names the user's line, whatever the call path."""
+    from ieho_jax.optimizers import eho, make_eho, make_ieho
+
+    calls = {
+        "get_optimizer": lambda p: ieho_jax.get_optimizer("ieho", p),
+        "make_ieho": lambda p: make_ieho(p),
+        "make_eho": lambda p: make_eho(p),
+        "minimize": lambda p: ieho_jax.minimize(_sphere, BOX, "ieho", population_size=p,
+                                                num_generations=2),
+        "tune": lambda p: ieho_jax.tune("ieho", **{**TUNE, "population_size": p}),
+    }
+    for i, (name, call) in enumerate(calls.items()):
+        p = 2 * (23 + i)  # a population size not announced yet (said once per size)
+        eho._TOLD_CLANS.discard(p)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            call(p)
+        told = [w for w in caught if "num_clans" in str(w.message)]
+        assert len(told) == 1, name
+        assert told[0].filename == __file__, (name, told[0].filename)
+
+
 def test_sweep_hyperparams_num_clans(tmp_path):
     records = ieho_jax.sweep(str(tmp_path / "s.jsonl"), algorithms=["ieho"],
                              hyperparams={"ieho": {"num_clans": 2}}, **TUNE)

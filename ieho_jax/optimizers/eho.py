@@ -24,7 +24,6 @@ extra evaluations), before the next update sorts them.
 
 from __future__ import annotations
 
-import warnings
 from typing import Callable, NamedTuple
 
 import jax
@@ -32,6 +31,7 @@ import jax.numpy as jnp
 
 from ieho_jax.util.checks import check_choice, check_int
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.warn import warn_user
 
 from .base import (
     DEFAULT_NUM_GENERATIONS,
@@ -153,11 +153,11 @@ def check_clans(population_size: int, num_clans: int | None) -> int:
         num_clans = auto_clans(population_size)
         if num_clans != TABLE3_CLANS and population_size not in _TOLD_CLANS:
             _TOLD_CLANS.add(population_size)
-            warnings.warn(
+            warn_user(
                 f"num_clans: Table 3's {TABLE3_CLANS} does not split population_size="
                 f"{population_size} into clans of >= 2; using num_clans={num_clans} "
                 f"({population_size // num_clans} elephants per clan). Pass num_clans to "
-                "choose another.", UserWarning, stacklevel=4)
+                "choose another.")
         return num_clans
     num_clans = check_int("num_clans", num_clans, 1)
     if population_size % num_clans:
