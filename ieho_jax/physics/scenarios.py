@@ -14,8 +14,10 @@ from typing import Callable, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ieho_jax.util.registry import Registry
+from ieho_jax.util.warn import warn_user
 
 
 class Reference(Protocol):
@@ -115,9 +117,66 @@ def check_scenario(scenario: Scenario) -> Scenario:
         if "unhashable" not in str(exc):
             raise
         broadcast = _check_reference.__wrapped__(scenario.name, scenario.reference)
+    try:
+        _check_velocities(scenario.name, scenario.reference)
+    except TypeError as exc:
+        if "unhashable" not in str(exc):
+            raise
+        _check_velocities.__wrapped__(scenario.name, scenario.reference)
     if broadcast:
         return scenario._replace(reference=BroadcastReference(scenario.reference))
     return scenario
+
+
+#: The velocity check of :func:`check_scenario`: times 0, 1, ..., 63 s, central differences
+#: over +-10 ms, and the largest difference allowed, relative to the largest speed.
+VELOCITY_CHECK_TIMES = np.arange(64.0)
+VELOCITY_CHECK_H = 1e-2
+VELOCITY_CHECK_TOLERANCE = 1e-2
+
+
+@functools.lru_cache(maxsize=256)
+def _check_velocities(name: str, reference) -> float:
+    """Warn (once per reference: cached) when ``x_d_dot, y_d_dot`` disagree with the central
+    difference of ``x_d, y_d`` (a flipped sign or a wrong unit is otherwise silent).
+
+    The reference runs on float32 times as in a rollout; the differences are taken in float64
+    NumPy over the times actually passed. Returns the largest difference relative to the
+    largest speed (0 for a reference at rest); a reference that fails on concrete times
+    returns NaN without a word (the rollout will say what is wrong)."""
+    t = VELOCITY_CHECK_TIMES.astype(np.float32)
+    t_minus = (t - np.float32(VELOCITY_CHECK_H)).astype(np.float32)
+    t_plus = (t + np.float32(VELOCITY_CHECK_H)).astype(np.float32)
+    n = len(t)
+    try:
+        out = reference(jnp.asarray(np.concatenate([t, t_minus, t_plus])))
+        x, y, xd, yd = (np.broadcast_to(np.asarray(v, dtype=np.float64), (3 * n,))
+                        for v in out)
+    except Exception:  # noqa: BLE001 - the shape checks above already passed abstractly
+        return math.nan
+    span = t_plus.astype(np.float64) - t_minus.astype(np.float64)
+    worst, where, scale = 0.0, None, 0.0
+    for label, pos, vel in (("x_d_dot", x, xd), ("y_d_dot", y, yd)):
+        fd = (pos[2 * n:] - pos[n:2 * n]) / span
+        scale = max(scale, float(np.max(np.abs(vel[:n]))), float(np.max(np.abs(fd))))
+        gap = np.abs(fd - vel[:n])
+        i = int(np.argmax(gap))
+        if not np.isfinite(gap).all():
+            return math.nan  # not finite on the grid: nothing to compare
+        if gap[i] > worst:
+            worst, where = float(gap[i]), (label, float(t[i]), float(vel[i]), float(fd[i]))
+    if scale == 0.0:
+        return 0.0
+    rel = worst / scale
+    if rel > VELOCITY_CHECK_TOLERANCE:
+        label, ti, vel, fd = where
+        warn_user(
+            f"scenario {name!r}: reference(t)'s velocities disagree with its positions: at "
+            f"t = {ti:g} s {label} is {vel:.4g} m/s but the difference quotient of the position "
+            f"is {fd:.4g} m/s ({rel:.0%} of the largest speed {scale:.3g} m/s); x_d_dot and "
+            "y_d_dot must be the time derivatives of x_d and y_d (check their signs and "
+            "units)")
+    return rel
 
 
 def _describe(part) -> str:
