@@ -190,29 +190,48 @@ def test_devices_names_a_missing_platform():
 # num_clans automatic
 
 
-def test_auto_clans_is_the_largest_divisor_up_to_50_with_two_per_clan():
-    cases = {400: 50, 8: 4, 12: 6, 60: 30, 102: 34, 97: 1, 2: 1, 3: 1, 1000: 50}
+def test_auto_clans_is_about_eight_per_clan_up_to_50_clans():
+    """The default num_clans: the divisor of P nearest P / 8 (Table 3's 8 per clan; measured
+    best at P = 16, 40, 80: benchmarks/small_populations.py), at most 50, >= 2 per clan."""
+    cases = {400: 50, 16: 2, 40: 5, 80: 10, 100: 10, 8: 1, 12: 2, 14: 2, 60: 6, 102: 17,
+             97: 1, 2: 1, 3: 1, 800: 50, 1000: 50}
     for p, c in cases.items():
         assert auto_clans(p) == c, p
-        assert p % c == 0 and p // c >= 2
-        assert not any(p % k == 0 and p // k >= 2 for k in range(c + 1, 51)), p
+        assert p % c == 0 and (p // c >= 2 or p < 4)
+        assert c <= 50
+        divisors = [k for k in range(1, min(50, p // 2) + 1) if p % k == 0]
+        assert all(abs(c - p / 8) <= abs(k - p / 8) for k in divisors), p
+
+
+def test_default_num_clans_keeps_the_paper_run_at_p400():
+    """P = 400 still gets Table 3's 50 clans, silently, and the same run as num_clans=50."""
+    assert ieho_jax.get_optimizer("ieho", 400).options["num_clans"] == 50
+    assert ieho_jax.get_optimizer("eho", 400).options["num_clans"] == 50
+    opts = dict(population_size=400, num_generations=3, T=0.2, dt=1e-2, eval_dt=1e-2, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        auto = ieho_jax.tune("ieho", **opts)
+    given = ieho_jax.tune("ieho", num_clans=50, **opts)
+    assert auto.config == given.config and auto.config["hyperparams"]["num_clans"] == 50
+    assert auto.best_fitness == given.best_fitness and auto.history == given.history
+    np.testing.assert_array_equal(auto.best_solution, given.best_solution)
 
 
 def test_unset_num_clans_is_chosen_and_said_once():
     run = lambda p, **kw: ieho_jax.minimize(  # noqa: E731
         _sphere, BOX, "eho", population_size=p, num_generations=2, **kw)
-    with pytest.warns(UserWarning, match=r"using num_clans=7 \(2 elephants per clan\)"):
+    with pytest.warns(UserWarning, match=r"using num_clans=2 \(7 elephants per clan"):
         run(14)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # said once: silent the second time, and for P = 400
         run(14)
         ieho_jax.get_optimizer("ieho", 400)
     assert ieho_jax.get_optimizer("ieho", 400).options["num_clans"] == 50
-    assert ieho_jax.get_optimizer("ieho", 14, num_clans=2).options["num_clans"] == 2
+    assert ieho_jax.get_optimizer("ieho", 14, num_clans=7).options["num_clans"] == 7
     with pytest.raises(ValueError, match="not divisible by num_clans=3"):
         run(14, num_clans=3)  # the user's own value must divide
-    # tune --population-size 8 (Table 3's 50 does not divide 8) now runs, with 4 clans
-    assert ieho_jax.tune(**TUNE).config["hyperparams"]["num_clans"] == 4
+    # tune --population-size 8 (Table 3's 50 does not divide 8) runs, with 1 clan of 8
+    assert ieho_jax.tune(**TUNE).config["hyperparams"]["num_clans"] == 1
 
 
 def test_num_clans_warning_points_at_the_users_call():

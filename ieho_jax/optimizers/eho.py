@@ -133,31 +133,42 @@ def eho_update(clans, m_g, noise, lower, upper, params, generation, *, plus_one:
 
 
 TABLE3_CLANS = 50  # Table 3's num_clans (for P = 400: clans of 8)
+TABLE3_CLAN_SIZE = 8  # Table 3's elephants per clan (400 / 50)
 _TOLD_CLANS: set = set()  # population sizes whose automatic num_clans was announced
 
 
 def auto_clans(population_size: int) -> int:
-    """The largest divisor of P that is <= 50 (Table 3) and leaves >= 2 elephants per clan
-    (50 for P = 400; 1, a single clan, when nothing larger qualifies: P < 4 or a prime)."""
-    return max(c for c in range(1, min(TABLE3_CLANS, population_size // 2) + 1)
-               if population_size % c == 0) if population_size >= 2 else 1
+    """The default ``num_clans``: about Table 3's 8 elephants per clan — the divisor of P
+    nearest P / 8 (on a tie the larger), at most 50 (Table 3) and leaving >= 2 elephants per
+    clan. 50 for P = 400 and above when 50 divides P; 2 for P = 16, 5 for 40, 10 for 80 and
+    100; 1 (a single clan) when nothing larger qualifies (P < 4 or a prime).
+
+    Chosen by measurement (``benchmarks/small_populations.py``, benchmarks/RESULTS.md): at
+    P = 16, 40 and 80 clans of about 8 found the better optimum of the 5-D tuning task more
+    often than clans of 2 (the default of 0.2.0: the largest divisor <= 50) or of 4."""
+    if population_size < 2:
+        return 1
+    target = population_size / TABLE3_CLAN_SIZE
+    ok = [c for c in range(1, min(TABLE3_CLANS, population_size // 2) + 1)
+          if population_size % c == 0]
+    return min(ok, key=lambda c: (abs(c - target), -c))
 
 
 def check_clans(population_size: int, num_clans: int | None) -> int:
     """``num_clans`` must split ``population_size`` into clans of >= 2 (matriarch ≠ worst).
 
-    None (not set by the user): :func:`auto_clans`; a warning says so once per population
-    size when that is not Table 3's 50.
+    None (not set by the user): :func:`auto_clans`; a warning, pointing at the user's call,
+    says so once per population size when that is not Table 3's 50.
     """
     if num_clans is None:
         num_clans = auto_clans(population_size)
         if num_clans != TABLE3_CLANS and population_size not in _TOLD_CLANS:
             _TOLD_CLANS.add(population_size)
             warn_user(
-                f"num_clans: Table 3's {TABLE3_CLANS} does not split population_size="
-                f"{population_size} into clans of >= 2; using num_clans={num_clans} "
-                f"({population_size // num_clans} elephants per clan). Pass num_clans to "
-                "choose another.")
+                f"num_clans: Table 3's {TABLE3_CLANS} clans of {TABLE3_CLAN_SIZE} do not fit "
+                f"population_size={population_size}; using num_clans={num_clans} "
+                f"({population_size // num_clans} elephants per clan, the nearest to "
+                f"{TABLE3_CLAN_SIZE} that divides it). Pass num_clans to choose another.")
         return num_clans
     num_clans = check_int("num_clans", num_clans, 1)
     if population_size % num_clans:
@@ -254,8 +265,9 @@ def make_eho(
       population_size: P, number of elephants (Table 3: 400).
       num_dims: D, search-space dimension.
       num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50). None:
-        the largest divisor of P that is <= 50 and leaves >= 2 per clan (50 for P = 400;
-        a warning says so once when it is not 50).
+        about Table 3's 8 elephants per clan, the divisor of P nearest P / 8, at most 50
+        (:func:`~ieho_jax.optimizers.eho.auto_clans`: 50 for P = 400, 5 for P = 40; a
+        warning says so once when it is not 50).
       num_generations: schedule length G (unused by EHO; accepted for a uniform interface).
       elitism: E best kept from one generation to the next (default 0; 2 with ``preset="wang"``).
       clan_layout: ``"round_robin"`` (default) or ``"contiguous"`` dealing of ranks into clans.

@@ -93,8 +93,9 @@ def make_ieho(
       population_size: P (Table 3: 400).
       num_dims: D.
       num_clans: number of clans; must divide P into clans of >= 2 (Table 3: 50). None:
-        the largest divisor of P that is <= 50 and leaves >= 2 per clan (50 for P = 400;
-        a warning says so once when it is not 50).
+        about Table 3's 8 elephants per clan, the divisor of P nearest P / 8, at most 50
+        (:func:`~ieho_jax.optimizers.eho.auto_clans`: 50 for P = 400, 5 for P = 40; a
+        warning says so once when it is not 50).
       num_generations: G, the ``MaxIt`` of eq. 6 (Table 3: 60).
       elitism: E best kept between generations as in EHO (default 0).
       clan_layout: ``"round_robin"`` (default) or ``"contiguous"``.
