@@ -7,8 +7,11 @@ Kept fast and reproducible: derandomized (the same examples on every run and in 
 Inputs tried per run: evaluate 60, task options 120, bounds 80, minimize 60 (320 in all).
 """
 
+import functools
 import json
 import math
+import warnings
+from unittest import mock
 
 import jax.numpy as jnp
 import numpy as np
@@ -17,6 +20,8 @@ from hypothesis import strategies as st
 
 import ieho_jax
 from ieho_jax.sim.task import make_task
+from ieho_jax.tuning import engine as tuning_engine
+from ieho_jax.tuning.tune import tune_config
 
 
 def fast(max_examples: int):
@@ -148,3 +153,149 @@ def test_minimize_seeds_and_hyperparameters(data):
         assert _is_clean_error(exc), repr(exc)
         return
     assert np.all(np.isfinite(np.asarray(result.best_fitness)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Configs edited by hand (issue 27): random key deletions, type changes and unknown keys in a
+# task config or a tune config either read back to an equal task / run, or fail with a
+# one-line ValueError / TypeError (ParameterError, ParameterTypeError) — never an internal
+# error (KeyError, AttributeError, ...), never an unknown key silently ignored.
+
+TASK_CONFIG = make_task(T=0.1, dt=1e-2, eval_dt=1e-2).to_config()
+# JSON values as a hand edit leaves them
+json_values = st.sampled_from([None, "1", "", 1, -1, 0, 2.5, 1e39, True, False, [], {},
+                               [1, 2], [0.01, 0.02, 0.3], {"bogus": 1.0}, "stsm", "paper"])
+SECTIONS = [k for k, v in TASK_CONFIG.items() if isinstance(v, dict)]
+
+
+def _edit(config: dict, edits) -> tuple[dict, set, set]:
+    """(edited deep copy, keys deleted or set to null, keys whose value was replaced)."""
+    config = json.loads(json.dumps(config))
+    deleted, changed = set(), set()
+    for op, key, value in edits:
+        if op == "delete" and key in config:
+            del config[key]
+            deleted.add(key)
+            changed.discard(key)
+        elif op == "retype" and key in config:
+            config[key] = value
+            changed.add(key)
+            deleted.discard(key)
+            if value is None:  # null: "not given", as None everywhere in the API
+                deleted.add(key)
+    return config, deleted, changed
+
+
+def _same(given, read) -> bool:
+    """Whether a value read back is the one given (numbers by value: 1 == 1.0; a dict given
+    may omit entries that the read-back fills in, never differ on one it holds)."""
+    if isinstance(given, dict) and isinstance(read, dict):
+        return all(k in read and _same(v, read[k]) for k, v in given.items())
+    if isinstance(given, (list, tuple)) and isinstance(read, (list, tuple)):
+        return len(given) == len(read) and all(_same(a, b) for a, b in zip(given, read))
+    if isinstance(given, bool) or isinstance(read, bool):
+        return given is read
+    return given == read
+
+
+def _check_read_back(config: dict, deleted: set, read: dict) -> None:
+    """An accepted config reads back to itself: every key it holds, as given (a deleted key
+    takes its default), and the read-back is a fixed point."""
+    for key, value in config.items():
+        if key not in deleted:
+            assert key in read and _same(value, read[key]), (key, value, read.get(key))
+    json.dumps(read, allow_nan=False)
+
+
+task_edits = st.lists(st.tuples(st.sampled_from(["delete", "retype"]),
+                                st.sampled_from(sorted(TASK_CONFIG)), json_values),
+                      min_size=1, max_size=2)
+
+
+@fast(60)
+@given(edits=task_edits)
+def test_hand_edited_task_config_reads_back_or_fails_cleanly(edits):
+    config, deleted, _ = _edit(TASK_CONFIG, edits)
+    try:
+        task = ieho_jax.from_config(config)
+    except Exception as exc:  # noqa: BLE001 - the property is about which exceptions
+        assert _is_clean_error(exc), repr(exc)
+        return
+    read = task.to_config()
+    if "format" in config:
+        _check_read_back(config, deleted, read)
+    assert ieho_jax.from_config(read).to_config() == read  # a fixed point
+
+
+@fast(30)
+@given(where=st.sampled_from([None, *SECTIONS]),
+       name=st.sampled_from(["bogus", "literal_k2_sign", "K", "m_C", ""]),
+       value=json_values)
+def test_unknown_key_in_a_task_config_is_refused(where, name, value):
+    config = json.loads(json.dumps(TASK_CONFIG))
+    (config if where is None else config[where])[name] = value
+    if where == "objective" and name == "":
+        return  # "" is not a name a hand edit leaves
+    try:
+        ieho_jax.from_config(config)
+    except Exception as exc:  # noqa: BLE001
+        assert _is_clean_error(exc), repr(exc)
+        return
+    raise AssertionError(f"unknown key {name!r} in {where or 'the task config'} was ignored")
+
+
+TUNE_BASE = dict(algorithm="pso", population_size=4, num_generations=2, seed=0, T=0.1,
+                 dt=1e-2, eval_dt=1e-2)
+TUNE_KEYS = ("algorithm", "population_size", "num_generations", "seed", "hyperparams", "task")
+
+
+class _Planned(Exception):
+    """Raised in place of the run: ``tune`` read its config and planned the run."""
+
+
+@functools.cache
+def _tune_config() -> dict:
+    config = ieho_jax.tune(**TUNE_BASE).config
+    assert ieho_jax.tune(**config).config == config  # the unedited config reruns itself
+    return config
+
+
+def _planned_config(config: dict) -> dict:
+    """The config of the run ``tune(**config)`` would make: everything tune checks and reads,
+    up to the run itself (which is not made: nothing compiles)."""
+    def planned(plan, *args, **kwargs):
+        raise _Planned(plan)
+
+    with mock.patch.object(tuning_engine, "run_generations", planned):
+        try:
+            ieho_jax.tune(**config)
+        except _Planned as done:
+            return tune_config(done.args[0], config.get("seed") or 0)
+    raise AssertionError("tune returned without running")
+
+
+@fast(60)
+@given(edits=st.lists(st.tuples(st.sampled_from(["delete", "retype", "unknown"]),
+                                st.sampled_from(TUNE_KEYS), json_values),
+                      min_size=1, max_size=2))
+def test_hand_edited_tune_config_reruns_or_fails_cleanly(edits):
+    """``tune(**config)`` of an edited config: the run the config says, or a clean error; an
+    unknown key (at the top or among the hyper-parameters) is refused."""
+    unknown = [(key, value) for op, key, value in edits if op == "unknown"]
+    config, deleted, _ = _edit(_tune_config(), [e for e in edits if e[0] != "unknown"])
+    for key, value in unknown:
+        if key == "hyperparams" and isinstance(config.get("hyperparams"), dict):
+            config["hyperparams"]["bogus"] = value
+        else:
+            config["bogus"] = value
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # e.g. the automatic num_clans of a deleted algorithm
+        try:
+            read = _planned_config(config)
+        except Exception as exc:  # noqa: BLE001
+            assert _is_clean_error(exc), repr(exc)
+            return
+    assert not unknown, f"unknown key ignored: {config}"
+    if "algorithm" in deleted:
+        config.pop("hyperparams", None)  # PSO's, read by the default algorithm (IEHO): refused
+    _check_read_back(config, deleted, read)

@@ -74,6 +74,9 @@ _BUILT_IN = [
 ]
 
 
+_BUILT_IN_REFERENCES = tuple(s.reference for s in _BUILT_IN)
+
+
 class BroadcastReference:
     """A reference some of whose parts are numbers (``return 1.0, 1.0, 0.0, 0.0``, a fixed
     point): each part broadcast to the shape and dtype of ``t``. :func:`check_scenario` wraps
@@ -117,12 +120,13 @@ def check_scenario(scenario: Scenario) -> Scenario:
         if "unhashable" not in str(exc):
             raise
         broadcast = _check_reference.__wrapped__(scenario.name, scenario.reference)
-    try:
-        _check_velocities(scenario.name, scenario.reference)
-    except TypeError as exc:
-        if "unhashable" not in str(exc):
-            raise
-        _check_velocities.__wrapped__(scenario.name, scenario.reference)
+    if scenario.reference not in _BUILT_IN_REFERENCES:  # those are exact (and tested)
+        try:
+            _check_velocities(scenario.name, scenario.reference)
+        except TypeError as exc:
+            if "unhashable" not in str(exc):
+                raise
+            _check_velocities.__wrapped__(scenario.name, scenario.reference)
     if broadcast:
         return scenario._replace(reference=BroadcastReference(scenario.reference))
     return scenario

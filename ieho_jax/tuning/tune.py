@@ -32,7 +32,7 @@ from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
-from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.progress import progress_callback
 
 
@@ -133,6 +133,10 @@ def _split_options(options: Mapping, hyperparams) -> tuple[dict, dict]:
     """(task options, hyper-parameters) of tune's keywords: the task's settings, and every
     other name a hyper-parameter of the algorithm."""
     task_opts, rest = task_options(dict(options))
+    if hyperparams is not None and not isinstance(hyperparams, Mapping):  # "" or [] is no dict
+        raise ParameterTypeError(f"{{hyperparams}} must be a dict of hyper-parameter values "
+                                 f"(or None), got {type(hyperparams).__name__} "
+                                 f"{hyperparams!r:.60}", "hyperparams")
     hp = dict(hyperparams or {})
     overlap = set(hp) & set(rest)
     if overlap:
