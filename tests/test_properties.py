@@ -15,6 +15,7 @@ from unittest import mock
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -299,3 +300,13 @@ def test_hand_edited_tune_config_reruns_or_fails_cleanly(edits):
     if "algorithm" in deleted:
         config.pop("hyperparams", None)  # PSO's, read by the default algorithm (IEHO): refused
     _check_read_back(config, deleted, read)
+
+
+def test_hyperparams_that_is_not_a_dict_is_refused():
+    """Found by the property above: ``hyperparams=""`` (or [], 0, False) ran as no
+    hyper-parameters; now a one-line ParameterTypeError before anything compiles."""
+    opts = {k: v for k, v in TUNE_BASE.items() if k != "algorithm"}
+    for bad in ("", [], 0, False, "w=0.5", [("w", 0.5)]):
+        with pytest.raises(TypeError, match=r"^hyperparams must be a dict") as told:
+            ieho_jax.tune("pso", hyperparams=bad, **opts)
+        assert "\n" not in str(told.value)
