@@ -59,11 +59,14 @@ def metrics(gains, dt, T, case) -> dict:
     return {k: np.asarray(m[k], dtype=np.float64) for k in METRICS}
 
 
-def measure(T: float, dts) -> dict:
+def measure(T: float, dts, cases=None) -> dict:
+    """The errors for the named ``cases`` (default: all of :data:`CASES`)."""
     gains = np.array(list(CANDIDATES.values()))
     out = {"candidates": CANDIDATES, "T": T, "cases": {}}
     worst = dict.fromkeys(METRICS, 0.0)
     for name, case in CASES.items():
+        if cases is not None and name not in cases:
+            continue
         for dt in dts:
             f32 = metrics(gains, dt, T, case)
             with x64():

@@ -54,10 +54,14 @@ TASKS = {
 }
 
 
-def measure(populations, generations: int, seeds: int, T: float, task: str) -> dict:
+def measure(populations, generations: int, seeds: int, T: float, task: str,
+            layouts=None) -> dict:
+    """Every run, and the median per (P, layout), of the named ``layouts`` (default: all)."""
+    layouts = list(LAYOUTS) if layouts is None else list(layouts)
     runs = []
     for p in populations:
-        for layout, clans_of in LAYOUTS.items():
+        for layout in layouts:
+            clans_of = LAYOUTS[layout]
             clans = clans_of(p)
             for seed in range(seeds):
                 r = ieho_jax.tune("ieho", population_size=p, num_generations=generations,
@@ -68,7 +72,7 @@ def measure(populations, generations: int, seeds: int, T: float, task: str) -> d
     best = min(r["best_fitness"] for r in runs)
     medians = {}
     for p in populations:
-        for layout in LAYOUTS:
+        for layout in layouts:
             mine = [r for r in runs if r["P"] == p and r["layout"] == layout]
             med = statistics.median(r["best_fitness"] for r in mine)
             medians[f"P={p}/{layout}"] = dict(num_clans=mine[0]["num_clans"], median=med,
