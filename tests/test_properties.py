@@ -4,7 +4,8 @@ one-line message — never another exception, never NaN/Infinity in ``to_dict()`
 
 Kept fast and reproducible: derandomized (the same examples on every run and in CI), bounded
 ``max_examples``, tiny horizons (T <= 0.5 s at dt 5e-3 .. 1e-2, so few programs compile).
-Inputs tried per run: evaluate 60, task options 120, bounds 80, minimize 60 (320 in all).
+Inputs tried per run: evaluate 60, task options 120, bounds 80, minimize 60, hand-edited
+task configs 60, unknown keys in task configs 30, hand-edited tune configs 60 (470 in all).
 """
 
 import functools
