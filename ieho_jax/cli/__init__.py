@@ -31,6 +31,7 @@ from ieho_jax.cli.common import (
     one_line,
 )
 from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.plugins import ENTRY_POINT_GROUP, import_modules, load_entry_points
 
 #: The commands by name (they register themselves here): name -> function adding its sub-parser.
 COMMANDS: dict[str, Callable] = {
@@ -49,10 +50,57 @@ def build_parser() -> argparse.ArgumentParser:
         "super-twisting sliding mode) for a unicycle robot (IEHO, EHO, PSO, GWO), after "
         "Oultiligh et al.",
     )
+    add_import_flag(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for add in COMMANDS.values():
         add(sub)
+    for command in sub.choices.values():
+        add_import_flag(command)
     return parser
+
+
+def add_import_flag(parser: argparse.ArgumentParser) -> None:
+    """--import MODULE (repeatable), on the top-level parser and every command. The modules
+    are imported by :func:`main` before the parser is built (:func:`imports_of`), so the
+    values they register are among the flags' choices."""
+    parser.add_argument("--import", dest="imports", action="append", metavar="MODULE",
+                        default=argparse.SUPPRESS,
+                        help="import MODULE first (repeatable): it registers user "
+                        "controllers, scenarios, objectives or optimisers, which the other "
+                        "flags then accept; recorded in the run's config (tune(**config) and "
+                        "a resumed run import it again). Installed plugins (entry-point group "
+                        f"{ENTRY_POINT_GROUP}) are always loaded")
+
+
+def imports_of(argv: Sequence[str]) -> list[str]:
+    """The modules of every ``--import MODULE`` / ``--import=MODULE`` in ``argv`` (read
+    before the parser is built; after ``--`` nothing is a flag)."""
+    out = []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--":
+            break
+        if arg == "--import":
+            value = next(it, None)
+            if value is None or value.startswith("-"):
+                return out  # the parser reports the missing value
+            out.append(value)
+        elif arg.startswith("--import="):
+            out.append(arg.partition("=")[2])
+    return out
+
+
+def load_plugins(argv: Sequence[str]) -> list[str]:
+    """Load the installed plugins and import the ``--import`` modules of ``argv``; returns
+    the imported modules (one-line CLIError if one cannot be loaded)."""
+    imports = imports_of(argv)
+    try:
+        load_entry_points()
+        return list(import_modules(imports))
+    except ParameterError as exc:
+        raise CLIError(exc.render({"imports": "--import"}.get)) from None
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def _one_line_warning(command: str) -> Callable:
@@ -75,8 +123,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ieho_jax.sharding import use_cpu_cores
 
     use_cpu_cores()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:  # user values registered before the parser reads the registries' names
+        imports = load_plugins(argv)
+    except CLIError as exc:
+        print(f"ieho-jax: error: {one_line(exc)}", file=sys.stderr)
+        return 2
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
+    args.imports = imports
     command = _subparser(parser, args.command)
     if extra:  # argparse would blame the top-level parser and print its usage
         command.error(f"unrecognized arguments: {' '.join(extra)}")

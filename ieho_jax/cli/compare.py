@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     setup = prepare_compare(
         algorithms, args.scenarios, args.seeds, tuning_scenario=tuning_scenario,
         population_size=args.population_size, num_generations=args.num_generations,
-        hyperparams=hyperparams, **options,
+        hyperparams=hyperparams, imports=getattr(args, "imports", None), **options,
     )
     config = setup.config
     done = open_compare_dir(args.out, config, upgrade=upgrade_compare_config)
@@ -169,7 +169,8 @@ def run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0) -
         tuning_scenario=tuning_scenario, population_size=args.population_size,
         num_generations=args.num_generations, hyperparams=hyperparams,
         tuned=options.pop("tuned", None), bounds=options.pop("bounds", None),
-        heldout=options.pop("heldout", None), **options,
+        heldout=options.pop("heldout", None), imports=getattr(args, "imports", None),
+        **options,
     )
     done = open_study_dir(args.out, setup)
     log = sys.stderr if args.json else sys.stdout

@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
         progress=True if show_progress(args) else None, checkpoint=args.checkpoint,
         checkpoint_every=args.checkpoint_every, backend=args.backend,
-        **options,
+        imports=getattr(args, "imports", None), **options,
     )
     out = result.to_dict()
     task_config = result.config["task"]

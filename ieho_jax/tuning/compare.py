@@ -26,6 +26,7 @@ from ieho_jax.tuning import engine
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
+from ieho_jax.util.plugins import import_modules, with_imports
 from ieho_jax.util.progress import progress_callback
 
 FORMAT = "ieho_jax.compare/2"
@@ -95,9 +96,14 @@ def prepare_compare(
     devices=None,
     task=None,
     backend: str = DEFAULT_BACKEND,
+    imports: Sequence[str] | None = None,
     **task_opts,
 ) -> CompareSetup:
-    """Check every input of :func:`compare` (nothing compiles) and return its setup."""
+    """Check every input of :func:`compare` (nothing compiles) and return its setup.
+
+    ``imports``: modules imported first (they register user values); recorded in the config.
+    """
+    imports = import_modules(imports)  # before any name is looked up in a registry
     algorithms = check_algorithms(algorithms)
     backend = resolve_backend(backend)
     budget = Budget.of(budget, population_size=population_size,
@@ -142,6 +148,7 @@ def prepare_compare(
         "hyperparams": {a: p.hyper_record for a, p in plans.items()},
         "task": the_task.to_config(),
     })
+    config = with_imports(config, imports)
     return CompareSetup(plans, budget.seeds, eval_scenarios, the_task, config)
 
 

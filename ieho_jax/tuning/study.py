@@ -36,6 +36,7 @@ from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
 from ieho_jax.tuning.stats import quartiles, ranksum, representative_seed
 from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.plugins import import_modules, with_imports
 
 FORMAT = "ieho_jax.study/1"
 DEFAULT_CONTROLLERS = ("stsm", "smc", "pid")
@@ -94,7 +95,8 @@ class StudySetup(NamedTuple):
 
 
 def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None, bounds=None,
-                  heldout: int | None = None, **compare_kwargs) -> StudySetup:
+                  heldout: int | None = None, imports: Sequence[str] | None = None,
+                  **compare_kwargs) -> StudySetup:
     """Check every input of a study (nothing compiles).
 
     Args:
@@ -108,7 +110,9 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         objective (default: the objective's own ``heldout`` setting if it has one, else
         ``ensemble.DEFAULT_HELDOUT``). For an objective with a ``heldout`` setting (robust)
         it is that setting too: a study has one held-out ensemble.
+      imports: modules imported first (they register user values); recorded in the config.
     """
+    imports = import_modules(imports)  # before any name is looked up in a registry
     for name in ("controller", "task"):
         if compare_kwargs.get(name) is not None:
             raise TypeError(f"a study sets the {name} itself (one compare per controller); "
@@ -137,7 +141,7 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         gains = get_controller(name).gain_names
         compares[name] = prepare_compare(*args, controller=name, tuned=gains + extra,
                                          bounds=dict(bounds) if bounds else None,
-                                         **compare_kwargs)
+                                         imports=imports, **compare_kwargs)
     config = {
         "format": FORMAT,
         "controllers": list(controllers),
@@ -145,6 +149,7 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         "heldout": heldout,
         "compare": {c: s.config for c, s in compares.items()},
     }
+    config = with_imports(config, imports)
     return StudySetup(compares, controllers, extra, heldout, config)
 
 

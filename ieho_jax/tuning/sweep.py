@@ -45,6 +45,7 @@ from ieho_jax.tuning.tune import tune_config
 from ieho_jax.util.checks import jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import check_out_file, locked
+from ieho_jax.util.plugins import import_modules, with_imports
 from ieho_jax.util.progress import progress_callback
 
 # ----------------------------------------------------------------------------------------
@@ -132,14 +133,17 @@ def prepare_sweep(
     part: tuple[int, int] | None = None,
     task=None,
     backend: str = DEFAULT_BACKEND,
+    imports: Sequence[str] | None = None,
     **task_opts,
 ) -> SweepSetup:
     """Check every input of :func:`sweep` and that ``out`` is writable; nothing compiles.
 
     ``part=(i, n)`` keeps every n-th (algorithm, grid point, scenario) batch starting at the
     i-th: n processes (hosts) given parts 0..n-1 run disjoint shares of one sweep, each to
-    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``).
+    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``). ``imports``:
+    modules imported first (they register user values); recorded in every run's config.
     """
+    imports = import_modules(imports)  # before any name is looked up in a registry
     if not isinstance(out, (str, os.PathLike)):
         raise ParameterTypeError(f"{{out}} must be a file path, got {out!r}", "out")
     out = os.fspath(out)
@@ -186,7 +190,7 @@ def prepare_sweep(
                                             devices, backend)
                 configs, ids = {}, {}
                 for s in seeds:
-                    configs[s] = tune_config(plan, s)
+                    configs[s] = tune_config(plan, s, imports)
                     ids[s] = run_id(configs[s])
                 batches.append(SweepBatch(name, jsonable(point), sc, plan, configs, ids))
     batches_all = batches
@@ -207,6 +211,7 @@ def prepare_sweep(
                        "num_generations": budget.num_generations,
                        "part": None if part is None else [index, count],
                        "task": the_task.to_config()})
+    common = with_imports(common, imports)
     return SweepSetup(out, tuple(batches), seeds, the_task, common)
 
 

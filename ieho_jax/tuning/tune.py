@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import jax
 import numpy as np
@@ -33,6 +33,7 @@ from ieho_jax.tuning import compat, engine
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.errors import ParameterError
+from ieho_jax.util.plugins import import_modules, with_imports
 from ieho_jax.util.progress import progress_callback
 
 
@@ -116,9 +117,10 @@ class TuneResult:
         return out
 
 
-def tune_config(plan: engine.Plan, seed: int, **extra) -> dict:
-    """The JSON config of a run: ``tune(**config)`` reruns it."""
-    return jsonable({
+def tune_config(plan: engine.Plan, seed: int, imports: Sequence[str] = (), **extra) -> dict:
+    """The JSON config of a run: ``tune(**config)`` reruns it. ``imports``: the user modules
+    imported for it (recorded under ``"imports"`` only when there are some)."""
+    return with_imports(jsonable({
         "algorithm": plan.algorithm,
         "population_size": plan.population_size,
         "num_generations": plan.num_generations,
@@ -126,7 +128,7 @@ def tune_config(plan: engine.Plan, seed: int, **extra) -> dict:
         "hyperparams": plan.hyper_record,
         "task": plan.task.to_config(),
         **extra,
-    })
+    }), imports)
 
 
 def _split_options(options: Mapping, hyperparams) -> tuple[dict, dict]:
@@ -160,6 +162,7 @@ def tune(
     checkpoint=None,
     checkpoint_every: int | None = None,
     backend: str = DEFAULT_BACKEND,
+    imports: Sequence[str] | None = None,
     **options,
 ) -> TuneResult:
     """Tune a controller's parameters with one optimiser run (docs/model.md#optimisers).
@@ -201,6 +204,9 @@ def tune(
         interpret mode, slow) or "auto" (default: pallas on a GPU, xla elsewhere and for
         gradient algorithms, which need the scan). An execution choice: it is not part of
         ``config``, and the result records it in ``backend``.
+      imports: names of modules to import first (they register user controllers, scenarios,
+        objectives or optimisers; :mod:`ieho_jax.util.plugins`); recorded in ``config``, so
+        ``tune(**result.config)`` imports them again.
       **options: every setting of :class:`~ieho_jax.Task` (``controller``, ``tuned``, ``T``,
         ``tau_max``, ``noise``, ``rho``, ... and the objective's own settings, e.g. the robust
         objective's ``ensemble``; see the Task's table) — and hyper-parameters of the
@@ -212,6 +218,7 @@ def tune(
       (key ``engine.EVAL_NOISE_SEED``), the same for every call.
     """
     t0 = time.perf_counter()
+    imports = import_modules(imports)  # before any name is looked up in a registry
     task_opts, hp = _split_options(options, hyperparams)
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
@@ -227,7 +234,7 @@ def tune(
         if checkpoint is not None:
             raise ValueError("checkpoint is not supported for gradient algorithms")
         return _tune_gradient(algorithm, the_task, budget.population_size,
-                              budget.num_generations, seed, hp, progress, t0)
+                              budget.num_generations, seed, hp, progress, t0, imports)
     plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
                                 budget.num_generations, hp, devices, backend)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
@@ -240,7 +247,7 @@ def tune(
     best = np.asarray(state.best_solution, dtype=float)
     return _result(plan, seed, best, float(state.best_fitness), history, compile_s, run_s, t0,
                    plan.population_size * plan.num_generations, num_devices(plan.mesh),
-                   tune_config(plan, seed))
+                   tune_config(plan, seed, imports))
 
 
 def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evaluations,
@@ -295,7 +302,7 @@ def robust_report(best, task: Task) -> dict:
 
 
 def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed, hp,
-                   progress, t0) -> TuneResult:
+                   progress, t0, imports=()) -> TuneResult:
     """adam / any optax optimiser / "ieho+<optax>": see the module docstring.
 
     adam etc.: ``population_size`` starts, ``num_generations`` gradient steps; cost
@@ -367,7 +374,7 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
     info = {"steps": steps,
             "surrogate_best_fitness": float(np.min(np.asarray(state.start_best_fitness))),
             "ieho_phase_fitness": None if first_best is None else float(exact[0])}
-    config = tune_config(config_plan, seed, gradient=info)
+    config = tune_config(config_plan, seed, imports, gradient=info)
     return _result(config_plan, seed, cand[i], float(exact[i]), np.asarray(history), compile_s,
                    run_s, t0, evaluations, 1, config)
 
