@@ -20,7 +20,8 @@ def add(sub) -> None:
     p = sub.add_parser(
         "compare",
         help="tune with every algorithm over several seeds; write Tables 4-5 and Figs. 4-7",
-        description="Run every algorithm over --seeds seeds (one compiled, seed-batched call "
+        description="Tune on --tuning-scenario (default scenario1) with every algorithm over "
+        "--seeds seeds (one compiled, seed-batched call "
         "per algorithm), evaluate every winner on the fixed point and the scenarios at "
         "--eval-dt, and write to --out: table4/table5/ranksum (.md, .csv) beside the paper's "
         "numbers, fig4-fig7 PNGs, records. Rerun with the same --out to resume.",
@@ -29,16 +30,18 @@ def add(sub) -> None:
     p.add_argument("--seeds", type=int, default=5, help="number of seeds 0..N-1 (default 5)")
     p.add_argument("--algorithms", type=names, default=["ieho", "eho", "pso", "gwo"],
                    help="comma-separated algorithms (default ieho,eho,pso,gwo)")
-    p.add_argument("--scenarios", type=names, default=["scenario1", "scenario2"],
+    p.add_argument("--scenarios", type=names, action="extend", default=None,
                    help="comma-separated evaluation scenarios besides the fixed point "
-                   "(default scenario1,scenario2)")
+                   "(default scenario1,scenario2; repeatable); not the scenario tuned on: "
+                   "that is --tuning-scenario")
     add_budget_flags(p)
     p.add_argument("--num-clans", type=int, default=None,
                    help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
                    "must divide P into clans of >= 2")
     # --tuning-scenario: the scenario of the tuning objective (--scenarios are evaluated).
     add_task_flags(p, rename={"scenario": "--tuning-scenario"},
-                   notes={"scenario": "scenario of the tuning objective"})
+                   notes={"scenario": "the scenario tuned on (--scenarios are only "
+                          "evaluated)"})
     p.add_argument("--controllers", type=names, default=None, metavar="NAMES",
                    help="controller study: tune every listed controller (e.g. stsm,smc,pid) "
                    "with every algorithm, evaluate every winner (scenarios, chattering, the "
@@ -74,6 +77,14 @@ def run(args: argparse.Namespace) -> int:
     options = task_kwargs(args)
     tuning_scenario = options.pop("scenario", None)
     options["backend"] = args.backend
+    log = sys.stderr if args.json else sys.stdout
+    if args.scenarios is not None and tuning_scenario is None:
+        from ieho_jax.sim.task import make_task
+
+        default = make_task().scenario.name
+        print(f"tuning on {default} (the default --tuning-scenario); --scenarios "
+              f"{','.join(args.scenarios)} are only evaluated", file=log)
+        tuning_scenario = default
     if args.controllers is not None:
         if "controller" in options:
             raise CLIError("give either --controller or --controllers, not both")
@@ -85,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
     )
     config = setup.config
     done = open_compare_dir(args.out, config, upgrade=upgrade_compare_config)
-    log = sys.stderr if args.json else sys.stdout
     resumed = sorted({r["algorithm"] for r in done}, key=algorithms.index)
     for a in resumed:
         seeds = sorted(r["seed"] for r in done if r["algorithm"] == a)

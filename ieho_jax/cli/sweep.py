@@ -84,8 +84,9 @@ def add(sub) -> None:
                    metavar="NAME=V1,V2",
                    help="hyper-parameter or static option values to sweep (repeatable), e.g. "
                    "--grid gamma=0.3,0.5 --grid w=0.5,0.7; each algorithm sweeps the names it has")
-    p.add_argument("--scenarios", type=names, default=["scenario1"],
-                   help="comma-separated tuning scenarios (default scenario1)")
+    p.add_argument("--scenarios", type=names, action="extend", default=None,
+                   help="comma-separated tuning scenarios (default scenario1; repeatable, a "
+                   "scenario named twice runs once, as in compare)")
     p.add_argument("--part", type=_part_arg, default=None, metavar="I/N",
                    help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
                    "e.g. one per host, each with its own --out")
@@ -122,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     from ieho_jax.util.files import json_text
 
     setup = prepare_sweep(
-        args.out, algorithms, grid, args.scenarios, args.seeds,
+        args.out, algorithms, grid, args.scenarios or ["scenario1"], args.seeds,
         population_size=args.population_size, num_generations=args.num_generations,
         hyperparams=hyperparams, part=args.part, backend=args.backend,
         imports=getattr(args, "imports", None), **task_options,

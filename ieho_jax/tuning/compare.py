@@ -83,9 +83,26 @@ class CompareSetup(NamedTuple):
     config: dict  # JSON-serialisable; equal configs mean resumable runs
 
 
+class TuningScenarioWarning(UserWarning):
+    """A comparison given evaluation ``scenarios=`` but no tuning scenario: it says which
+    scenario it tunes on (``tuning_scenario=``, or ``scenario=``, sets it)."""
+
+
+def _caller_stacklevel() -> int:
+    """The stacklevel of the first frame outside this package (the user's call)."""
+    import os
+    import sys
+
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def prepare_compare(
     algorithms: Sequence = DEFAULT_ALGORITHMS,
-    scenarios: Sequence = DEFAULT_SCENARIOS,
+    scenarios: Sequence | None = None,
     seeds: Iterable[int] | int = range(5),
     *,
     tuning_scenario=None,
@@ -101,6 +118,9 @@ def prepare_compare(
 ) -> CompareSetup:
     """Check every input of :func:`compare` (nothing compiles) and return its setup.
 
+    ``scenarios`` (default scenario1, scenario2) are the evaluation scenarios; the scenario
+    tuned on is ``tuning_scenario=`` (or ``scenario=``; default the task's, scenario1): given
+    ``scenarios`` but neither, a :class:`TuningScenarioWarning` says which one it tunes on.
     ``imports``: modules imported first (they register user values); recorded in the config.
     """
     imports = import_modules(imports)  # before any name is looked up in a registry
@@ -121,6 +141,15 @@ def prepare_compare(
             raise ValueError("give the tuning scenario once: tuning_scenario= (or scenario=)")
         tuning_scenario = given if tuning_scenario is None else tuning_scenario
     the_task = make_task(task, scenario=tuning_scenario, **opts)
+    if scenarios is None:
+        scenarios = DEFAULT_SCENARIOS
+    elif tuning_scenario is None and task is None:
+        import warnings
+
+        warnings.warn(f"compare tunes on {the_task.scenario.name} (the default tuning "
+                      f"scenario): scenarios={list(check_scenarios(scenarios))} sets only the "
+                      "evaluation scenarios; give tuning_scenario= (or scenario=) to tune on "
+                      "another", TuningScenarioWarning, stacklevel=_caller_stacklevel())
     if the_task.start is not None:
         raise ParameterError("compare evaluates several scenarios: each starts from its own "
                              "pose ({start} not allowed)", "start")
@@ -215,7 +244,7 @@ def run_compare(
 
 def compare(
     algorithms: Sequence = DEFAULT_ALGORITHMS,
-    scenarios: Sequence = DEFAULT_SCENARIOS,
+    scenarios: Sequence | None = None,
     seeds: Iterable[int] | int = range(5),
     *,
     done: Iterable[Mapping] = (),
@@ -227,13 +256,16 @@ def compare(
 
     Args:
       algorithms: registry names or strategy factories (default IEHO, EHO, PSO, GWO).
-      scenarios: tracking scenarios every winner is evaluated on (the fixed point is always
-        added, first).
+      scenarios: tracking scenarios every winner is evaluated on (default scenario1,
+        scenario2; the fixed point is always added, first). They are not the scenario tuned
+        on: that is ``tuning_scenario=`` (or ``scenario=``), default scenario1; given
+        ``scenarios`` without it, a :class:`TuningScenarioWarning` says so.
       seeds: int seeds (or a count N: 0..N-1); each algorithm runs all of them in ONE
         compiled call (vmap).
       done: records of an earlier, interrupted call with the same arguments: skipped.
       progress, on_batch: see :func:`run_compare`.
-      **kwargs: tuning_scenario (the scenario tuned on, "scenario1"), population_size,
+      **kwargs: tuning_scenario (or scenario: the scenario tuned on, "scenario1"),
+        imports (modules registering user values, recorded in the config), population_size,
         num_generations (or budget=, a :class:`~ieho_jax.tuning.budget.Budget`),
         hyperparams ({algorithm: {name: value}}), devices, backend ("auto", "xla" or
         "pallas", as in :func:`tune`; an execution choice, not part of the config), task,

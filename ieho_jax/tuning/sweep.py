@@ -149,9 +149,8 @@ def prepare_sweep(
     out = os.fspath(out)
     algorithms = check_algorithms(algorithms)
     backend = resolve_backend(backend)
-    scenarios = check_scenarios(scenarios)
-    if len(set(scenarios)) != len(scenarios):
-        raise ParameterError(f"{{scenarios}} must not repeat, got {list(scenarios)}", "scenarios")
+    # a scenario named twice is tuned on once (as compare evaluates it once)
+    scenarios = tuple(dict.fromkeys(check_scenarios(scenarios)))
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     seeds = budget.seeds
