@@ -4,6 +4,7 @@ meaning of repeated --scenarios, plain numbers in messages, hints, locks and pre
 import warnings
 
 import jax
+import numpy as np
 import pytest
 
 from ieho_jax import cli
@@ -68,3 +69,36 @@ def test_repeated_scenarios_mean_the_same_in_compare_and_sweep(tmp_path):
     sweep = prepare_sweep(tmp_path / "s.jsonl", ["pso"], None, ["scenario2", "scenario2"], 1,
                           **KW)
     assert sweep.config["scenarios"] == ["scenario2"] and len(sweep.batches) == 1
+
+
+# ---------------------------------------------------------------- one-line messages
+
+
+def test_hand_edited_flat_config_with_an_unknown_key_is_refused():
+    from ieho_jax.sim.task import make_task
+
+    # a flat (0.1) config: every key it may hold is read, anything else named, not ignored
+    with pytest.raises(ValueError, match=r"holds unknown key\(s\) 'controller'; its keys"):
+        make_task({"T": 1.0, "controller": "pid"})
+    with pytest.raises(ValueError, match=r"unknown key\(s\) 'literal_k2_sing'"):
+        make_task({"T": 1.0, "literal_k2_sing": True})
+    assert make_task({"T": 1.0, "literal_k2_sign": True}).controller_params.k2_sign == -1.0
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(eval_dt=np.float64(-1.0)), "eval_dt must be > 0, got -1.0"),
+    (dict(T=np.float32(np.inf)), "T must be finite, got inf"),
+    (dict(robot={"m_c": np.float64("nan")}), "robot parameter m_c must be finite, got nan"),
+    (dict(eval_dt=10.0), "T=63 s is not a multiple of eval_dt=10 s (6.3 steps); use T = 60 or "
+                         "70 s or a step eval_dt that divides T"),
+    (dict(objective={"name": "paper"}), "objective must be a name (hardware, paper, realistic, "
+                                        "robust) or an Objective, got dict"),
+    (dict(objective="nosuch"), "unknown objective 'nosuch'; choose one of hardware, paper, "
+                               "realistic, robust or pass an Objective"),
+])
+def test_messages_show_plain_numbers_and_read_well(kw, message):
+    from ieho_jax.sim.task import make_task
+
+    with pytest.raises((ValueError, TypeError)) as info:
+        make_task(**kw)
+    assert str(info.value) == message

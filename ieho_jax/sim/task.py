@@ -919,7 +919,7 @@ def num_steps_for(T: float, dt: float, dt_name: str = "dt") -> int:
         raise ParameterError(
             f"{{T}}={T:g} s is not a multiple of {{{dt_name}}}={dt:g} s ({ratio:.6g} steps); "
             f"use {{T}} = {' or '.join(f'{v:g}' for v in near if v > 0)} s or a "
-            f"{{{dt_name}}} that divides {{T}}", "T", dt_name)
+            f"step {{{dt_name}}} that divides {{T}}", "T", dt_name)
     return n
 
 

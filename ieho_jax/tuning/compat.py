@@ -35,10 +35,21 @@ LEGACY_KEYS = ("scenario", "objective", "dt", "eval_dt", "bounds", "T", "robot",
                "ensemble", "risk", "cvar_alpha", "ranges", "heldout")
 # Keys of tune configs written by earlier versions that tune accepts and ignores.
 INFORMATIONAL_KEYS = ("gradient",)
+# The other keys of flat run and compare configs (read by their own readers, not the task's).
+FLAT_RUN_KEYS = ("algorithm", "algorithms", "population_size", "num_generations", "seed",
+                 "seeds", "hyperparams", "scenarios", "tuning_scenario", "imports",
+                 *INFORMATIONAL_KEYS)
 
 
 def legacy_options(config: Mapping) -> dict:
-    """make_task options from a flat config of the earlier format (no "format" key)."""
+    """make_task options from a flat config of the earlier format (no "format" key); a key
+    such a config never held (a hand edit, a typo) is a one-line ValueError naming it."""
+    unknown = [k for k in config if k not in LEGACY_KEYS and k not in FLAT_RUN_KEYS]
+    if unknown:
+        raise ValueError(f"a config without a 'format' (the flat 0.1 format) holds unknown "
+                         f"key(s) {', '.join(map(repr, unknown))}; its keys are "
+                         f"{', '.join(LEGACY_KEYS + FLAT_RUN_KEYS)} (a current task config "
+                         "has a 'format' key: Task.to_config())")
     out = {k: config[k] for k in LEGACY_KEYS if k in config}
     if "tuning_scenario" in config:  # compare configs
         out["scenario"] = config["tuning_scenario"]

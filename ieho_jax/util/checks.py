@@ -71,13 +71,22 @@ def check_real(name: str, value, *, minimum: float | None = None, positive: bool
         raise ParameterTypeError(f"{label} must be a real number, got a 0-d array of dtype "
                                  f"{value.dtype}", *params)
     v = float(value)
+    shown = plain_number(value)
     if not math.isfinite(v):
-        raise ParameterError(f"{label} must be finite, got {value!r}", *params)
+        raise ParameterError(f"{label} must be finite, got {shown!r}", *params)
     if positive and v <= 0:
-        raise ParameterError(f"{label} must be > 0, got {value!r}", *params)
+        raise ParameterError(f"{label} must be > 0, got {shown!r}", *params)
     if minimum is not None and v < minimum:
-        raise ParameterError(f"{label} must be >= {minimum:g}, got {value!r}", *params)
+        raise ParameterError(f"{label} must be >= {minimum:g}, got {shown!r}", *params)
     return v
+
+
+def plain_number(value):
+    """A NumPy/JAX scalar (or 0-d array) as the Python number it holds, for messages
+    (``-1.0``, not ``np.float64(-1.0)``); anything else unchanged."""
+    if isinstance(value, (np.generic, np.ndarray, jax.Array)) and np.ndim(value) == 0:
+        return np.asarray(value).item()
+    return value
 
 
 SEED_RULE = "an int in [0, 2**32)"
@@ -213,4 +222,5 @@ def check_finite_fields(kind: str, params) -> None:
                                        or (hasattr(v, "shape") and np.ndim(v) == 0)):
             raise TypeError(f"{kind} parameter {name} must be a number, got {v!r}")
         if not math.isfinite(float(v)):
-            raise ValueError(f"{kind} parameter {name} must be finite, got {v!r}")
+            raise ValueError(f"{kind} parameter {name} must be finite, got "
+                             f"{plain_number(v)!r}")

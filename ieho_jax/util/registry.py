@@ -84,7 +84,12 @@ class Registry(dict, Generic[T]):
         """A registered value by name, or a value of the registry's type itself (checked)."""
         if isinstance(value, self.value_type):
             return self.validate(value)
-        if not isinstance(value, str) or value not in self:
+        type_name = self.value_type.__name__
+        article = "an" if type_name[:1].lower() in "aeiou" else "a"
+        if not isinstance(value, str):  # named by its type, not printed whole
+            raise TypeError(f"{self.kind} must be a name ({', '.join(sorted(self))}) or "
+                            f"{article} {type_name}, got {type(value).__name__}")
+        if value not in self:
             raise ValueError(f"unknown {self.kind} {value!r}; choose one of "
-                             f"{', '.join(sorted(self))} or pass a {self.value_type.__name__}")
+                             f"{', '.join(sorted(self))} or pass {article} {type_name}")
         return self[value]
