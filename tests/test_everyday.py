@@ -1,6 +1,7 @@
 """Everyday CLI and compare rough edges (issue 27): the tuning scenario of a comparison, one
 meaning of repeated --scenarios, plain numbers in messages, hints, locks and precision."""
 
+import os
 import warnings
 
 import jax
@@ -102,3 +103,85 @@ def test_messages_show_plain_numbers_and_read_well(kw, message):
     with pytest.raises((ValueError, TypeError)) as info:
         make_task(**kw)
     assert str(info.value) == message
+
+
+# ---------------------------------------------------------------- compare/study directories
+
+TINY = ["--T", "1", "--dt", "0.01", "--eval-dt", "0.01", "--population-size", "8",
+        "--num-generations", "2", "--seeds", "1", "--algorithms", "pso", "--scenarios",
+        "scenario1", "--tuning-scenario", "scenario1"]
+
+
+def test_locked_dir_makes_a_second_holder_wait(tmp_path):
+    import threading
+
+    from ieho_jax.util.files import locked_dir
+
+    out, order, waited = tmp_path / "new" / "dir", [], []
+    with locked_dir(str(out)):  # created (parents too) and held
+        thread = threading.Thread(target=lambda: _hold(out, order, waited))
+        thread.start()
+        thread.join(1.0)
+        assert thread.is_alive() and waited == [True] and order == []
+        order.append("first")
+    thread.join(30)
+    assert order == ["first", "second"] and os.listdir(out) == []  # no lock file left
+
+
+def _hold(out, order, waited):
+    from ieho_jax.util.files import locked_dir
+
+    with locked_dir(str(out), on_wait=lambda: waited.append(True)):
+        order.append("second")
+
+
+def test_compare_waits_for_the_run_holding_its_directory(tmp_path, capsys):
+    import fcntl
+    import threading
+    import time
+
+    out = tmp_path / "c"
+    (out / "records").mkdir(parents=True)
+    # after the wait this directory fails fast (records without a config): nothing compiles
+    (out / "records" / "pso.json").write_text("[]")
+    fd = os.open(out, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # another run holds the directory
+    result = {}
+    thread = threading.Thread(target=lambda: result.setdefault(
+        "code", run_cli(["compare", "--out", str(out), *TINY])))
+    thread.start()
+    seen, t0 = "", time.monotonic()
+    while "waiting for another run" not in seen and time.monotonic() - t0 < 120:
+        time.sleep(0.1)
+        seen += capsys.readouterr().out
+    assert f"waiting for another run writing {out} (it holds the directory's lock)" in seen
+    thread.join(0.5)
+    assert thread.is_alive() and not (out / "config.json").exists()  # it waits, reads nothing
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+    thread.join(60)
+    assert result["code"] == 2
+    assert "holds records but" in capsys.readouterr().err
+
+
+def test_a_resumed_study_says_it_only_re_evaluated(tmp_path, capsys, monkeypatch):
+    from ieho_jax.report import study as report_study
+    from ieho_jax.tuning import study as tuning_study
+
+    finished = [{"algorithm": "pso", "seed": 0}]
+
+    def run_study(setup, *, done, progress, on_batch):
+        on_batch("stsm", "pso", finished)  # a finished run whose evaluation was redone
+        on_batch("stsm", "gwo", [{"algorithm": "gwo", "seed": 0}])  # a run tuned now
+        raise KeyboardInterrupt  # stop before the outputs
+
+    monkeypatch.setattr(report_study, "open_study_dir", lambda out, setup: {"stsm": finished})
+    monkeypatch.setattr(report_study, "save_study_records", lambda out, c, a, rs: f"{c}/{a}")
+    monkeypatch.setattr(tuning_study, "run_study", run_study)
+    args = ["compare", "--controllers", "stsm", "--out", str(tmp_path / "s"), *TINY,
+            "--algorithms", "pso,gwo"]
+    assert run_cli(args) == 130
+    lines = capsys.readouterr().out.splitlines()
+    assert "re-evaluated stsm x pso: seeds [0] (resumed; tuned earlier) -> stsm/pso" in lines
+    assert "ran stsm x gwo: seeds [0] -> stsm/gwo" in lines
+    assert not any(line.startswith("ran stsm x pso") for line in lines)

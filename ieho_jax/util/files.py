@@ -219,6 +219,30 @@ def unlock(fd: int) -> None:
         fcntl.flock(fd, fcntl.LOCK_UN)
 
 
+@contextlib.contextmanager
+def locked_dir(path: str, on_wait=None) -> Iterator[None]:
+    """Create the directory ``path`` if needed and hold an exclusive flock on it for the
+    block: runs writing one output directory (a comparison, a study) on one machine take
+    turns, so a second identical run waits and then resumes what the first finished instead
+    of redoing it. ``on_wait()`` is called once if another process holds the lock. The lock
+    is on the directory itself: no lock file is left behind."""
+    ensure_out_dir(path)
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        if not try_lock(fd):
+            if on_wait is not None:
+                on_wait()
+            with locked(fd):
+                yield
+        else:
+            try:
+                yield
+            finally:
+                unlock(fd)
+    finally:
+        os.close(fd)
+
+
 def ensure_out_dir(path: str) -> str:
     """Create ``path`` if needed and check that files can be written there (ValueError if not)."""
     try:
