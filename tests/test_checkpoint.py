@@ -59,8 +59,8 @@ def test_checkpoint_of_another_run_and_bad_paths(tmp_path):
     before = compiles()
     with pytest.raises(ValueError, match="another run.*seed"):
         ieho_jax.tune("ieho", seed=2, checkpoint=path, **SMALL)
-    with pytest.raises(ValueError, match="no directory"):
-        ieho_jax.tune("ieho", checkpoint=str(tmp_path / "no" / "x.npz"), **SMALL)
+    with pytest.raises(ValueError, match="is a file, not a directory"):  # a missing one is made
+        ieho_jax.tune("ieho", checkpoint=str(tmp_path / "run.npz" / "x.npz"), **SMALL)
     with pytest.raises(ValueError, match="without checkpoint"):
         ieho_jax.tune("ieho", checkpoint_every=2, **SMALL)
     with pytest.raises(ValueError, match="positive int"):

@@ -185,3 +185,62 @@ def test_a_resumed_study_says_it_only_re_evaluated(tmp_path, capsys, monkeypatch
     assert "re-evaluated stsm x pso: seeds [0] (resumed; tuned earlier) -> stsm/pso" in lines
     assert "ran stsm x gwo: seeds [0] -> stsm/gwo" in lines
     assert not any(line.startswith("ran stsm x pso") for line in lines)
+
+
+def test_a_directory_resumed_in_another_precision_is_refused(tmp_path):
+    from ieho_jax.report.files import open_compare_dir
+
+    out = str(tmp_path / "c")
+    config = prepare_compare(["pso"], ["scenario1"], 1, scenario="scenario1", **KW).config
+    assert "x64" not in config  # float32 configs are unchanged
+    open_compare_dir(out, config)
+    with pytest.raises(ValueError, match="holds a run in float32 and this run is in float64 "
+                       r"\(jax_enable_x64\): its records would mix precisions; resume it "
+                       "without jax_enable_x64"):
+        open_compare_dir(out, {**config, "x64": True})
+    from precision import x64
+
+    with x64():
+        assert prepare_compare(["pso"], ["scenario1"], 1, scenario="scenario1",
+                               **KW).config["x64"] is True
+
+
+def test_records_without_their_config_say_what_to_do(tmp_path):
+    from ieho_jax.report.files import open_compare_dir
+
+    out = tmp_path / "c"
+    (out / "records").mkdir(parents=True)
+    (out / "records" / "pso.json").write_text("[]")
+    config = prepare_compare(["pso"], ["scenario1"], 1, scenario="scenario1", **KW).config
+    with pytest.raises(ValueError, match="is missing .it names the run they belong to: restore "
+                       "it, remove .* to redo those runs, or use another --out"):
+        open_compare_dir(str(out), config)
+
+
+def test_bbob_instances_have_a_documented_limit():
+    from ieho_jax.problems.bbob import MAX_INSTANCE, bbob_data
+
+    assert bbob_data(1, 2, MAX_INSTANCE).xopt.shape == (2,)
+    with pytest.raises(ValueError, match=r"instance must be in 1..1000 .*got 1001"):
+        bbob_data(1, 2, MAX_INSTANCE + 1)
+
+
+def test_checkpoint_and_sweep_files_get_their_missing_directories(tmp_path):
+    from ieho_jax.tuning import checkpoint as ckpt
+    from ieho_jax.tuning.records import open_append
+
+    checkpoint = tmp_path / "a" / "b" / "run.npz"
+    assert ckpt.check_path(str(checkpoint)) == str(checkpoint)  # accepted, nothing made
+    assert not (tmp_path / "a").exists()
+    ckpt.save(str(checkpoint), {"x": np.zeros(2)}, np.zeros(1), 0, {})  # made when saved
+    assert checkpoint.exists()
+    out = tmp_path / "c" / "d" / "sweep.jsonl"
+    setup = prepare_sweep(str(out), ["pso"], None, ["scenario1"], 1, **KW)
+    assert setup.out == str(out) and not (tmp_path / "c").exists()
+    os.close(open_append(str(out)))  # the sweep's first append makes it
+    assert out.exists()
+    (tmp_path / "file").write_text("")
+    for bad in (lambda p: prepare_sweep(p, ["pso"], None, ["scenario1"], 1, **KW),
+                ckpt.check_path):
+        with pytest.raises(ValueError, match="is a file, not a directory"):
+            bad(str(tmp_path / "file" / "x" / "s.jsonl"))

@@ -112,6 +112,7 @@ __all__ = [
     "GROUPS",
     "GROUP_TITLES",
     "LOWER",
+    "MAX_INSTANCE",
     "NAMES",
     "NUM_FUNCTIONS",
     "UPPER",
@@ -290,12 +291,22 @@ def _instance(function_id: int, dimension: int, instance: int) -> tuple[BBOBData
     return data, (xopt if x_best is None else x_best)
 
 
+#: The largest instance number accepted. COCO's suites use instances 1-15 (bbob 2009) and
+#: others below 1000 in later years; COCO's generator (seeds ``function + 10000 instance``,
+#: int32) would accept up to 214748, but instances past this limit were never published or
+#: checked against COCO here, so they are refused rather than silently made up.
+MAX_INSTANCE = 1000
+
+
 def _check(function_id, dimension, instance) -> tuple[int, int, int]:
     function_id = check_int("function_id", function_id, 1)
     if function_id > NUM_FUNCTIONS:
         raise ValueError(f"function_id must be in 1..{NUM_FUNCTIONS}, got {function_id}")
     dimension = check_int("dimension", dimension, 2)  # COCO's definitions divide by D - 1
     instance = check_int("instance", instance, 1)
+    if instance > MAX_INSTANCE:
+        raise ValueError(f"instance must be in 1..{MAX_INSTANCE} (COCO's instances; the "
+                         f"standard bbob set is 1..15), got {instance}")
     return function_id, dimension, instance
 
 

@@ -102,6 +102,17 @@ def check_same_config(out: str, old: Mapping, config: Mapping, what: str) -> Non
             f"{diff}): use another --out or delete it", *params)
 
 
+def check_same_precision(out: str, old: Mapping, config: Mapping) -> None:
+    """ValueError when a directory written in one precision is resumed in the other (a config
+    records ``"x64": true`` only when it was written with jax_enable_x64)."""
+    was, now = bool(old.get("x64", False)), bool(config.get("x64", False))
+    if was != now:
+        name = {False: "float32", True: "float64 (jax_enable_x64)"}
+        raise ValueError(f"{out!r} holds a run in {name[was]} and this run is in {name[now]}: "
+                         "its records would mix precisions; resume it "
+                         f"{'with' if was else 'without'} jax_enable_x64, or use another --out")
+
+
 def compare_outputs(config: Mapping) -> list[str]:
     """Every path (relative to the compare directory) a comparison of ``config`` writes
     (ValueError for an algorithm or scenario name that would put a file elsewhere)."""
@@ -252,10 +263,13 @@ def open_compare_dir(out: str, config: Mapping,
                 raise ValueError(
                     f"cannot read the earlier-format {config_path}: {_one_line(exc)}"
                 ) from None
+        check_same_precision(out, old, config)
         check_same_config(out, old, config, "comparison")
     else:
         if os.path.isdir(records_dir) and os.listdir(records_dir):
-            raise ValueError(f"{records_dir!r} holds records but {config_path!r} is missing")
+            raise ValueError(f"{records_dir!r} holds records but {config_path!r} is missing "
+                             "(it names the run they belong to: restore it, remove "
+                             f"{records_dir!r} to redo those runs, or use another --out)")
         ensure_out_dir(out)
         atomic_write_json(config_path, config)
     os.makedirs(records_dir, exist_ok=True)

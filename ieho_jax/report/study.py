@@ -28,6 +28,7 @@ from ieho_jax.report.files import (
     CONFIG_FILE,
     RECORDS_DIR,
     check_same_config,
+    check_same_precision,
     json_round_trip,
     open_compare_dir,
     read_config,
@@ -99,6 +100,10 @@ def open_study_dir(out: str, setup) -> dict:
         if old.get("format") != _study.FORMAT:
             raise ValueError(f"{out!r} holds something other than a controller study "
                              f"({path}): use another --out")
+        first = next(iter(config["compare"].values()))
+        stored = old.get("compare") if isinstance(old.get("compare"), dict) else {}
+        if isinstance(stored.get(next(iter(config["compare"]))), dict):
+            check_same_precision(out, stored[next(iter(config["compare"]))], first)
         check_same_config(out, old, config, "study")
     else:
         ensure_out_dir(out)

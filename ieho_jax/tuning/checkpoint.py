@@ -32,7 +32,7 @@ from ieho_jax.tuning import compat
 from ieho_jax.util import schema
 from ieho_jax.util.checks import differences_text
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
-from ieho_jax.util.files import atomic_write_bytes, check_out_file, json_text
+from ieho_jax.util.files import atomic_write_bytes, check_out_file, json_text, make_parent_dirs
 from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.checkpoint/1"
@@ -49,7 +49,8 @@ def check_path(path) -> str:
                                  "checkpoint")
     path = check_out_file(path, "checkpoint", "run.npz")
     directory = os.path.dirname(os.path.abspath(path))
-    if not os.access(directory, os.W_OK | os.X_OK):  # written atomically: a new file there
+    if os.path.isdir(directory) and not os.access(directory, os.W_OK | os.X_OK):
+        # written atomically: a new file there (a missing directory is made at the first save)
         raise ValueError(f"cannot write checkpoint {path!r}: {directory!r} is not writable")
     return path
 
@@ -77,7 +78,7 @@ def save(path: str, carry: Any, history: np.ndarray, done: int, fingerprint: Map
     buf = _io.BytesIO()
     np.savez(buf, meta=np.asarray(json_text(meta, indent=None)), history=np.asarray(history),
              **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(make_parent_dirs(path), buf.getvalue())
 
 
 def _leaf_spec(spec) -> str | None:

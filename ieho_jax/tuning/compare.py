@@ -24,7 +24,7 @@ from ieho_jax.sim.kernel import DEFAULT_BACKEND, resolve_backend
 from ieho_jax.sim.task import Task, make_task, option_names, task_options
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.budget import Budget
-from ieho_jax.util.checks import jsonable
+from ieho_jax.util.checks import float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.plugins import import_modules, with_imports
 from ieho_jax.util.progress import progress_callback
@@ -178,6 +178,8 @@ def prepare_compare(
         "task": the_task.to_config(),
     })
     config = with_imports(config, imports)
+    if float_dtype() == np.float64:  # recorded only when x64: float32 configs are unchanged
+        config["x64"] = True
     return CompareSetup(plans, budget.seeds, eval_scenarios, the_task, config)
 
 

@@ -30,7 +30,14 @@ from typing import Mapping
 
 from ieho_jax.tuning.compat import upgrade_run_config
 from ieho_jax.util import schema
-from ieho_jax.util.files import check_out_file, json_text, try_lock, unlock, warn_file
+from ieho_jax.util.files import (
+    check_out_file,
+    json_text,
+    make_parent_dirs,
+    try_lock,
+    unlock,
+    warn_file,
+)
 from ieho_jax.util.schema import shortest_float32
 
 
@@ -201,7 +208,7 @@ def _cut_partial_line(path: str, size: int, keep: int, locked_fd: int | None) ->
 
 def open_append(path: str) -> int:
     """Open (create) ``path`` for atomic appends; a file descriptor. ValueError if unwritable."""
-    check_out_file(path, "sweep output", "sweep.jsonl")
+    make_parent_dirs(check_out_file(path, "sweep output", "sweep.jsonl"))
     try:
         return os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
     except OSError as exc:

@@ -173,7 +173,9 @@ def check_out_dir(path, names: Iterable[str] = (), what: str = "output directory
 
 
 def check_out_file(path, what: str = "output file", example: str = "out.json") -> str:
-    """Check, creating nothing, that the file ``path`` can be written (or appended to)."""
+    """Check, creating nothing, that the file ``path`` can be written (or appended to); a
+    missing directory is fine where it can be made (:func:`make_parent_dirs` makes it when
+    the file is first written, as a missing output directory is)."""
     if not isinstance(path, (str, os.PathLike)) or not os.fspath(path):
         raise TypeError(f"{what} must be a file path, got {path!r}")
     path = os.fspath(path)
@@ -181,12 +183,29 @@ def check_out_file(path, what: str = "output file", example: str = "out.json") -
         raise ValueError(f"{what} {path!r} is a directory; give a file (e.g. {example})")
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
-        raise ValueError(f"cannot write {what} {path!r}: no directory {directory!r}")
+        base = _nearest_existing(directory)
+        if not os.path.isdir(base):
+            raise ValueError(f"cannot write {what} {path!r}: {base!r} is a file, not a "
+                             "directory")
+        if not os.access(base, os.W_OK | os.X_OK):
+            raise ValueError(f"cannot write {what} {path!r}: no directory {directory!r}, and "
+                             f"{base!r} is not writable")
+        return path
     if os.path.exists(path):
         if not os.access(path, os.W_OK):
             raise ValueError(f"cannot write {what} {path!r}: it is read-only")
     elif not os.access(directory, os.W_OK | os.X_OK):
         raise ValueError(f"cannot write {what} {path!r}: {directory!r} is not writable")
+    return path
+
+
+def make_parent_dirs(path: str) -> str:
+    """Create the directories above the file ``path`` (checked by :func:`check_out_file`)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(directory, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot make directory {directory!r}: {_reason(exc)}") from None
     return path
 
 
