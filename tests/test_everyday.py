@@ -10,7 +10,6 @@ import pytest
 
 from ieho_jax import cli
 from ieho_jax.tuning import prepare_compare, prepare_sweep
-from ieho_jax.tuning.compare import TuningScenarioWarning
 
 jax.devices()  # initialise JAX here: in-process cli.main must not change the device count
 
@@ -28,6 +27,8 @@ def run_cli(argv):
 
 
 def test_compare_given_scenarios_says_which_scenario_it_tunes_on():
+    from ieho_jax.tuning.compare import TuningScenarioWarning
+
     with pytest.warns(TuningScenarioWarning, match="compare tunes on scenario1 .*"
                       r"scenarios=\['scenario2'\] sets only the evaluation scenarios") as rec:
         setup = prepare_compare(["pso"], ["scenario2"], 1, **KW)
