@@ -89,8 +89,8 @@ def test_sweep_part_with_nothing_to_run_leaves_no_file(tmp_path, capsys):
     refused(["sweep", "--out", str(out), "--algorithms", "pso", "--part", "3/4", *CLI_SMALL],
             capsys, "part 3/4", "holds no runs")
     assert not out.exists()
-    with pytest.raises(ValueError, match="cannot write sweep output"):
-        prepare_sweep(str(tmp_path / "missing" / "s.jsonl"), ["pso"], **SMALL)
+    # a missing directory is accepted (made by the first append), and nothing is made yet
+    prepare_sweep(str(tmp_path / "missing" / "s.jsonl"), ["pso"], **SMALL)
     assert list(tmp_path.iterdir()) == []
 
 

@@ -113,8 +113,9 @@ def test_bad_input_errors_before_compiling(tmp_path, capsys):
         sweep(out, ["ieho", "pso"], {"foo": [1, 2]}, **SMALL)
     with pytest.raises(ValueError, match="unknown grid name 'gamma' for pso"):
         sweep(out, ["pso"], {"gamma": [0.5]}, **SMALL)
-    with pytest.raises(ValueError, match="cannot write sweep output"):
-        sweep(str(tmp_path / "missing" / "x.jsonl"), ["pso"], None, **SMALL)
+    (tmp_path / "file").write_text("")  # a missing directory is made; a file is refused
+    with pytest.raises(ValueError, match="cannot write sweep output .* is a file"):
+        sweep(str(tmp_path / "file" / "x.jsonl"), ["pso"], None, **SMALL)
     with pytest.raises(ValueError, match="is a directory"):
         sweep(str(tmp_path), ["pso"], None, **SMALL)
     assert not os.path.exists(out)
@@ -122,7 +123,7 @@ def test_bad_input_errors_before_compiling(tmp_path, capsys):
         (["--grid", "foo=1,2", "--out", out], "unknown grid name 'foo'"),
         (["--grid", "gamma=0.5,x", "--out", out], "not a float"),
         (["--grid", "gamma", "--out", out], "expected NAME=V1,V2"),
-        (["--algorithms", "pso", "--out", str(tmp_path / "missing" / "x.jsonl")],
+        (["--algorithms", "pso", "--out", str(tmp_path / "file" / "x.jsonl")],
          "cannot write sweep output"),
         (["--algorithms", "nope", "--out", out], "nope"),
     ):
