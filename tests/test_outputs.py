@@ -122,17 +122,19 @@ def test_config_holds_the_values_given():
     assert config["hyperparams"]["ieho"]["beta"] == 0.4  # a default, as its literal
     with x64():
         wide = prepare_compare(["pso", "ieho"], ["scenario1"], range(1), **kwargs).config
-    assert wide == config
+    assert wide == {**config, "x64": True}  # the same values; the precision recorded
 
 
-def test_compare_dir_made_in_float32_resumes_under_x64(tmp_path):
+def test_compare_dir_made_in_float32_is_not_mixed_with_x64(tmp_path):
     out = str(tmp_path / "c")
     setup = prepare_compare(["pso"], ["scenario1"], range(2), **COMPARE)
     done = report_files.open_compare_dir(out, setup.config)
     run_compare(setup, done=done, on_batch=lambda a, rs: report_files.save_records(out, a, rs))
-    with x64():
+    with x64():  # its float32 records would be mixed with float64 ones: refused
         wide = prepare_compare(["pso"], ["scenario1"], range(2), **COMPARE)
-        assert len(report_files.open_compare_dir(out, wide.config)) == 2  # nothing to rerun
+        with pytest.raises(ValueError, match="holds a run in float32 and this run is in "
+                           "float64"):
+            report_files.open_compare_dir(out, wide.config)
     # A directory an earlier version wrote in float32 (rounded values) resumes too.
     path = os.path.join(out, "config.json")
     with open(path) as f:
@@ -142,8 +144,6 @@ def test_compare_dir_made_in_float32_resumes_under_x64(tmp_path):
     with open(path, "w") as f:
         json.dump(config, f)
     assert len(report_files.open_compare_dir(out, setup.config)) == 2
-    with x64():
-        assert len(report_files.open_compare_dir(out, wide.config)) == 2
     slower = {**COMPARE, "hyperparams": {"pso": {"w": 0.8}}}
     other = prepare_compare(["pso"], ["scenario1"], range(2), **slower)
     with pytest.raises(ValueError, match=r"hyperparams.pso.w \(0.9 there, 0.8 now\)"):

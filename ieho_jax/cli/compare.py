@@ -12,6 +12,7 @@ from ieho_jax.cli.common import (
     clan_hyperparams,
     names,
     show_progress,
+    task_flags,
     task_kwargs,
 )
 
@@ -80,9 +81,7 @@ def run(args: argparse.Namespace) -> int:
     options["backend"] = args.backend
     log = sys.stderr if args.json else sys.stdout
     if args.scenarios is not None and tuning_scenario is None:
-        from ieho_jax.sim.task import make_task
-
-        default = make_task().scenario.name
+        default = next(f.default for f in task_flags() if f.name == "scenario")
         print(f"tuning on {default} (the default --tuning-scenario); --scenarios "
               f"{','.join(args.scenarios)} are only evaluated", file=log)
         tuning_scenario = default
