@@ -1,4 +1,4 @@
-"""Smoke tests of benchmarks/precision.py and benchmarks/small_populations.py on tiny budgets."""
+"""Smoke tests of benchmarks/float32_error.py and benchmarks/small_populations.py on tiny budgets."""
 
 import math
 import os
@@ -10,7 +10,7 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
 
 def test_precision_smoke():
-    from precision import CANDIDATES, CASES, METRICS, measure
+    from float32_error import CANDIDATES, CASES, METRICS, measure
 
     assert "paper/scenario1" in CASES
     out = measure(T=0.2, dts=[1e-2], cases=["paper/scenario1"])
