@@ -12,8 +12,8 @@ metric per candidate and its largest over the candidates, and the largest over a
 
 Usage::
 
-    python benchmarks/float32_error.py                 # 63 s, both steps (about a minute on 2 cores)
-    python benchmarks/float32_error.py --T 1 --dts 5e-3   # smoke test
+    python benchmarks/float32_error.py          # 63 s, both steps (a minute on 2 cores)
+    python benchmarks/float32_error.py --T 1 --dts 5e-3    # smoke test
 """
 
 from __future__ import annotations

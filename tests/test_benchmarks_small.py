@@ -1,4 +1,4 @@
-"""Smoke tests of benchmarks/float32_error.py and benchmarks/small_populations.py on tiny budgets."""
+"""Smoke tests of benchmarks/float32_error.py and benchmarks/small_populations.py (tiny)."""
 
 import math
 import os

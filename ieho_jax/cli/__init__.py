@@ -67,7 +67,7 @@ def add_import_flag(parser: argparse.ArgumentParser) -> None:
                         default=argparse.SUPPRESS,
                         help="import MODULE first (repeatable): it registers user "
                         "controllers, scenarios, objectives or optimisers, which the other "
-                        "flags then accept; recorded in the run's config (tune(**config) and "
+                        "flags then accept; recorded in the run's config (a rerun from it and "
                         "a resumed run import it again). Installed plugins (entry-point group "
                         f"{ENTRY_POINT_GROUP}) are always loaded")
 

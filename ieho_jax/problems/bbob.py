@@ -292,9 +292,9 @@ def _instance(function_id: int, dimension: int, instance: int) -> tuple[BBOBData
 
 
 #: The largest instance number accepted. COCO's suites use instances 1-15 (bbob 2009) and
-#: others below 1000 in later years; COCO's generator (seeds ``function + 10000 instance``,
-#: int32) would accept up to 214748, but instances past this limit were never published or
-#: checked against COCO here, so they are refused rather than silently made up.
+#: others below 1000 in later years. COCO's generator (its seeds are function + 10000 times
+#: the instance, an int32) would accept up to 214748, but instances past this limit were never
+#: published or checked against COCO here, so they are refused rather than silently made up.
 MAX_INSTANCE = 1000
 
 
