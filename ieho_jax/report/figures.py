@@ -14,7 +14,17 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import MaxNLocator, ScalarFormatter
+
+# The start transient of a torque trace: the first second (at most half the run) is left out of
+# the y range of a torque panel, so the steady behaviour (chattering, the disturbance pulses)
+# is legible next to a start-up spike of ten times its size.
+TORQUE_TRANSIENT_S = 1.0
+# A quantity spread over more than this ratio gets a log axis; a narrower one a linear axis
+# with plain ticks (a log axis over a few percent shows one unreadable "5.14×10⁻¹" tick).
+LOG_RATIO = 20.0
+# Marker of each controller/series in scatter plots: distinct shapes, drawn hollow.
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*")
 
 SCENARIO_TITLES = {
     "fixed_point": "fixed point (2, 2) m",
@@ -33,6 +43,65 @@ def _figure(ncols: int, width: float = 6.0, height: float = 4.5) -> tuple[Figure
 def _columns(a) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     return a[:, None] if a.ndim == 1 else a
+
+
+def _wide(values) -> bool:
+    """True when the positive finite values span more than LOG_RATIO (worth a log axis)."""
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    return bool(v.size and v.min() > 0 and v.max() / v.min() > LOG_RATIO)
+
+
+def _plain_ticks(axis) -> None:
+    """Linear tick labels written out in full (no offset, no ×10ⁿ for ordinary magnitudes)."""
+    fmt = ScalarFormatter(useOffset=False)
+    fmt.set_powerlimits((-4, 5))
+    axis.set_major_formatter(fmt)
+
+
+def steady_torque_limits(t, tau, transient_s: float = TORQUE_TRANSIENT_S) -> tuple:
+    """y limits of a torque panel set by its steady part, and the transient they clip.
+
+    t: (S,) times; tau: (S,) or (S, P) torques. The steady part is t >= min(transient_s,
+    t_end / 2); its range, padded by 8 %, gives the limits. Returns ((lo, hi), clipped) with
+    clipped None when the whole trace fits, else (peak, t_peak, column): the sample before the
+    steady part farthest outside the limits.
+    """
+    t = np.asarray(t, dtype=float)
+    tau = _columns(tau)
+    finite = np.isfinite(tau)
+    if not t.size or not finite.any():
+        return (-1.0, 1.0), None
+    start = min(transient_s, 0.5 * float(t[-1] - t[0])) + float(t[0])
+    steady = tau[t >= start]
+    steady = steady[np.isfinite(steady)]
+    if not steady.size:
+        steady = tau[finite]
+    lo, hi = float(steady.min()), float(steady.max())
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.1
+    lo, hi = lo - pad, hi + pad
+    outside = np.where(finite, np.maximum(tau - hi, lo - tau), -np.inf)
+    if outside.max() <= 0:
+        return (lo, hi), None
+    row, col = np.unravel_index(int(np.argmax(outside)), outside.shape)
+    return (lo, hi), (float(tau[row, col]), float(t[row]), int(col))
+
+
+def _torque_panel(ax, t, tau, labels: Sequence[str], title: str) -> None:
+    """Torque traces with the y range of their steady part. A clipped start transient is
+    named in the panel's right-hand title (above the data, never over it): its peak, time
+    and controller."""
+    tau = _columns(tau)
+    for i, label in enumerate(labels):
+        ax.plot(t, tau[:, i], color=f"C{i}", linewidth=0.8, label=label)
+    limits, clipped = steady_torque_limits(t, tau)
+    ax.set_ylim(*limits)
+    ax.set_title(title, loc="left")
+    if clipped is not None:
+        peak, t_peak, col = clipped
+        who = f" ({labels[col]})" if len(labels) > 1 else ""
+        ax.set_title(f"start transient clipped: peak {peak:.3g} N m{who} at t = {t_peak:.3g} s",
+                     loc="right", fontsize=8, color="0.3")
 
 
 def _shade_disturbance(ax, disturbance: Mapping | None, t_end: float) -> None:
@@ -131,7 +200,11 @@ def fixed_point_figure(traj, labels: Sequence[str], disturbance: Mapping | None 
 
 def controllers_figure(traj, labels: Sequence[str], scenario: str,
                        disturbance: Mapping | None = None) -> Figure:
-    """Tuned controllers side by side: path in the plane, distance error, τR and τL over time."""
+    """Tuned controllers side by side: path in the plane, distance error, τR and τL over time.
+
+    The torque panels' y range is that of the steady part (:func:`steady_torque_limits`): a
+    start transient outside it is clipped, and its peak is named above the panel.
+    """
     fig = Figure(figsize=(13.0, 8.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax_xy, ax_err = fig.add_subplot(2, 2, 1), fig.add_subplot(2, 2, 2)
@@ -145,8 +218,6 @@ def controllers_figure(traj, labels: Sequence[str], scenario: str,
     for i, label in enumerate(labels):
         ax_xy.plot(x[:, i], y[:, i], color=f"C{i}", linewidth=1.2, label=label)
         ax_err.plot(t, err[:, i], color=f"C{i}", linewidth=1.2, label=label)
-        ax_r.plot(t, tau_r[:, i], color=f"C{i}", linewidth=0.8, label=label)
-        ax_l.plot(t, tau_l[:, i], color=f"C{i}", linewidth=0.8, label=label)
     ax_xy.set_aspect("equal", adjustable="datalim")
     ax_xy.set_xlabel("x (m)")
     ax_xy.set_ylabel("y (m)")
@@ -155,10 +226,10 @@ def controllers_figure(traj, labels: Sequence[str], scenario: str,
         ax_err.set_yscale("log")
     ax_err.set_ylabel("distance error (m)")
     ax_err.set_title("Distance error")
+    _torque_panel(ax_r, t, tau_r, labels, "Right wheel torque")
+    _torque_panel(ax_l, t, tau_l, labels, "Left wheel torque")
     ax_r.set_ylabel("τR (N m)")
-    ax_r.set_title("Right wheel torque")
     ax_l.set_ylabel("τL (N m)")
-    ax_l.set_title("Left wheel torque")
     for ax in (ax_err, ax_r, ax_l):
         _shade_disturbance(ax, disturbance, t_end)
         ax.set_xlabel("time t (s)")
@@ -169,53 +240,95 @@ def controllers_figure(traj, labels: Sequence[str], scenario: str,
 
 
 def boxplot_figure(groups: Mapping[str, Mapping[str, Sequence[float]]], title: str,
-                   ylabel: str, log: bool = True) -> Figure:
-    """One panel per outer key (e.g. algorithm), one box per inner key (e.g. controller)."""
-    fig, axes = _figure(max(1, len(groups)), width=4.5, height=4.0)
-    for ax, (panel, boxes) in zip(axes, groups.items()):
+                   ylabel: str, log: bool | None = None) -> Figure:
+    """One panel per outer key (e.g. algorithm), one box per inner key (e.g. controller).
+
+    Every panel shares one y range (so boxes compare by eye across panels) and one y label,
+    which should carry the quantity's unit, e.g. ``"fitness (m² s)"``. log: None (default)
+    gives a log axis only when the positive data spans more than a factor ``LOG_RATIO``;
+    True/False force it (True needs positive data).
+    """
+    ncols = max(1, len(groups))
+    fig = Figure(figsize=(4.5 * ncols, 4.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, ncols, sharey=True, squeeze=False)[0]
+    data = {panel: [np.asarray(boxes[n], dtype=float) for n in boxes]
+            for panel, boxes in groups.items()}
+    every = [d for ds in data.values() for d in ds if d.size]
+    positive = bool(every) and all(np.all(d > 0) for d in every)
+    if log is None:
+        log = positive and _wide(np.concatenate(every))
+    for k, (ax, (panel, boxes)) in enumerate(zip(axes, groups.items())):
         names = list(boxes)
-        data = [np.asarray(boxes[n], dtype=float) for n in names]
-        ax.boxplot(data, showfliers=True)
+        ax.boxplot(data[panel], showfliers=True)
         ax.set_xticks(range(1, len(names) + 1), names)
-        if log and all(np.all(d > 0) for d in data if d.size):
-            ax.set_yscale("log")
         ax.set_title(panel)
-        ax.set_ylabel(ylabel)
         ax.grid(True, axis="y", alpha=0.3)
+        if k == 0:
+            ax.set_ylabel(ylabel)
+    if log and positive:
+        axes[0].set_yscale("log")
+    else:
+        _plain_ticks(axes[0].yaxis)
     fig.suptitle(title)
     return fig
 
 
-def pareto_figure(points: Mapping[str, tuple], title: str) -> Figure:
+def pareto_front(effort, ise) -> np.ndarray:
+    """Indices of the non-dominated points (no other point has both lower effort and lower
+    ISE), in order of increasing effort."""
+    effort, ise = np.asarray(effort, float), np.asarray(ise, float)
+    front, best = [], np.inf
+    for j in np.argsort(effort, kind="stable"):
+        if ise[j] < best:
+            front.append(int(j))
+            best = ise[j]
+    return np.asarray(front, dtype=int)
+
+
+def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = None) -> Figure:
     """ISE against effort per controller: each controller's points and its Pareto front.
 
-    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}.
+    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}. Each controller
+    has its own colour and hollow marker shape (coincident winners stay visible), its front
+    is a line through its non-dominated points, and the legend sits outside the axes. Axes
+    are linear with plain ticks unless (log None, the default) a quantity spans more than a
+    factor ``LOG_RATIO`` (e.g. a sweep over ρ), which gets a log axis; log True/False forces
+    both axes.
     """
-    fig, (ax,) = _figure(1, width=7.0, height=5.0)
+    fig, (ax,) = _figure(1, width=8.0, height=5.0)
+    every_effort, every_ise = [], []
     for i, (name, (effort, ise, notes)) in enumerate(points.items()):
         effort, ise = np.asarray(effort, float), np.asarray(ise, float)
-        ax.scatter(effort, ise, color=f"C{i}", s=14, alpha=0.5, label=f"{name} winners")
-        order = np.argsort(effort)
-        front, best = [], np.inf
-        for j in order:  # lower ISE at higher effort only: the non-dominated points
-            if ise[j] < best:
-                front.append(j)
-                best = ise[j]
-        ax.plot(effort[front], ise[front], color=f"C{i}", linewidth=1.5, marker="o",
-                label=f"{name} front")
+        every_effort.append(effort)
+        every_ise.append(ise)
+        color, marker = f"C{i}", MARKERS[i % len(MARKERS)]
+        ax.scatter(effort, ise, s=36, marker=marker, facecolors="none", edgecolors=color,
+                   linewidths=1.2, label=f"{name}: {effort.size} winners", zorder=3)
+        front = pareto_front(effort, ise)
+        if front.size:
+            ax.plot(effort[front], ise[front], color=color, linewidth=1.0, alpha=0.8,
+                    label=f"{name}: Pareto front", zorder=2)
         if notes is not None:  # label each group of points (e.g. one ρ) once, where it starts
             shown = set()
             for j in front:
                 if notes[j] in shown:
                     continue
                 shown.add(notes[j])
-                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=8, color=f"C{i}",
-                            xytext=(4, 4), textcoords="offset points")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
+                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=8, color=color,
+                            xytext=(5, 5), textcoords="offset points")
+    for values, axis, set_scale in ((every_effort, ax.xaxis, ax.set_xscale),
+                                    (every_ise, ax.yaxis, ax.set_yscale)):
+        values = np.concatenate(values) if values else np.zeros(0)
+        wide = _wide(values) if log is None else log and bool(values.size) and values.min() > 0
+        if wide:
+            set_scale("log")
+        else:
+            _plain_ticks(axis)
     ax.set_xlabel("effort ∫(τR² + τL²) dt (N² m² s)")
     ax.set_ylabel("ISE_x + ISE_y (m² s)")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.margins(0.08)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     return fig

@@ -261,6 +261,12 @@ def write_study_tables(out: str, summary: Mapping, setup) -> list[str]:
 # Figures
 
 
+def heldout_fitness_label(rho: float) -> str:
+    """y label of the held-out box plot: the fitness of each realisation (docs/model.md,
+    Metrics), ISE_x + ISE_y + ρ·effort, in m² s like ISE (ρ·effort is added to it)."""
+    return f"held-out fitness ISE_x + ISE_y + {rho:g}·effort (m² s)"
+
+
 def write_study_figures(out: str, results: Mapping[str, Sequence[Mapping]], summary: Mapping,
                         setup, trajectories: Mapping[str, object]) -> list[str]:
     """The study's figures; trajectories: {algorithm: Trajectory of the representative
@@ -289,7 +295,8 @@ def write_study_figures(out: str, results: Mapping[str, Sequence[Mapping]], summ
             for c, seed in reps.items()}
     fig = figures.boxplot_figure(
         groups, f"Held-out robust ensemble ({setup.heldout} realisations: noise, pulses, "
-        "model uncertainty), representative winners", "realistic fitness")
+        "model uncertainty), representative winners",
+        heldout_fitness_label(first.task.replace(objective="robust").rho))
     path = os.path.join(out, "fig_heldout_boxplot.png")
     save_figure(fig, path)
     paths.append(path)

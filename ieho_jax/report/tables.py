@@ -239,7 +239,7 @@ def fitness_label(config: Mapping) -> str:
     """Axis label of the tuning fitness for a run config (compare or tune, either shape)."""
     rho = task_section(config).get("rho")
     if rho:
-        return f"best-so-far fitness ISE_x + ISE_y + {rho:g}·effort"
+        return f"best-so-far fitness ISE_x + ISE_y + {rho:g}·effort (m² s)"
     return "best-so-far fitness ISE_x + ISE_y (m² s)"
 
 
