@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator, ScalarFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, ScalarFormatter
 
 # The start transient of a torque trace: the first second (at most half the run) is left out of
 # the y range of a torque panel, so the steady behaviour (chattering, the disturbance pulses)
@@ -289,7 +289,8 @@ def pareto_front(effort, ise) -> np.ndarray:
 def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = None) -> Figure:
     """ISE against effort per controller: each controller's points and its Pareto front.
 
-    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}. Each controller
+    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}; each distinct
+    annotation (e.g. "ρ=0.001") is written once, above the highest of its points. Each controller
     has its own colour and hollow marker shape (coincident winners stay visible), its front
     is a line through its non-dominated points, and the legend sits outside the axes. Axes
     are linear with plain ticks unless (log None, the default) a quantity spans more than a
@@ -297,7 +298,7 @@ def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = No
     both axes.
     """
     fig, (ax,) = _figure(1, width=8.0, height=5.0)
-    every_effort, every_ise = [], []
+    every_effort, every_ise, groups = [], [], {}
     for i, (name, (effort, ise, notes)) in enumerate(points.items()):
         effort, ise = np.asarray(effort, float), np.asarray(ise, float)
         every_effort.append(effort)
@@ -309,20 +310,25 @@ def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = No
         if front.size:
             ax.plot(effort[front], ise[front], color=color, linewidth=1.0, alpha=0.8,
                     label=f"{name}: Pareto front", zorder=2)
-        if notes is not None:  # label each group of points (e.g. one ρ) once, where it starts
-            shown = set()
-            for j in front:
-                if notes[j] in shown:
-                    continue
-                shown.add(notes[j])
-                ax.annotate(str(notes[j]), (effort[j], ise[j]), fontsize=8, color=color,
-                            xytext=(5, 5), textcoords="offset points")
+        if notes is not None:
+            for j, note in enumerate(notes):
+                groups.setdefault(str(note), []).append((effort[j], ise[j]))
+    # Each group of points (e.g. one ρ) is labelled once for all controllers, above its
+    # highest point, so that labels of coincident groups do not pile up
+    for note, xy in groups.items():
+        xy = np.asarray(xy, dtype=float)
+        top = int(np.argmax(xy[:, 1]))
+        ax.annotate(note, (xy[top, 0], xy[top, 1]), fontsize=8, color="0.2", ha="center",
+                    xytext=(0, 7), textcoords="offset points")
     for values, axis, set_scale in ((every_effort, ax.xaxis, ax.set_xscale),
                                     (every_ise, ax.yaxis, ax.set_yscale)):
         values = np.concatenate(values) if values else np.zeros(0)
         wide = _wide(values) if log is None else log and bool(values.size) and values.min() > 0
         if wide:
             set_scale("log")
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+            axis.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         else:
             _plain_ticks(axis)
     ax.set_xlabel("effort ∫(τR² + τL²) dt (N² m² s)")
