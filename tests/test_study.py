@@ -13,6 +13,7 @@ import pytest
 
 import ieho_jax
 from ieho_jax.cli import main as cli_main
+from ieho_jax.report import study as report_study
 from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.ensemble import DEFAULT_HELDOUT
 from ieho_jax.tuning import study
@@ -32,12 +33,24 @@ def run_cli(argv) -> int:
         return exc.code
 
 
+# The figures the tiny study saved, by file name (kept to look at their axes).
+DRAWN = {}
+
+
 @pytest.fixture(scope="module")
 def tiny_study(tmp_path_factory):
     out = tmp_path_factory.mktemp("study") / "out"
     argv = ["compare", "--controllers", "stsm,pid", "--objective", "realistic", *TINY,
             "--out", str(out)]
-    assert run_cli(argv) == 0
+    save = report_study.save_figure
+
+    def keep(fig, path):
+        DRAWN[Path(path).name] = fig
+        save(fig, path)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(report_study, "save_figure", keep)
+        assert run_cli(argv) == 0
     return out, argv
 
 
@@ -78,6 +91,31 @@ def _strict_json(path):
         raise ValueError(f"{path} holds {token}")
 
     return json.loads(Path(path).read_text(), parse_constant=refuse)
+
+
+def test_study_figures_have_units_shared_ranges_and_steady_torque_limits(tiny_study):
+    from ieho_jax.report import figures
+
+    box = DRAWN["fig_heldout_boxplot.png"].axes
+    assert box[0].get_ylabel() == report_study.heldout_fitness_label(1e-3)
+    assert box[0].get_ylabel().endswith("(m² s)")
+    assert all(ax.get_ylim() == box[0].get_ylim() for ax in box)
+    (ax,) = DRAWN["fig_ise_effort.png"].axes
+    xy = np.concatenate([c.get_offsets() for c in ax.collections])
+    for values, scale in ((xy[:, 0], ax.get_xscale()), (xy[:, 1], ax.get_yscale())):
+        wide = values.min() > 0 and values.max() / values.min() > figures.LOG_RATIO
+        assert scale == ("log" if wide else "linear")
+    torque = [a for a in DRAWN["fig_controllers_scenario2_pso.png"].axes
+              if a.get_ylabel().startswith("τ")]
+    assert len(torque) == 2
+    for a in torque:
+        lo, hi = a.get_ylim()
+        for line in a.get_lines():
+            t, tau = line.get_data()
+            steady = tau[t >= min(figures.TORQUE_TRANSIENT_S, t[-1] / 2)]
+            assert lo <= steady.min() and steady.max() <= hi
+        clipped = any(not lo <= v <= hi for line in a.get_lines() for v in line.get_ydata())
+        assert ("start transient clipped" in a.get_title(loc="right")) == clipped
 
 
 def test_study_files_are_standard_json_with_null_for_unavailable_metrics(tiny_study):
