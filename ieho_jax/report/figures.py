@@ -1,10 +1,16 @@
-"""Figures (matplotlib, Agg canvas): convergence, tracking, fixed point.
+"""Figures (matplotlib, Agg canvas): convergence, tracking, fixed point, and the controller
+study's controllers side by side, box plots and ISE against effort.
 
 The only module of the package that imports matplotlib; :mod:`ieho_jax.report.files`
 imports it lazily, inside the functions that draw. Every function returns a
 ``matplotlib.figure.Figure`` built without pyplot, so importing this module never changes
 the user's matplotlib backend; ``Figure.savefig`` renders with Agg. Trajectories are
 :class:`ieho_jax.sim.rollout.Trajectory` objects (fields (S,) or (S, P)).
+
+Figures that compare numbers a few percent apart must not mislead: torque panels take the
+y range of their steady part (a start transient is clipped and named), box-plot panels share
+one y range, and a quantity gets a log axis only when it spans more than ``LOG_RATIO``
+(otherwise a linear axis with plain tick labels).
 """
 
 from __future__ import annotations

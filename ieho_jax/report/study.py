@@ -14,9 +14,13 @@ written (atomically) at the top:
 * ``study_gains.md/.csv`` — the tuned values;
 * ``study_ranksum.md/.csv`` — Mann-Whitney U tests between controllers at the same algorithm;
 * ``fig_controllers_<scenario>.png`` — trajectories and torques of the representative winners
-  (one figure per algorithm on the last evaluation scenario, scenario 2 by default);
-* ``fig_heldout_boxplot.png`` — the held-out fitness distribution per controller;
-* ``fig_ise_effort.png`` — ISE against effort of every winner on the tuning scenario.
+  (one figure per algorithm on the last evaluation scenario, scenario 2 by default); the
+  torque panels are scaled by the steady part (t >= 1 s), the start transient clipped and
+  named above the panel;
+* ``fig_heldout_boxplot.png`` — the held-out fitness distribution per controller (m² s, one
+  y range for every algorithm's panel);
+* ``fig_ise_effort.png`` — ISE against effort of every winner on the tuning scenario (linear
+  axes unless a quantity spans more than a factor 20).
 """
 
 from __future__ import annotations
