@@ -120,3 +120,19 @@ def test_pareto_front_keeps_only_non_dominated_points():
     effort = np.array([1.0, 2.0, 3.0, 4.0, 2.5])
     ise = np.array([5.0, 4.0, 4.5, 1.0, 3.0])
     assert figures.pareto_front(effort, ise).tolist() == [0, 1, 4, 3]
+
+
+def test_ise_effort_with_annotations_shapes_by_annotation_and_counts_identical_winners():
+    points = {"stsm": ([1.0, 1.0, 2.0], [0.52, 0.52, 0.51], ["ρ=0.01", "ρ=0.01", "ρ=0.001"]),
+              "pid": ([1.5, 2.5], [0.515, 0.505], ["ρ=0.01", "ρ=0.001"])}
+    (ax,) = figures.pareto_figure(points, "over rho").axes
+    shape = {}
+    for s in ax.collections:  # one scatter per (controller, annotation)
+        key = tuple(map(tuple, np.round(s.get_paths()[0].vertices, 3)))
+        xs = tuple(np.round(s.get_offsets()[:, 0], 3))
+        shape[xs] = key
+    assert shape[(1.0, 1.0)] == shape[(1.5,)] != shape[(2.0,)] == shape[(2.5,)]
+    texts = [t.get_text() for t in ax.texts]
+    assert texts.count("×2") == 1  # the two identical stsm winners at effort 1
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["stsm: 3 winners", "pid: 2 winners", "ρ=0.01", "ρ=0.001"]

@@ -292,40 +292,61 @@ def pareto_front(effort, ise) -> np.ndarray:
     return np.asarray(front, dtype=int)
 
 
+def _mark_repeats(ax, x, y, color) -> None:
+    """Write "×n" beside a marker drawn n > 1 times at the same place (identical winners)."""
+    xy, counts = np.unique(np.c_[x, y].astype(np.float32), axis=0, return_counts=True)
+    for (xi, yi), n in zip(xy, counts):
+        if n > 1:
+            ax.annotate(f"×{n}", (float(xi), float(yi)), fontsize=7, color=color,
+                        xytext=(6, -9), textcoords="offset points")
+
+
 def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = None) -> Figure:
     """ISE against effort per controller: each controller's points and its Pareto front.
 
-    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}; each distinct
-    annotation (e.g. "ρ=0.001") is written once, above the highest of its points. Each controller
-    has its own colour and hollow marker shape (coincident winners stay visible), its front
-    is a line through its non-dominated points, and the legend sits outside the axes. Axes
-    are linear with plain ticks unless (log None, the default) a quantity spans more than a
-    factor ``LOG_RATIO`` (e.g. a sweep over ρ), which gets a log axis; log True/False forces
-    both axes.
+    points: {controller: (effort (n,), ise (n,), annotations (n,) or None)}. Each controller
+    has its own colour; markers are hollow (coincident winners stay visible, and identical
+    ones are counted "×n"); the marker shape tells the controllers apart or, when points carry
+    annotations (e.g. "ρ=0.001"), the annotation. Each controller's front is a line through
+    its non-dominated points; the legend sits outside the axes. Axes are linear with plain
+    ticks unless (log None, the default) a quantity spans more than a factor ``LOG_RATIO``
+    (e.g. effort over several ρ), which gets a log axis; log True/False forces both axes.
     """
+    from matplotlib.lines import Line2D
+
     fig, (ax,) = _figure(1, width=8.0, height=5.0)
-    every_effort, every_ise, groups = [], [], {}
+    kinds = []  # the distinct annotations, in order of appearance
+    for _, _, notes in points.values():
+        for note in notes if notes is not None else ():
+            if str(note) not in kinds:
+                kinds.append(str(note))
+    handles, every_effort, every_ise = [], [], []
     for i, (name, (effort, ise, notes)) in enumerate(points.items()):
         effort, ise = np.asarray(effort, float), np.asarray(ise, float)
         every_effort.append(effort)
         every_ise.append(ise)
-        color, marker = f"C{i}", MARKERS[i % len(MARKERS)]
-        ax.scatter(effort, ise, s=36, marker=marker, facecolors="none", edgecolors=color,
-                   linewidths=1.2, label=f"{name}: {effort.size} winners", zorder=3)
+        color = f"C{i}"
+        style = dict(s=36, facecolors="none", edgecolors=color, linewidths=1.2, zorder=3)
+        if kinds and notes is not None:
+            notes = np.asarray([str(n) for n in notes])
+            for k, kind in enumerate(kinds):
+                sel = notes == kind
+                if sel.any():
+                    ax.scatter(effort[sel], ise[sel], marker=MARKERS[k % len(MARKERS)], **style)
+            marker = None
+        else:
+            marker = MARKERS[i % len(MARKERS)]
+            ax.scatter(effort, ise, marker=marker, **style)
+        _mark_repeats(ax, effort, ise, color)
         front = pareto_front(effort, ise)
-        if front.size:
-            ax.plot(effort[front], ise[front], color=color, linewidth=1.0, alpha=0.8,
-                    label=f"{name}: Pareto front", zorder=2)
-        if notes is not None:
-            for j, note in enumerate(notes):
-                groups.setdefault(str(note), []).append((effort[j], ise[j]))
-    # Each group of points (e.g. one ρ) is labelled once for all controllers, above its
-    # highest point, so that labels of coincident groups do not pile up
-    for note, xy in groups.items():
-        xy = np.asarray(xy, dtype=float)
-        top = int(np.argmax(xy[:, 1]))
-        ax.annotate(note, (xy[top, 0], xy[top, 1]), fontsize=8, color="0.2", ha="center",
-                    xytext=(0, 7), textcoords="offset points")
+        if front.size > 1:
+            ax.plot(effort[front], ise[front], color=color, linewidth=1.0, alpha=0.8, zorder=2)
+        handles.append(Line2D([], [], color=color, linewidth=1.0, marker=marker,
+                              markerfacecolor="none", markeredgewidth=1.2,
+                              label=f"{name}: {effort.size} winners"))
+    handles += [Line2D([], [], linestyle="none", marker=MARKERS[k % len(MARKERS)],
+                       markerfacecolor="none", markeredgecolor="0.3", markeredgewidth=1.2,
+                       label=kind) for k, kind in enumerate(kinds)]
     for values, axis, set_scale in ((every_effort, ax.xaxis, ax.set_xscale),
                                     (every_ise, ax.yaxis, ax.set_yscale)):
         values = np.concatenate(values) if values else np.zeros(0)
@@ -342,5 +363,6 @@ def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = No
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.margins(0.08)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              borderaxespad=0.0, title="line: Pareto front", title_fontsize=8)
     return fig
