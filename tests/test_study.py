@@ -202,7 +202,7 @@ def test_cascade_tunes_the_kinematic_constants_of_every_controller():
     (dict(tuned=("k1",)), "is a controller gain"),
     (dict(tuned=("a",)), "unknown kinematic constant"),
     (dict(tuned=("k_x", "k_x")), "repeats"),
-    (dict(tuned=("k_x",), bounds={"k_y": (0.1, 1.0)}), "not among the added"),
+    (dict(tuned=("k_x",), bounds={"k_y": (0.1, 1.0)}), "no listed controller tunes"),
     (dict(tuned=("k_x",), bounds={"k_x": (-1.0, 1.0)}), "must be > 0"),
     (dict(controller="pid"), "pass controllers="),
 ])

@@ -84,6 +84,46 @@ def check_extra_tuned(extra, controllers: Sequence[str]) -> tuple:
     return extra
 
 
+def study_bounds(bounds, controllers: Sequence[str], extra: Sequence[str] = ()) -> dict:
+    """A study's ``bounds`` as {controller: {tuned name: (lower, upper)} or None}.
+
+    Keys are ``"controller.name"`` (that controller only) or ``"name"`` (every listed
+    controller whose tuned names, its gains plus ``extra``, include it); a qualified key
+    wins over an unqualified one for its controller. Refused (ParameterError, nothing
+    compiled): a qualifier that is not a listed controller, a name that no listed controller
+    tunes (or, qualified, that this controller does not tune).
+    """
+    out: dict = {c: {} for c in controllers}
+    if bounds is None:
+        return {c: None for c in controllers}
+    if not isinstance(bounds, Mapping):
+        raise TypeError("a study's bounds must be a dict {name or controller.name: (lo, hi)}")
+    tuned = {c: get_controller(c).gain_names + tuple(extra) for c in controllers}
+    qualified = {}
+    for key, pair in bounds.items():
+        qualifier, dot, name = str(key).rpartition(".")
+        if not dot:
+            owners = [c for c in controllers if name in tuned[c]]
+            if not owners:
+                raise ParameterError(
+                    f"{{bounds}} given for {name!r}, which no listed controller tunes ("
+                    + "; ".join(f"{c}: {', '.join(tuned[c])}" for c in controllers) + ")",
+                    "bounds")
+            for c in owners:
+                out[c][name] = pair
+            continue
+        if qualifier not in controllers:
+            raise ParameterError(f"{{bounds}} given for {key!r}: {qualifier!r} is not a listed "
+                                 f"controller ({', '.join(controllers)})", "bounds")
+        if name not in tuned[qualifier]:
+            raise ParameterError(f"{{bounds}} given for {key!r}: {qualifier} does not tune "
+                                 f"{name!r} (it tunes {', '.join(tuned[qualifier])})", "bounds")
+        qualified[(qualifier, name)] = pair
+    for (c, name), pair in qualified.items():
+        out[c][name] = pair
+    return {c: b or None for c, b in out.items()}
+
+
 class StudySetup(NamedTuple):
     """A validated study: one compare setup per controller, and the study's config."""
 
@@ -105,7 +145,11 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
         (algorithms, scenarios, seeds, objective, population_size, ...), the same for every
         controller (``controller`` and ``tuned`` excepted).
       tuned: kinematic constants (k_x, k_y, l_x, l_y) tuned with each controller's gains.
-      bounds: {name: (lower, upper)} overrides of the added constants' bounds.
+      bounds: {name: (lower, upper)} search boxes: ``"stsm.k2"`` (a controller-qualified
+        name) sets that controller's box; an unqualified name (a gain such as ``"k2"`` or an
+        added constant such as ``"k_x"``) applies to every listed controller that tunes it;
+        the qualified one wins where both are given (:func:`study_bounds`). Each
+        controller's compare config records its own bounds.
       heldout: size of the held-out robust ensemble every winner is evaluated on, for any
         objective (default: the objective's own ``heldout`` setting if it has one, else
         ``ensemble.DEFAULT_HELDOUT``). For an objective with a ``heldout`` setting (robust)
@@ -119,13 +163,7 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
                             f"pass controllers=")
     controllers = check_controllers(controllers)
     extra = check_extra_tuned(tuned, controllers)
-    if bounds is not None:
-        if not isinstance(bounds, Mapping):
-            raise TypeError("a study's bounds must be a dict {kinematic constant: (lo, hi)}")
-        stray = sorted(set(bounds) - set(extra))
-        if stray:
-            raise ParameterError(f"{{bounds}} given for {', '.join(stray)}, not among the added "
-                             f"constants ({', '.join(extra) or 'none'})", "bounds")
+    per_controller = study_bounds(bounds, controllers, extra)
     objective = compare_kwargs.get("objective")
     if objective is not None and "heldout" in setting_names(objective):
         if heldout is None:
@@ -140,7 +178,7 @@ def prepare_study(controllers: Sequence = DEFAULT_CONTROLLERS, *args, tuned=None
     for name in controllers:
         gains = get_controller(name).gain_names
         compares[name] = prepare_compare(*args, controller=name, tuned=gains + extra,
-                                         bounds=dict(bounds) if bounds else None,
+                                         bounds=per_controller[name],
                                          imports=imports, **compare_kwargs)
         # the study's evaluation of the winners, in batches of EVAL_BATCH (evaluate_winners)
         engine.guard_reports(compares[name].task, engine.EVAL_BATCH, heldout=heldout,

@@ -1,0 +1,108 @@
+"""A controller study's search boxes (``--bounds stsm.k2=0,30``, unqualified names for every
+controller that tunes them, refusals before compiling) and settings every controller gets
+(``--rho``)."""
+
+import json
+
+import pytest
+
+from ieho_jax.cli import main as cli_main
+from ieho_jax.tuning import study
+
+TINY = ["--algorithms", "pso", "--seeds", "1", "--population-size", "8",
+        "--num-generations", "2", "--T", "2", "--dt", "0.01", "--eval-dt", "0.01",
+        "--scenarios", "scenario2"]
+
+
+def run_cli(argv) -> int:
+    try:
+        return cli_main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def _box(setup, controller, name):
+    task = setup.compares[controller].task
+    i = task.tuned.index(name)
+    return task.lower[i], task.upper[i]
+
+
+def test_qualified_and_unqualified_bounds_reach_their_controllers_configs():
+    setup = study.prepare_study(["stsm", "smc", "pid"], ["pso"], tuned="k_x",
+                                bounds={"stsm.k2": (0.0, 30.0), "k_x": (0.1, 5.0),
+                                        "phi": (0.001, 10.0), "smc.k_x": (0.2, 4.0)})
+    assert _box(setup, "stsm", "k2") == (0.0, 30.0)
+    assert _box(setup, "stsm", "k_x") == (0.1, 5.0)
+    assert _box(setup, "pid", "k_x") == (0.1, 5.0)
+    assert _box(setup, "smc", "k_x") == (0.2, 4.0)  # the qualified name wins
+    assert _box(setup, "smc", "phi") == (0.001, 10.0)
+    default = study.prepare_study(["stsm", "smc", "pid"], ["pso"], tuned="k_x")
+    assert _box(setup, "stsm", "k1") == _box(default, "stsm", "k1")  # the rest untouched
+    assert setup.compares["pid"].config == default.compares["pid"].config | {
+        "task": setup.compares["pid"].config["task"]}
+    # each controller's compare config (and so the study's) records its own box
+    cfg = setup.config["compare"]
+    assert cfg["stsm"]["task"]["bounds"]["k2"] == [0.0, 30.0]
+    assert cfg["smc"]["task"]["bounds"]["k_x"] == [0.2, 4.0]
+    assert cfg["pid"]["task"]["bounds"]["k_x"] == [0.1, 5.0]
+    assert cfg["smc"]["task"]["bounds"] != default.config["compare"]["smc"]["task"]["bounds"]
+
+
+def test_explicit_default_boxes_give_the_default_config():
+    """The benchmark's "contract" box: each controller's own Gain bounds given explicitly
+    write the same configs as no bounds (a resumable run)."""
+    from ieho_jax.physics.controllers import get_controller
+
+    names = ["stsm", "smc", "pid"]
+    bounds = {f"{c}.{g.name}": (g.lower, g.upper) for c in names
+              for g in get_controller(c).gains}
+    given = study.prepare_study(names, ["pso"], bounds=bounds, objective="realistic")
+    default = study.prepare_study(names, ["pso"], objective="realistic")
+    assert given.config == default.config
+
+
+@pytest.mark.parametrize("bounds, match", [
+    ({"k_x": (0.1, 3.0)}, "'k_x', which no listed controller tunes"),
+    ({"phi": (0.001, 1.0)}, "'phi', which no listed controller tunes"),  # smc not listed
+    ({"pid.k2": (0.0, 3.0)}, "pid does not tune 'k2'"),
+    ({"smc.phi": (0.001, 1.0)}, "'smc' is not a listed controller"),
+    ({"lqr.k2": (0.0, 3.0)}, "'lqr' is not a listed controller"),
+])
+def test_bounds_no_listed_controller_tunes_are_refused(bounds, match):
+    with pytest.raises(ValueError, match=match):
+        study.prepare_study(["stsm", "pid"], ["pso"], bounds=bounds)
+
+
+def test_cli_refuses_a_stray_bound_in_one_line_before_compiling(tmp_path, capsys):
+    out = tmp_path / "x"
+    rc = run_cli(["compare", "--controllers", "stsm,pid", *TINY, "--bounds", "smc.phi=0,1",
+                  "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "'smc' is not a listed controller" in err and "\n" not in err
+    assert not out.exists()
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_cli_bounds_and_rho_reach_every_controller(tmp_path, monkeypatch):
+    seen = {}
+    real = study.prepare_study
+
+    def spy(*args, **kwargs):
+        seen["setup"] = real(*args, **kwargs)
+        raise _Stop
+
+    monkeypatch.setattr(study, "prepare_study", spy)
+    with pytest.raises(_Stop):
+        run_cli(["compare", "--controllers", "stsm,smc,pid", *TINY, "--objective",
+                 "realistic", "--rho", "0.01", "--bounds", "stsm.k2=0,30", "--bounds",
+                 "Kd=0,2", "--out", str(tmp_path / "x")])
+    setup = seen["setup"]
+    for c in ("stsm", "smc", "pid"):
+        assert setup.compares[c].task.rho == 0.01
+        assert setup.compares[c].config["task"]["rho"] == 0.01
+    assert _box(setup, "stsm", "k2") == (0.0, 30.0)
+    assert _box(setup, "pid", "Kd") == (0.0, 2.0)
+    json.dumps(setup.config)  # the study's config stays JSON
