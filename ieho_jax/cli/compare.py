@@ -48,7 +48,9 @@ def add(sub) -> None:
                    "with every algorithm, evaluate every winner (scenarios, chattering, the "
                    "held-out robust ensemble with model uncertainty) and write the study's "
                    "tables and figures; --tune then names only kinematic constants added to "
-                   "each controller's gains (the cascade, e.g. --tune k_x,k_y), and --heldout "
+                   "each controller's gains (the cascade, e.g. --tune k_x,k_y), --bounds "
+                   "takes controller-qualified names (--bounds stsm.k2=0,30; an unqualified "
+                   "name applies to every listed controller that tunes it), and --heldout "
                    "sets the size of that held-out ensemble for any objective")
     p.add_argument("--json", action="store_true", help="print a one-object JSON summary")
     p.add_argument("--progress", action="store_true",
@@ -116,7 +118,9 @@ def run(args: argparse.Namespace) -> int:
 
         records = run_compare(setup, done=done, progress=True if show_progress(args) else None,
                               on_batch=on_batch)
-        summary = summarize(records, algorithms, setup.eval_scenarios)
+        task = setup.task  # its box: on-bound counts of records written without "on_bound"
+        summary = summarize(records, algorithms, setup.eval_scenarios,
+                            bounds=dict(zip(task.tuned, zip(*task.bounds))))
         files = write_compare_tables(args.out, summary, config)
         gains = []
         for a in algorithms:

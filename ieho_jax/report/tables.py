@@ -73,13 +73,28 @@ def run_description(config: Mapping) -> str:
     )
 
 
-def _representative_note(config: Mapping) -> str:
+def _representative_note(config: Mapping, unbiased: bool = False) -> str:
     s = len(config["seeds"])
+    which = "re-evaluated (unbiased) fitness" if unbiased else "tuning fitness"
     return (
-        f"\"ours\" is the winner of each algorithm's median seed (the seed whose tuning "
-        f"fitness ranks {(s + 1) // 2} of {s}, best first: the lower median; seed shown); "
+        f"\"ours\" is the winner of each algorithm's median seed (the seed whose {which} "
+        f"ranks {(s + 1) // 2} of {s}, best first: the lower median; seed shown); "
         f"\"median [IQR]\" is the median [25th, 75th percentile] over all {s} seeds"
     )
+
+
+def on_bound_text(counts: Mapping | None) -> str:
+    """How many runs' winners lie on a bound of one parameter: "10/10 upper", "2/10 lower,
+    1/10 upper", "0/10"; "–" when unknown (records without ``on_bound`` and no bounds)."""
+    if not counts:
+        return "–"
+    runs = counts["runs"]
+    parts = [f"{counts[side]}/{runs} {side}" for side in ("lower", "upper") if counts[side]]
+    return ", ".join(parts) if parts else f"0/{runs}"
+
+
+def _bold(text: str, on: bool) -> str:
+    return f"**{text}**" if on else text
 
 
 # ----------------------------------------------------------------------------------------
@@ -96,29 +111,50 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
     tuned = tuned_names(config)
     controller = task_section(config).get("controller", _PAPER_CONTROLLER)
     with_paper = tuned == _PAPER_TUNED and controller == _PAPER_CONTROLLER
+    algorithms = [a for a in config["algorithms"] if a in summary["gains"]]
+    reevaluated = summary.get("reevaluated") or {}
+    counts = summary.get("on_bound_counts") or {}
+    unbiased = bool(algorithms) and all(a in reevaluated for a in algorithms)
+    # the best algorithm (bold): lowest median re-evaluated fitness, else tuning fitness
+    ranking = {a: (reevaluated[a] if unbiased else summary["gains"][a]["fitness"])["median"]
+               for a in algorithms}
+    best = min(ranking, key=ranking.get) if len(ranking) > 1 else None
     header = ["Algorithm", "seed"]
     for q in tuned:
         header += [f"{_label(q)} ours", f"{_label(q)} median [IQR]"]
         if with_paper:
             header.append(f"{_label(q)} paper")
+        header.append(f"{_label(q)} on bound")
     header += ["fitness ours", "fitness median [IQR]"]
+    if reevaluated:
+        header += ["re-evaluated ours", "re-evaluated median [IQR]"]
     rows, csv_rows = [], []
-    for a in config["algorithms"]:
-        if a not in summary["gains"]:
-            continue
+    for a in algorithms:
         g = summary["gains"][a]
         paper = TABLE4.get(a) if with_paper else None
         seed = summary["representative"][a]
+        bound = counts.get(a) or {}
         row = [display_name(a), str(seed)]
         for i, q in enumerate(tuned):
             row += [number_text(g[q]["ours"]), median_iqr_text(g[q])]
             if with_paper:
                 row.append(number_text(paper[i]) if paper else "–")
+            c = bound.get(q)
+            row.append(on_bound_text(c))
             csv_rows.append([a, q, seed, g[q]["ours"], g[q]["median"], g[q]["q25"],
-                             g[q]["q75"], paper[i] if paper else None])
+                             g[q]["q75"], paper[i] if paper else None,
+                             *((c["lower"], c["upper"], c["runs"]) if c else (None,) * 3)])
         f = g["fitness"]
-        row += [number_text(f["ours"]), median_iqr_text(f)]
-        csv_rows.append([a, "fitness", seed, f["ours"], f["median"], f["q25"], f["q75"], None])
+        row += [number_text(f["ours"]), _bold(median_iqr_text(f), a == best and not unbiased)]
+        csv_rows.append([a, "fitness", seed, f["ours"], f["median"], f["q25"], f["q75"], None,
+                         None, None, None])
+        if reevaluated:
+            r = reevaluated.get(a)
+            row += ([number_text(r["ours"]), _bold(median_iqr_text(r), a == best and unbiased)]
+                    if r else ["–", "–"])
+            if r:
+                csv_rows.append([a, "reevaluated", seed, r["ours"], r["median"], r["q25"],
+                                 r["q75"], None, None, None, None])
         rows.append(row)
     if with_paper:
         title = "STSM gains (k1, λ, k2) found by each algorithm"
@@ -131,13 +167,29 @@ def table4(summary: Mapping, config: Mapping) -> tuple[str, str]:
     else:
         title = f"tuned parameters ({', '.join(_label(q) for q in tuned)}) found by each algorithm"
         paper_note = ""
+    notes = (
+        " \"on bound\": the runs whose winner lies within 0.1 % of the box width of that "
+        "bound (the box, not the objective, may have set the value; widen it with --bounds "
+        "NAME=LO,HI); \"–\" where records do not say."
+    )
+    if reevaluated:
+        notes += (
+            " The tuning fitness of a noisy objective is the best of many noisy evaluations "
+            "(optimistic); \"re-evaluated\" is the same winner's fitness on fresh noise keys "
+            "(mean over them: unbiased)."
+        )
+    if best is not None:
+        notes += (" Bold: the lowest median " + ("re-evaluated" if unbiased else "tuning")
+                  + " fitness.")
     md = (
         f"# Table 4 — {title}\n\n"
-        f"Ours: {run_description(config)}. {_representative_note(config)}. Fitness is the "
-        f"tuning objective at the tuning dt.{paper_note}\n\n" + markdown_table(header, rows)
+        f"Ours: {run_description(config)}. {_representative_note(config, unbiased)}. Fitness "
+        f"is the tuning objective at the tuning dt.{notes}{paper_note}\n\n"
+        + markdown_table(header, rows)
     )
     csv_text = csv_table(csv_rows, ["algorithm", "quantity", "representative_seed", "ours",
-                                    "median", "q25", "q75", "paper"])
+                                    "median", "q25", "q75", "paper", "on_lower", "on_upper",
+                                    "runs"])
     return md, csv_text
 
 
@@ -146,7 +198,8 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
     algorithms = [a for a in config["algorithms"] if a in summary["gains"]]
     intro = (
         "# Table 5 — tracking errors and computation time of the tuned controllers\n\n"
-        f"Ours: {run_description(config)}. {_representative_note(config)}. C_T is our "
+        f"Ours: {run_description(config)}. "
+        f"{_representative_note(config, _unbiased(summary, algorithms))}. C_T is our "
         "tuning time per seed (the batched run of all seeds divided by their number, "
         "compilation excluded, on this machine) — the paper's C_T is a MATLAB/Simulink time "
         "and not comparable. ISE in m² s, IAE in m s, over the whole run with the "
@@ -174,6 +227,12 @@ def table5(summary: Mapping, config: Mapping) -> tuple[str, str]:
     csv_text = csv_table(csv_rows, ["scenario", "algorithm", "metric", "representative_seed",
                                     "ours", "median", "q25", "q75", "paper"])
     return "".join(parts), csv_text
+
+
+def _unbiased(summary: Mapping, algorithms) -> bool:
+    """Whether the representative seeds were ranked by the re-evaluated fitness."""
+    reevaluated = summary.get("reevaluated") or {}
+    return bool(algorithms) and all(a in reevaluated for a in algorithms)
 
 
 def smallest_p(s: int) -> float:
@@ -219,11 +278,15 @@ def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
              number_text(t["U"]), number_text(t["p_value"])]
             for t in tests]
     md = (
-        "# Rank-sum tests of IEHO against each other algorithm\n\n"
+        "# Reproducibility check over optimiser seeds: rank-sum tests of IEHO against each "
+        "other algorithm\n\n"
         f"Two-sided Mann-Whitney U tests (scipy.stats.mannwhitneyu) over {s} seeds per "
         "algorithm: lower is better for every quantity; p is the probability of a rank "
         "separation at least this large if both algorithms' results came from the same "
-        f"distribution. {ranksum_note(s)} {run_description(config)}.\n\n"
+        "distribution. The samples are the seeds' winners: the test says how reproducibly "
+        "each algorithm tunes, not that one tuned result beats another on the same "
+        "conditions (a paired comparison over the same realisations does that). "
+        f"{ranksum_note(s)} {run_description(config)}.\n\n"
         + markdown_table(header, rows)
     )
     csv_text = csv_table(

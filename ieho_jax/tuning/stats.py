@@ -10,10 +10,71 @@ from ieho_jax.tuning.compat import GAIN_NAMES  # records written before "tuned" 
 from ieho_jax.util.paper import TABLE5_METRICS
 
 
-def representative_seed(records: Sequence[Mapping]) -> int:
-    """The median seed: the seed whose best fitness ranks ceil(S / 2)-th (lower median)."""
-    ordered = sorted(records, key=lambda r: (r["best_fitness"], r["seed"]))
+def representative_seed(records: Sequence[Mapping], *, unbiased: bool = False) -> int:
+    """The median seed: the seed whose best fitness ranks ceil(S / 2)-th (lower median).
+
+    ``unbiased``: rank by the re-evaluated fitness (:func:`reevaluated_fitness`) where every
+    record has one, else by the best (of noisy) tuning fitness.
+    """
+    key = (reevaluated_fitness if unbiased and all_reevaluated(records)
+           else lambda r: float(r["best_fitness"]))
+    ordered = sorted(records, key=lambda r: (key(r), r["seed"]))
     return int(ordered[(len(ordered) - 1) // 2]["seed"])
+
+
+def reevaluated_fitness(record: Mapping) -> float:
+    """The winner's tuning fitness re-evaluated on fresh noise (``record["reevaluation"]
+    ["mean"]``: unbiased, unlike the best of noisy evaluations); NaN when the record has
+    none (a noise-free objective, or a record written before re-evaluation existed)."""
+    again = record.get("reevaluation")
+    if isinstance(again, Mapping) and again.get("mean") is not None:
+        return float(again["mean"])
+    return float("nan")
+
+
+def all_reevaluated(records: Sequence[Mapping]) -> bool:
+    """Whether every record (at least one) has a re-evaluated fitness."""
+    return bool(records) and all(np.isfinite(reevaluated_fitness(r)) for r in records)
+
+
+#: A winner within this fraction of its box width of a bound is on it (as
+#: ``ieho_jax.tuning.reliability.bound_report`` marks ``record["on_bound"]``).
+ON_BOUND_FRACTION = 1e-3
+
+
+def on_bound(record: Mapping, bounds: Mapping | None = None) -> dict | None:
+    """{tuned name: "lower" | "upper"} of a record's winner: ``record["on_bound"]``, or for a
+    record written before that key existed, computed from its ``best_gains`` and ``bounds``
+    ({name: (lower, upper)}, the task's) with :data:`ON_BOUND_FRACTION`; None when neither
+    is known."""
+    if isinstance(record.get("on_bound"), Mapping):
+        return dict(record["on_bound"])
+    if bounds is None:
+        return None
+    names = record.get("tuned") or GAIN_NAMES
+    out = {}
+    for name, value in zip(names, record["best_gains"]):
+        if name not in bounds:
+            return None
+        lo, hi = (float(v) for v in bounds[name])
+        tol = ON_BOUND_FRACTION * (hi - lo)
+        if value <= lo + tol:
+            out[name] = "lower"
+        elif value >= hi - tol:
+            out[name] = "upper"
+    return out
+
+
+def on_bound_counts(records: Sequence[Mapping], names: Sequence[str],
+                    bounds: Mapping | None = None) -> dict | None:
+    """{name: {"lower": n, "upper": n, "runs": N}}: how many of the records' winners lie on
+    each bound of each tuned name (:func:`on_bound`); None when a record's is unknown."""
+    marks = [on_bound(r, bounds) for r in records]
+    if not marks or any(m is None for m in marks):
+        return None
+    return {name: {"lower": sum(m.get(name) == "lower" for m in marks),
+                   "upper": sum(m.get(name) == "upper" for m in marks), "runs": len(marks)}
+            for name in names}
 
 
 def quartiles(values) -> dict:
@@ -52,20 +113,26 @@ def _metric(record: Mapping, scenario: str, name: str) -> float:
 
 def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
               scenarios: Sequence[str], reference: str = "ieho",
-              names: Sequence[str] | None = None) -> dict:
+              names: Sequence[str] | None = None, bounds: Mapping | None = None) -> dict:
     """Numbers of the compare tables: representative winners, quartiles, rank-sum tests.
 
-    Returns a dict with ``representative`` {algorithm: seed}, ``gains`` {algorithm: {name:
-    {ours, median, q25, q75}}} (one entry per tuned name: ``names``, else the records'
-    ``tuned``, else (k1, lam, k2)), ``scenarios`` {scenario: {algorithm: {metric: {...}}}} for
-    C_T, ISE and IAE, and ``ranksum``: two-sided Mann-Whitney U tests of ``reference``
-    against every other algorithm on the tuning fitness and on ISE_x+ISE_y, IAE_x+IAE_y
-    per scenario.
+    Returns a dict with ``representative`` {algorithm: seed} (the median seed, ranked by the
+    re-evaluated fitness where every record of the algorithm has one, else by the tuning
+    fitness), ``gains`` {algorithm: {name: {ours, median, q25, q75}}} (one entry per tuned
+    name: ``names``, else the records' ``tuned``, else (k1, lam, k2)), ``reevaluated``
+    {algorithm: {ours, median, q25, q75}} of the re-evaluated (unbiased) fitness (only the
+    algorithms whose every record has one), ``on_bound_counts`` {algorithm: {name: {lower,
+    upper, runs}} or None} (:func:`on_bound_counts`; ``bounds`` {name: (lower, upper)}, the
+    task's, serve records written without ``on_bound``), ``scenarios`` {scenario:
+    {algorithm: {metric: {...}}}} for C_T, ISE and IAE, and ``ranksum``: two-sided
+    Mann-Whitney U tests of ``reference`` against every other algorithm over the optimiser
+    seeds (a reproducibility check) on the tuning fitness, the re-evaluated fitness (where
+    both have one) and ISE_x+ISE_y, IAE_x+IAE_y per scenario.
     """
     if names is None:
         names = next((r["tuned"] for r in records if r.get("tuned")), GAIN_NAMES)
     by_alg = {a: [r for r in records if r["algorithm"] == a] for a in algorithms}
-    rep = {a: representative_seed(rs) for a, rs in by_alg.items() if rs}
+    rep = {a: representative_seed(rs, unbiased=True) for a, rs in by_alg.items() if rs}
     rep_rec = {a: next(r for r in by_alg[a] if r["seed"] == s) for a, s in rep.items()}
     gains = {}
     for a, rs in by_alg.items():
@@ -78,6 +145,10 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
         }
         f = [r["best_fitness"] for r in rs]
         gains[a]["fitness"] = {"ours": float(rep_rec[a]["best_fitness"]), **quartiles(f)}
+    reevaluated = {a: {"ours": reevaluated_fitness(rep_rec[a]),
+                       **quartiles([reevaluated_fitness(r) for r in rs])}
+                   for a, rs in by_alg.items() if all_reevaluated(rs)}
+    bound_counts = {a: on_bound_counts(rs, names, bounds) for a, rs in by_alg.items() if rs}
     per_scenario = {}
     for sc in scenarios:
         per_scenario[sc] = {}
@@ -92,17 +163,22 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
     tests = []
     if reference in by_alg and by_alg[reference]:
         quantities = [("tuning fitness", None, "fitness")]
+        if reference in reevaluated:
+            quantities.append(("re-evaluated fitness", None, "reevaluated"))
         for sc in scenarios:
             quantities += [(f"ISE_x+ISE_y {sc}", sc, "ise"), (f"IAE_x+IAE_y {sc}", sc, "iae")]
         for label, sc, name in quantities:
             def values(rs):
                 if name == "fitness":
                     return [float(r["best_fitness"]) for r in rs]
+                if name == "reevaluated":
+                    return [reevaluated_fitness(r) for r in rs]
                 return [_metric(r, sc, name) for r in rs]
 
             ref = values(by_alg[reference])
             for a, rs in by_alg.items():
-                if a == reference or not rs:
+                if a == reference or not rs or (name == "reevaluated"
+                                                 and a not in reevaluated):
                     continue
                 other = values(rs)
                 u, p = ranksum(ref, other)
@@ -117,4 +193,5 @@ def summarize(records: Sequence[Mapping], algorithms: Sequence[str],
                     "U": u,
                     "p_value": p,
                 })
-    return {"representative": rep, "gains": gains, "scenarios": per_scenario, "ranksum": tests}
+    return {"representative": rep, "gains": gains, "reevaluated": reevaluated,
+            "on_bound_counts": bound_counts, "scenarios": per_scenario, "ranksum": tests}
