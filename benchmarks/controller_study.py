@@ -1,33 +1,50 @@
-"""Is STSM + IEHO worth it? stsm, smc and pid tuned the same way, on three objectives.
+"""Is STSM + IEHO worth it? stsm, smc and pid tuned the same way, under stated conditions.
 
     python benchmarks/controller_study.py                      # the full study (see below)
-    python benchmarks/controller_study.py --tiny --out /tmp/s  # smoke run (seconds)
-    python benchmarks/controller_study.py --objectives realistic --algorithms ieho,pso
+    python benchmarks/controller_study.py --tiny --out /tmp/s  # smoke run (about a minute)
+    python benchmarks/controller_study.py --objectives realistic --boxes contract,wide \\
+        --rho-algorithms ieho --rho-seeds 4                    # a ρ sweep that fits a budget
 
-Every part is one ``ieho-jax compare --controllers ...`` run (resumable: rerun the same
-command to continue after an interruption), written to its own directory under ``--out``:
+The study of issue 24: its answer depends on the objective, the search box and the effort
+weight ρ, so each is a dimension of the study. Every (objective, box, ρ) is one part: one
+``ieho-jax compare --controllers ...`` run (resumable: rerun the same command to continue
+after an interruption) in its own directory ``<out>/<objective>/<box>/rho<ρ>/`` (ρ written
+with ``%g``: ``rho0``, ``rho0.0001``, ``rho0.001``, ``rho0.01``):
 
-* ``<objective>/`` for each of ``--objectives`` (paper, realistic, robust): every controller tuned
-  by every algorithm over ``--seeds`` seeds on scenario 1 (the paper budget P = 400, G = 60 by
-  default); every winner evaluated at dt = 1e-3 s on the fixed point and both scenarios (ISE, IAE,
-  peak error after 15 s, effort, chattering, peak torque) and on the fixed held-out robust ensemble
-  (noise, random disturbance pulses and model uncertainty, docs/model.md#model_uncertainty); median
-  [IQR] over seeds and rank-sum tests between controllers;
-* ``cascade/``: each controller's gains plus k_x, k_y tuned on the realistic objective;
-* ``pareto_rho<ρ>/``: the realistic objective with other effort weights ρ (``--rhos``; the
-  realistic run is ρ = 1e-3), for ``--pareto-algorithms``.
+* ``--objectives`` (default realistic, hardware: the realistic conditions, and the same on a
+  sampled-data robot, docs/model.md#hardware_objective; paper and robust can be chosen too);
+* ``--boxes`` (default contract, default): ``contract`` passes ``--bounds`` equal to each
+  controller's own Gain bounds (the paper's Table 3 box: k1, λ in [0.01, 30], k2 in [0, 1];
+  smc c, K in [0.01, 30], φ in [0.001, 1]; pid Kp in [0.01, 100], Ki in [0, 500], Kd in
+  [0, 1]), ``default`` passes none (the objective's own default box), ``wide`` passes
+  ``--wide-bounds`` (items for listed controllers only);
+* ``--rhos`` (default 0, 1e-4, 1e-3, 1e-2): a part whose ρ is its objective's own (1e-3 for
+  realistic and hardware) passes no ``--rho`` and runs every algorithm and seed; the other
+  ρ (the sweep) run only for ``--rho-objectives`` × ``--rho-boxes`` with ``--rho-algorithms``
+  and ``--rho-seeds`` (default: all of them), so that the sweep can be cut to a budget.
 
-Then, at the top of ``--out``: ``main_table.md`` (median [IQR] per controller × objective per
-algorithm: tuning fitness, held-out fitness, ISE on both scenarios, held-out chattering and
-effort), ``cascade_table.md`` (gains only vs gains + k_x, k_y on the realistic objective),
-``fig_pareto.png`` (each controller's ISE-against-effort front over ρ on scenario 1) and
-``controller_study.json`` with every number.
+Every controller is tuned by every algorithm (default ieho, pso, cmaes) over ``--seeds``
+seeds (default 10) on scenario 1 at the paper budget (P = 400, G = 60, T = 63 s); every
+winner is evaluated at dt = 1e-3 s on the fixed point and both scenarios and on the fixed
+held-out ensemble (noise, random disturbance pulses, model uncertainty). ``--cascade`` adds
+``cascade/`` (each controller's gains plus k_x, k_y, realistic objective, default box).
+
+Top-level outputs in ``--out``: ``main_table.md`` (per objective, box, ρ, algorithm and
+controller: tuning fitness (the best of noisy evaluations: optimistic), re-evaluated fitness
+(the same winner on fresh noise: unbiased), held-out fitness, ISE, ρ·effort, TV/s of the
+torques (noisy and noise-free) and peak error, and the runs whose winner ends on a bound
+per gain), ``paired_table.md`` (the best controller against each other one, paired over the
+same held-out realisations: mean difference with 95 % interval, wins, Wilcoxon p),
+``fig_pareto_<objective>_<box>.png`` (ISE against effort over ρ on scenario 1, where a part
+has several ρ) and ``controller_study.json`` with every number. Quantities a part's study
+summary does not have (written by an earlier version) show as "–".
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -35,31 +52,105 @@ import time
 import numpy as np
 
 from ieho_jax.cli import main as cli_main
+from ieho_jax.physics.controllers import get_controller
 from ieho_jax.report import figures
+from ieho_jax.sim.task import make_task
+from ieho_jax.tuning.stats import on_bound_counts
 from ieho_jax.util.files import atomic_write_json, atomic_write_text, save_figure
 
 CONTROLLERS = ("stsm", "smc", "pid")
-ALGORITHMS = ("ieho", "pso", "gwo", "de", "cmaes", "random")
-OBJECTIVES = ("paper", "realistic", "robust")
-# (quantity in study_summary.json, column title) of the main table
+ALGORITHMS = ("ieho", "pso", "cmaes")
+OBJECTIVES = ("realistic", "hardware")
+BOXES = ("contract", "default")
+ALL_BOXES = ("contract", "default", "wide")
+RHOS = "0,1e-4,1e-3,1e-2"
+WIDE_BOUNDS = "stsm.k1=0.01,100 stsm.k2=0,30 smc.phi=0.001,10 pid.Ki=0,2000"
+# (quantity in study_summary.json, column title, with IQR) of the main table
 MAIN_COLUMNS = (
-    ("tuning/fitness", "tuning fitness"),
-    ("heldout/fitness", "held-out fitness"),
-    ("scenario1/ise", "ISE scenario 1"),
-    ("scenario2/ise", "ISE scenario 2"),
-    ("heldout/chattering", "held-out chattering (N m)"),
-    ("heldout/effort", "held-out effort"),
+    ("tuning/fitness", "tuning fitness (best of noisy)", True),
+    ("tuning/reevaluated", "re-evaluated fitness (unbiased)", True),
+    ("heldout/fitness", "held-out fitness", True),
+    ("heldout/ise", "held-out ISE (m² s)", False),
+    ("heldout/effort_term", "held-out ρ·effort", False),
+    ("heldout/chattering_per_s", "held-out TV/s noisy (N m/s)", False),
+    ("heldout/chattering_noise_free_per_s", "TV/s noise-free (N m/s)", False),
+    ("heldout/peak_error", "held-out peak error t≥15 s (m)", False),
 )
+PAIRED_QUANTITIES = ("heldout/fitness", "heldout/ise", "heldout/effort_term")
 
 
-def run_part(out: str, objective: str, args, *, algorithms, extra: list[str]) -> dict:
-    """One ``compare --controllers`` run into ``out``; returns its study_summary.json."""
+# ----------------------------------------------------------------------------------------
+# The parts
+
+
+def contract_bounds(controllers) -> list[str]:
+    """``--bounds`` items of every controller's own Gain bounds, in its tuned order."""
+    return [f"{c}.{g.name}={float(g.lower)!r},{float(g.upper)!r}" for c in controllers
+            for g in get_controller(c).gains]
+
+
+def wide_bounds(text: str, controllers) -> list[str]:
+    """The ``--wide-bounds`` items that concern a listed controller (unqualified: all)."""
+    items = text.split()
+    return [i for i in items if "." not in i.partition("=")[0]
+            or i.partition("=")[0].split(".")[0] in controllers]
+
+
+def box_flags(box: str, args) -> list[str]:
+    if box == "contract":
+        items = contract_bounds(args.controllers)
+    elif box == "wide":
+        items = wide_bounds(args.wide_bounds, args.controllers)
+    else:
+        items = []
+    return [a for item in items for a in ("--bounds", item)]
+
+
+def default_rho(objective: str) -> float:
+    return float(make_task(objective=objective).rho)
+
+
+def rho_name(rho: float) -> str:
+    return f"rho{rho:g}"
+
+
+def plan_parts(args) -> list[dict]:
+    """Every (objective, box, ρ) part: its directory, algorithms, seeds and extra flags."""
+    parts = []
+    for objective in args.objectives:
+        own = default_rho(objective)
+        for box in args.boxes:
+            for rho in args.rhos:
+                sweep = not math.isclose(rho, own, rel_tol=1e-12, abs_tol=0.0)
+                if sweep and (objective not in args.rho_objectives
+                              or box not in args.rho_boxes):
+                    continue
+                extra = box_flags(box, args)
+                if sweep:
+                    extra += ["--rho", repr(rho)]
+                parts.append({
+                    "key": f"{objective}/{box}/{rho_name(rho)}", "objective": objective,
+                    "box": box, "rho": rho, "sweep": sweep,
+                    "dir": os.path.join(args.out, objective, box, rho_name(rho)),
+                    "algorithms": args.rho_algorithms if sweep else args.algorithms,
+                    "seeds": args.rho_seeds if sweep else args.seeds, "extra": extra,
+                })
+    return parts
+
+
+def part_argv(out: str, objective: str, args, *, algorithms, seeds: int,
+              extra: list[str]) -> list[str]:
     argv = ["compare", "--controllers", ",".join(args.controllers), "--algorithms",
-            ",".join(algorithms), "--objective", objective, "--seeds", str(args.seeds),
+            ",".join(algorithms), "--objective", objective, "--seeds", str(seeds),
             "--population-size", str(args.population_size), "--num-generations",
-            str(args.num_generations), "--T", str(args.T), "--out", out, *extra]
+            str(args.num_generations), "--T", f"{args.T:g}", "--out", out, *extra]
     if objective == "robust":
         argv += ["--ensemble", str(args.ensemble)]
+    return argv
+
+
+def run_part(argv: list[str], out: str) -> dict:
+    """One ``compare --controllers`` run into ``out``; returns its study_summary.json."""
     print("+ ieho-jax " + " ".join(argv), file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     rc = cli_main(argv)
@@ -71,52 +162,160 @@ def run_part(out: str, objective: str, args, *, algorithms, extra: list[str]) ->
     return summary
 
 
-def _cell(summary, algorithm, controller, quantity) -> str:
+def _records(part_dir: str, controller: str, algorithm: str) -> list[dict]:
+    path = os.path.join(part_dir, controller, "records", f"{algorithm}.json")
+    if not os.path.exists(path):
+        return []
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def bound_counts(part_dir: str, summary: dict, controllers, algorithms) -> dict:
+    """{algorithm: {controller: {name: {lower, upper, runs}}}}: the summary's
+    ``on_bound_counts`` where it has them, else counted from the records (their
+    ``on_bound``, or their best_gains against the part's box)."""
+    given = summary.get("on_bound_counts") or {}
+    with open(os.path.join(part_dir, "config.json"), encoding="utf-8") as f:
+        config = json.load(f)
+    out: dict = {}
+    for a in algorithms:
+        for c in controllers:
+            records = _records(part_dir, c, a)
+            cell = (given.get(a) or {}).get(c)
+            if cell is not None:
+                cell = {n: {**v, "runs": v.get("runs", len(records))} for n, v in cell.items()}
+            elif records:
+                task = config["compare"][c]["task"]
+                box = {n: tuple(b) for n, b in task["bounds"].items()}
+                cell = on_bound_counts(records, task["tuned"], box)
+            if cell is not None:
+                out.setdefault(a, {})[c] = cell
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Tables
+
+
+def _number(v, digits: int = 4) -> str:
+    if v is None or not math.isfinite(float(v)):
+        return "–"
+    return f"{v:.{digits}g}"
+
+
+def _cell(summary, algorithm, controller, quantity, iqr: bool = False) -> str:
     try:
         c = summary["cells"][algorithm][controller][quantity]
-    except KeyError:
+    except (KeyError, TypeError):
         return "–"
-    return f"{c['median']:.4g} [{c['q25']:.4g}, {c['q75']:.4g}]"
+    if _number(c.get("median")) == "–":
+        return "–"
+    if iqr:
+        return f"{_number(c['median'])} [{_number(c['q25'])}, {_number(c['q75'])}]"
+    return _number(c["median"])
 
 
-def _p(summary, algorithm, a, b, quantity):
-    for t in summary["ranksum"]:
-        if t["algorithm"] == algorithm and t["quantity"] == quantity and {t["a"], t["b"]} == {a, b}:
-            return t["p_value"]
-    return float("nan")
+def bound_text(cell) -> str:
+    """ "k2 10/10 upper, Kd 6/10 lower" (the gains on a bound), "none" or "–"."""
+    if not cell:
+        return "–"
+    parts = []
+    for name, v in cell.items():
+        for side in ("lower", "upper"):
+            if v.get(side):
+                parts.append(f"{name} {v[side]}/{v['runs']} {side}")
+    return ", ".join(parts) if parts else "none"
 
 
-def main_table(parts: dict, args) -> str:
-    lines = ["# Controller study: median [IQR] over seeds", "",
-             f"Controllers {', '.join(args.controllers)} tuned on scenario 1; P = "
-             f"{args.population_size}, G = {args.num_generations}, {args.seeds} seeds, "
-             f"T = {args.T:g} s; metrics at dt = 1e-3 s. Held-out: 16 realisations of noise, "
-             "disturbance pulses and model uncertainty (m_c, I_c × U[0.8, 1.2], b × U[0.98, "
-             "1.02]) under realistic conditions. p: two-sided rank-sum test of the best "
-             "controller against each other one on that column, same algorithm and objective.",
-             ""]
-    header = "| objective | algorithm | controller | " + " | ".join(
-        t for _, t in MAIN_COLUMNS) + " |"
-    lines += [header, "|" + "---|" * (3 + len(MAIN_COLUMNS))]
-    for objective, summary in parts.items():
-        for algorithm in summary["cells"]:
+def main_table(results: dict, args) -> str:
+    lines = [
+        "# Controller study: median [IQR] over seeds", "",
+        f"Controllers {', '.join(args.controllers)} tuned on scenario 1; P = "
+        f"{args.population_size}, G = {args.num_generations}, T = {args.T:g} s; metrics at dt "
+        "= 1e-3 s. Tuning fitness: the best of the noisy evaluations the optimiser saw "
+        "(optimistic on a noisy objective); re-evaluated: the same winner's tuning fitness on "
+        "fresh noise keys (unbiased). Held-out: the fixed held-out realisations of noise, "
+        "disturbance pulses and model uncertainty, mean over them; ρ·effort with the part's "
+        "ρ; TV/s: total variation of both wheel torques per second, with the noise and on a "
+        "noise-free rerun. On a bound: runs whose winner lies within 0.1 % of the box width "
+        "of that bound (the box, not the objective, set that gain). Boxes: contract = each "
+        "controller's own Gain bounds (the paper's Table 3 box), default = the objective's "
+        "default box, wide = " + (args.wide_bounds if "wide" in args.boxes else "not run")
+        + ". \"–\": not in that part's summary.", ""]
+    header = ["objective", "box", "ρ", "algorithm", "controller", "seeds"]
+    header += [t for _, t, _ in MAIN_COLUMNS] + ["on a bound"]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for part in results.values():
+        summary = part["summary"]
+        for algorithm in summary.get("cells", {}):
             for controller in summary["cells"][algorithm]:
-                row = [objective, algorithm, controller]
-                row += [_cell(summary, algorithm, controller, q) for q, _ in MAIN_COLUMNS]
+                n = summary["cells"][algorithm][controller].get("tuning/fitness", {}).get("n")
+                row = [part["objective"], part["box"], f"{part['rho']:g}", algorithm,
+                       controller, str(n) if n is not None else "–"]
+                row += [_cell(summary, algorithm, controller, q, iqr)
+                        for q, _, iqr in MAIN_COLUMNS]
+                row.append(bound_text(part["on_bound_counts"].get(algorithm, {})
+                                      .get(controller)))
                 lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "## Best controller per (objective, algorithm) on the held-out fitness", "",
-              "| objective | algorithm | best | median | runner-up | median | p |",
-              "|---|---|---|---|---|---|---|"]
-    for objective, summary in parts.items():
-        for algorithm, cells in summary["cells"].items():
-            ranked = sorted(cells, key=lambda c: cells[c]["heldout/fitness"]["median"])
-            if len(ranked) < 2:
+    return "\n".join(lines) + "\n"
+
+
+def best_controller(summary: dict, algorithm: str):
+    cells = summary["cells"][algorithm]
+    ranked = sorted(cells, key=lambda c: cells[c]["heldout/fitness"]["median"])
+    return ranked[0] if ranked else None
+
+
+def paired_rows(summary: dict, algorithm: str, best: str) -> list[dict]:
+    """The summary's paired comparisons of ``best`` against each other controller at this
+    algorithm, oriented best − other (negative: best lower, i.e. better)."""
+    rows = []
+    for t in summary.get("paired") or []:
+        if t.get("algorithm") != algorithm or best not in (t.get("a"), t.get("b")):
+            continue
+        if t["a"] == best:
+            rows.append(dict(t))
+            continue
+        lo, hi = t["ci95"]
+        rows.append({**t, "a": best, "b": t["a"], "mean_difference": -t["mean_difference"],
+                     "ci95": [-hi, -lo], "wins_a": t["wins_b"], "wins_b": t["wins_a"]})
+    order = {q: i for i, q in enumerate(PAIRED_QUANTITIES)}
+    return sorted(rows, key=lambda r: (r["b"], order.get(r["quantity"], 99)))
+
+
+def paired_table(results: dict) -> str:
+    lines = [
+        "# Controller study: the best controller against each other one, paired", "",
+        "Per part and algorithm, the controller with the lowest median held-out fitness "
+        "against each other controller over the same held-out realisations (each "
+        "controller's value per realisation: the mean over its seeds' winners): mean "
+        "difference best − other with its 95 % interval (negative: the best is lower, i.e. "
+        "better), wins (realisations where the best is lower) and the two-sided Wilcoxon "
+        "signed-rank p (scipy.stats.wilcoxon). Unlike a rank-sum over optimiser seeds (a "
+        "reproducibility check), this compares the controllers on the same conditions. "
+        "\"–\": the part's summary has no paired comparisons (written by an earlier "
+        "version).", "",
+        "| objective | box | ρ | algorithm | best | other | quantity | mean difference "
+        "[95 % CI] | wins | p (Wilcoxon) |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
+    for part in results.values():
+        summary = part["summary"]
+        for algorithm in summary.get("cells", {}):
+            best = best_controller(summary, algorithm)
+            if best is None:
                 continue
-            a, b = ranked[0], ranked[1]
-            lines.append(
-                f"| {objective} | {algorithm} | {a} | {cells[a]['heldout/fitness']['median']:.4g}"
-                f" | {b} | {cells[b]['heldout/fitness']['median']:.4g} | "
-                f"{_p(summary, algorithm, a, b, 'heldout/fitness'):.3g} |")
+            head = f"| {part['objective']} | {part['box']} | {part['rho']:g} | {algorithm} | "
+            rows = paired_rows(summary, algorithm, best)
+            if not rows:
+                others = [c for c in summary["cells"][algorithm] if c != best]
+                lines += [head + f"{best} | {c} | – | – | – | – |" for c in others]
+                continue
+            for r in rows:
+                lo, hi = r["ci95"]
+                lines.append(
+                    head + f"{best} | {r['b']} | {r['quantity']} | "
+                    f"{_number(r['mean_difference'], 3)} [{_number(lo, 3)}, {_number(hi, 3)}]"
+                    f" | {r['wins_a']}/{r['n']} | {_number(r['p_value'], 3)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -138,27 +337,33 @@ def cascade_table(gains_only: dict, cascade: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pareto(out: str, fronts: dict, args) -> dict:
+def pareto(out: str, objective: str, box: str, fronts: dict, args) -> dict:
     """ISE against effort on scenario 1 of every ρ's winners, per controller."""
     points = {}
     for controller in args.controllers:
         effort, ise, notes = [], [], []
         for rho, directory in fronts.items():
             for algorithm in args.pareto_algorithms:
-                path = os.path.join(directory, controller, "records", f"{algorithm}.json")
-                if not os.path.exists(path):
-                    continue
-                with open(path, encoding="utf-8") as f:
-                    for r in json.load(f):
-                        effort.append(r["study"]["scenario1"]["effort"])
-                        ise.append(r["study"]["scenario1"]["ise"])
-                        notes.append(f"ρ={rho:g}")
+                for r in _records(directory, controller, algorithm):
+                    effort.append(r["study"]["scenario1"]["effort"])
+                    ise.append(r["study"]["scenario1"]["ise"])
+                    notes.append(f"ρ={rho:g}")
         points[controller] = (np.asarray(effort), np.asarray(ise), notes)
-    fig = figures.pareto_figure(points, "ISE against effort on scenario 1 (realistic, ρ = "
-                                + ", ".join(f"{r:g}" for r in fronts) + ")")
-    save_figure(fig, os.path.join(out, "fig_pareto.png"))
+    fig = figures.pareto_figure(points, f"ISE against effort on scenario 1 ({objective}, {box} "
+                                "box, ρ = " + ", ".join(f"{r:g}" for r in fronts) + ")")
+    save_figure(fig, os.path.join(out, f"fig_pareto_{objective}_{box}.png"))
     return {c: {"effort": p[0].tolist(), "ise": p[1].tolist(), "rho": p[2]}
             for c, p in points.items()}
+
+
+# ----------------------------------------------------------------------------------------
+# Command line
+
+
+def _list(text: str | None, default):
+    if text is None:
+        return list(default)
+    return [s for s in text.split(",") if s]
 
 
 def parse(argv=None):
@@ -166,32 +371,64 @@ def parse(argv=None):
     p.add_argument("--out", default="benchmarks/out/controller_study")
     p.add_argument("--controllers", default=",".join(CONTROLLERS))
     p.add_argument("--algorithms", default=",".join(ALGORITHMS))
-    p.add_argument("--robust-algorithms", default=None,
-                   help="algorithms of the robust objective (default: --algorithms)")
-    p.add_argument("--objectives", default=",".join(OBJECTIVES))
+    p.add_argument("--objectives", default=",".join(OBJECTIVES),
+                   help="comma-separated objectives (default realistic,hardware; paper and "
+                   "robust can be chosen)")
+    p.add_argument("--boxes", default=",".join(BOXES),
+                   help="comma-separated boxes: contract (each controller's Gain bounds, "
+                   "passed as --bounds), default (the objective's), wide (--wide-bounds); "
+                   "default contract,default")
+    p.add_argument("--wide-bounds", default=WIDE_BOUNDS,
+                   help=f"the wide box: --bounds items separated by spaces (default "
+                   f"{WIDE_BOUNDS!r})")
+    p.add_argument("--rhos", default=RHOS, help=f"effort weights (default {RHOS})")
+    p.add_argument("--rho-objectives", default=None,
+                   help="objectives of the ρ sweep (ρ other than the objective's own; "
+                   "default: --objectives)")
+    p.add_argument("--rho-boxes", default=None, help="boxes of the ρ sweep (default: --boxes)")
+    p.add_argument("--rho-algorithms", default=None,
+                   help="algorithms of the ρ sweep (default: --algorithms)")
+    p.add_argument("--rho-seeds", type=int, default=None,
+                   help="seeds of the ρ sweep (default: --seeds)")
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--population-size", type=int, default=400)
     p.add_argument("--num-generations", type=int, default=60)
     p.add_argument("--ensemble", type=int, default=8, help="robust: realisations per generation")
     p.add_argument("--T", type=float, default=63.0)
-    p.add_argument("--rhos", default="1e-4,1e-2", help="extra effort weights of the Pareto view")
-    p.add_argument("--pareto-algorithms", default="ieho")
+    p.add_argument("--pareto-algorithms", default=None,
+                   help="algorithms whose winners the ISE-effort figures show (default: the "
+                   "first of --algorithms)")
+    p.add_argument("--cascade", action="store_true",
+                   help="also tune each controller's gains plus k_x, k_y (realistic, default "
+                   "box) into <out>/cascade")
     p.add_argument("--cascade-algorithms", default=None,
                    help="algorithms of the cascade (default: --algorithms)")
-    p.add_argument("--no-cascade", action="store_true")
-    p.add_argument("--no-pareto", action="store_true")
+    p.add_argument("--no-cascade", action="store_true", help=argparse.SUPPRESS)  # the default
+    p.add_argument("--no-pareto", action="store_true", help="write no ISE-effort figures")
     p.add_argument("--tiny", action="store_true",
-                   help="smoke run: P = 8, G = 2, 2 seeds, T = 3 s, ieho and pso")
+                   help="smoke run: P = 8, G = 2, 2 seeds, T = 3 s, ieho and pso, ρ 1e-3 and "
+                   "1e-2")
     args = p.parse_args(argv)
     if args.tiny:
         args.population_size, args.num_generations, args.seeds, args.T = 8, 2, 2, 3.0
-        args.algorithms, args.ensemble, args.rhos = "ieho,pso", 2, "1e-2"
-    for name in ("controllers", "algorithms", "objectives", "pareto_algorithms"):
-        setattr(args, name, [s for s in getattr(args, name).split(",") if s])
-    for name in ("robust_algorithms", "cascade_algorithms"):
-        given = getattr(args, name)
-        setattr(args, name, [s for s in given.split(",") if s] if given else args.algorithms)
+        args.ensemble = 2
+        if args.algorithms == ",".join(ALGORITHMS):
+            args.algorithms = "ieho,pso"
+        if args.rhos == RHOS:
+            args.rhos = "1e-3,1e-2"
+    for name in ("controllers", "algorithms", "objectives", "boxes"):
+        setattr(args, name, _list(getattr(args, name), ()))
+    args.rho_objectives = _list(args.rho_objectives, args.objectives)
+    args.rho_boxes = _list(args.rho_boxes, args.boxes)
+    args.rho_algorithms = _list(args.rho_algorithms, args.algorithms)
+    args.cascade_algorithms = _list(args.cascade_algorithms, args.algorithms)
+    args.pareto_algorithms = _list(args.pareto_algorithms, args.algorithms[:1])
+    if args.rho_seeds is None:
+        args.rho_seeds = args.seeds
     args.rhos = [float(r) for r in args.rhos.split(",") if r]
+    bad = sorted(set(args.boxes) - set(ALL_BOXES))
+    if bad:
+        p.error(f"unknown box(es) {', '.join(bad)}; choose from {', '.join(ALL_BOXES)}")
     return args
 
 
@@ -199,37 +436,47 @@ def main(argv=None) -> int:
     args = parse(argv)
     t0 = time.perf_counter()
     os.makedirs(args.out, exist_ok=True)
-    parts, walls = {}, {}
-    for objective in args.objectives:
-        algorithms = args.robust_algorithms if objective == "robust" else args.algorithms
-        parts[objective] = run_part(os.path.join(args.out, objective), objective, args,
-                                    algorithms=algorithms, extra=[])
-        walls[objective] = parts[objective].pop("wall_time_s")
-    result = {"args": vars(args), "parts": parts, "wall_time_s": walls}
-    atomic_write_text(os.path.join(args.out, "main_table.md"), main_table(parts, args))
-    if not args.no_cascade:
-        cascade = run_part(os.path.join(args.out, "cascade"), "realistic", args,
-                           algorithms=args.cascade_algorithms, extra=["--tune", "k_x,k_y"])
-        walls["cascade"] = cascade.pop("wall_time_s")
-        result["cascade"] = cascade
-        if "realistic" in parts:
+    results = {}
+    for part in plan_parts(args):
+        argv_part = part_argv(part["dir"], part["objective"], args,
+                              algorithms=part["algorithms"], seeds=part["seeds"],
+                              extra=part["extra"])
+        summary = run_part(argv_part, part["dir"])
+        wall = summary.pop("wall_time_s")
+        results[part["key"]] = {
+            **{k: part[k] for k in ("objective", "box", "rho", "sweep", "dir", "algorithms",
+                                    "seeds")},
+            "argv": argv_part, "wall_time_s": wall, "summary": summary,
+            "on_bound_counts": bound_counts(part["dir"], summary, args.controllers,
+                                            part["algorithms"]),
+        }
+    result = {"args": vars(args), "parts": results}
+    atomic_write_text(os.path.join(args.out, "main_table.md"), main_table(results, args))
+    atomic_write_text(os.path.join(args.out, "paired_table.md"), paired_table(results))
+    if args.cascade:
+        directory = os.path.join(args.out, "cascade")
+        cascade = run_part(part_argv(directory, "realistic", args,
+                                     algorithms=args.cascade_algorithms, seeds=args.seeds,
+                                     extra=["--tune", "k_x,k_y"]), directory)
+        result["cascade"] = {"wall_time_s": cascade.pop("wall_time_s"), "summary": cascade}
+        own = results.get(f"realistic/default/{rho_name(default_rho('realistic'))}")
+        if own is not None:
             atomic_write_text(os.path.join(args.out, "cascade_table.md"),
-                              cascade_table(parts["realistic"], cascade))
+                              cascade_table(own["summary"], cascade))
     if not args.no_pareto:
-        fronts = {}
-        for rho in args.rhos:
-            directory = os.path.join(args.out, f"pareto_rho{rho:g}")
-            s = run_part(directory, "realistic", args, algorithms=args.pareto_algorithms,
-                         extra=["--rho", repr(rho)])
-            walls[f"pareto_rho{rho:g}"] = s.pop("wall_time_s")
-            fronts[rho] = directory
-        if "realistic" in parts:
-            fronts[1e-3] = os.path.join(args.out, "realistic")
-        result["pareto"] = pareto(args.out, dict(sorted(fronts.items())), args)
+        result["pareto"] = {}
+        for objective in args.objectives:
+            for box in args.boxes:
+                fronts = {p["rho"]: p["dir"] for p in results.values()
+                          if p["objective"] == objective and p["box"] == box}
+                if len(fronts) > 1:
+                    result["pareto"][f"{objective}/{box}"] = pareto(
+                        args.out, objective, box, dict(sorted(fronts.items())), args)
     result["total_wall_time_s"] = time.perf_counter() - t0
     atomic_write_json(os.path.join(args.out, "controller_study.json"), result)
-    with open(os.path.join(args.out, "main_table.md"), encoding="utf-8") as f:
-        print(f.read())
+    for name in ("main_table.md", "paired_table.md"):
+        with open(os.path.join(args.out, name), encoding="utf-8") as f:
+            print(f.read())
     print(f"controller study finished in {result['total_wall_time_s']:.0f} s -> {args.out}")
     return 0
 

@@ -225,18 +225,36 @@ def test_total_variation_hand_case():
 
 
 def test_controller_study_script_tiny(tmp_path):
+    """The benchmark's smoke run: two parts (the contract box at the objective's own ρ,
+    and ρ = 1e-2) in <out>/<objective>/<box>/rho<ρ>/, the main and paired tables, the
+    Pareto figure over ρ and the JSON of every number."""
     out = tmp_path / "cs"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "controller_study.py"), "--tiny",
-           "--objectives", "realistic", "--controllers", "stsm,pid", "--algorithms", "pso",
-           "--pareto-algorithms", "pso", "--no-cascade", "--rhos", "1e-2", "--out", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=600)
+           "--objectives", "realistic", "--boxes", "contract", "--controllers", "stsm,pid",
+           "--algorithms", "pso", "--rhos", "1e-3,1e-2", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
+    # the objective's own ρ passes no --rho; the contract box passes each Gain's bounds
+    assert "--rho" not in next(ln for ln in proc.stderr.splitlines()
+                               if ln.startswith("+ ") and "rho0.001" in ln)
+    assert "--bounds stsm.k2=0.0,1.0" in proc.stderr and "--rho 0.01" in proc.stderr
+    part = out / "realistic" / "contract"
+    config = json.loads((part / "rho0.01" / "config.json").read_text())
+    assert config["compare"]["pid"]["task"]["rho"] == 0.01
     table = (out / "main_table.md").read_text()
-    assert "| realistic | pso | stsm |" in table and "| realistic | pso | pid |" in table
+    assert "| realistic | contract | 0.001 | pso | stsm | 2 |" in table
+    assert "| realistic | contract | 0.01 | pso | pid | 2 |" in table
+    assert "re-evaluated fitness (unbiased)" in table and "on a bound" in table
+    assert "| pso | stsm | pid |" in (out / "paired_table.md").read_text().replace(
+        "| pso | pid | stsm |", "| pso | stsm | pid |")
     result = json.loads((out / "controller_study.json").read_text())
-    # the Pareto view pools ρ = 1e-3 (the realistic part) and 1e-2: two winners per seed
-    assert {len(result["pareto"][c]["ise"]) for c in ("stsm", "pid")} == {4}
-    assert (out / "fig_pareto.png").stat().st_size > 0
+    assert set(result["parts"]) == {"realistic/contract/rho0.001", "realistic/contract/rho0.01"}
+    counts = result["parts"]["realistic/contract/rho0.001"]["on_bound_counts"]["pso"]
+    assert set(counts["stsm"]) == {"k1", "lam", "k2"} and counts["pid"]["Kd"]["runs"] == 2
+    # the Pareto view pools both ρ: two winners per seed
+    pareto = result["pareto"]["realistic/contract"]
+    assert {len(pareto[c]["ise"]) for c in ("stsm", "pid")} == {4}
+    assert (out / "fig_pareto_realistic_contract.png").stat().st_size > 0
 
 
 def test_resumed_study_evaluation_is_bitwise_the_uninterrupted_one():

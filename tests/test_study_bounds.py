@@ -106,3 +106,56 @@ def test_cli_bounds_and_rho_reach_every_controller(tmp_path, monkeypatch):
     assert _box(setup, "stsm", "k2") == (0.0, 30.0)
     assert _box(setup, "pid", "Kd") == (0.0, 2.0)
     json.dumps(setup.config)  # the study's config stays JSON
+
+
+def _script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "controller_study.py"
+    spec = importlib.util.spec_from_file_location("controller_study_script", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_benchmark_plans_every_objective_box_and_rho_part(tmp_path):
+    cs = _script()
+    args = cs.parse(["--out", str(tmp_path)])
+    parts = cs.plan_parts(args)
+    assert len(parts) == 2 * 2 * 4  # realistic, hardware x contract, default x 4 rho
+    own = [p for p in parts if not p["sweep"]]
+    assert {p["key"] for p in own} == {f"{o}/{b}/rho0.001" for o in ("realistic", "hardware")
+                                       for b in ("contract", "default")}
+    assert all("--rho" not in p["extra"] for p in own)  # the objective's own rho: no flag
+    default = next(p for p in own if p["box"] == "default")
+    assert default["extra"] == [] and default["algorithms"] == ["ieho", "pso", "cmaes"]
+    assert default["seeds"] == 10
+    assert default["dir"] == str(tmp_path / default["objective"] / "default" / "rho0.001")
+    cut = cs.plan_parts(cs.parse(["--out", str(tmp_path), "--boxes", "contract,wide",
+                                  "--rho-objectives", "realistic", "--rho-boxes", "wide",
+                                  "--rho-algorithms", "ieho", "--rho-seeds", "4"]))
+    sweep = [p for p in cut if p["sweep"]]
+    assert {p["key"] for p in sweep} == {"realistic/wide/rho0", "realistic/wide/rho0.0001",
+                                         "realistic/wide/rho0.01"}
+    assert all(p["algorithms"] == ["ieho"] and p["seeds"] == 4 for p in sweep)
+    assert next(p for p in sweep if p["rho"] == 0.01)["extra"][-2:] == ["--rho", "0.01"]
+    assert len(cut) == 4 + 3
+
+
+def test_benchmark_boxes_pass_the_gain_bounds_in_tuned_order(tmp_path):
+    from ieho_jax.physics.controllers import get_controller
+
+    cs = _script()
+    args = cs.parse(["--out", str(tmp_path), "--controllers", "stsm,pid", "--boxes",
+                     "contract,wide"])
+    flags = cs.box_flags("contract", args)
+    items = flags[1::2]
+    assert flags[::2] == ["--bounds"] * len(items)
+    expected = [(c, g) for c in ("stsm", "pid") for g in get_controller(c).gains]
+    assert items == [f"{c}.{g.name}={float(g.lower)!r},{float(g.upper)!r}"
+                     for c, g in expected]
+    assert items[:3] == ["stsm.k1=0.01,30.0", "stsm.lam=0.01,30.0", "stsm.k2=0.0,1.0"]
+    # the wide box, without the items of a controller not listed (smc.phi)
+    assert cs.box_flags("wide", args)[1::2] == ["stsm.k1=0.01,100", "stsm.k2=0,30",
+                                                "pid.Ki=0,2000"]
