@@ -159,3 +159,22 @@ def test_benchmark_boxes_pass_the_gain_bounds_in_tuned_order(tmp_path):
     # the wide box, without the items of a controller not listed (smc.phi)
     assert cs.box_flags("wide", args)[1::2] == ["stsm.k1=0.01,100", "stsm.k2=0,30",
                                                 "pid.Ki=0,2000"]
+
+
+def test_python_compare_with_controllers_is_a_study(monkeypatch):
+    from ieho_jax.tuning import compare
+
+    with pytest.raises(ValueError, match="'smc' is not a listed controller"):
+        compare(["pso"], controllers=["stsm", "pid"], bounds={"smc.phi": (0.001, 1.0)})
+    seen = {}
+
+    def fake_run(setup, **kwargs):
+        seen["setup"] = setup
+        return {}
+
+    monkeypatch.setattr(study, "run_study", fake_run)
+    assert compare(["pso"], controllers=["stsm", "pid"], seeds=1,
+                   bounds={"stsm.k2": (0.0, 30.0), "Kd": (0.0, 2.0)}, rho=1e-4) == {}
+    setup = seen["setup"]
+    assert _box(setup, "stsm", "k2") == (0.0, 30.0) and _box(setup, "pid", "Kd") == (0.0, 2.0)
+    assert {setup.compares[c].task.rho for c in ("stsm", "pid")} == {1e-4}

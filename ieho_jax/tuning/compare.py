@@ -258,8 +258,9 @@ def compare(
     done: Iterable[Mapping] = (),
     progress: bool | Callable | None = None,
     on_batch: Callable[[str, list], None] | None = None,
+    controllers: Sequence | None = None,
     **kwargs,
-) -> list[dict]:
+) -> list[dict] | dict:
     """Tune with every algorithm over every seed and evaluate every winner.
 
     Args:
@@ -272,6 +273,13 @@ def compare(
         compiled call (vmap).
       done: records of an earlier, interrupted call with the same arguments: skipped.
       progress, on_batch: see :func:`run_compare`.
+      controllers: a controller study instead (``compare --controllers``): every listed
+        controller tuned and evaluated the same way, through
+        :func:`ieho_jax.tuning.study.prepare_study` and :func:`~ieho_jax.tuning.study.run_study`
+        (``bounds`` may then name ``"stsm.k2"``, or ``"k2"`` for every controller that tunes
+        it; ``tuned`` names only added kinematic constants; ``done`` is {controller:
+        records}, ``on_batch(controller, algorithm, records)``); returns {controller:
+        records}.
       **kwargs: tuning_scenario (or scenario: the scenario tuned on, "scenario1"),
         imports (modules registering user values, recorded in the config), population_size,
         num_generations (or budget=, a :class:`~ieho_jax.tuning.budget.Budget`),
@@ -285,6 +293,12 @@ def compare(
       best_fitness, history (G,), metrics {scenario: {metric: value}}, run_time_s`` (the
       batch's generation time divided by its seeds), batch timings and ``num_devices``.
     """
+    if controllers is not None:
+        from ieho_jax.tuning import study  # it builds on this module
+
+        setup = study.prepare_study(controllers, algorithms, scenarios, seeds, **kwargs)
+        return study.run_study(setup, done=dict(done or {}), progress=progress,
+                               on_batch=on_batch)
     setup = prepare_compare(algorithms, scenarios, seeds, **kwargs)
     return run_compare(setup, done=done, progress=progress, on_batch=on_batch)
 
