@@ -349,8 +349,8 @@ def pareto(out: str, objective: str, box: str, fronts: dict, args) -> dict:
                     ise.append(r["study"]["scenario1"]["ise"])
                     notes.append(f"ρ={rho:g}")
         points[controller] = (np.asarray(effort), np.asarray(ise), notes)
-    fig = figures.pareto_figure(points, f"ISE against effort on scenario 1 ({objective}, {box} "
-                                "box, ρ = " + ", ".join(f"{r:g}" for r in fronts) + ")")
+    fig = figures.pareto_figure(points, f"{objective}, {box} box: ISE against effort on "
+                                "scenario 1 over ρ")
     save_figure(fig, os.path.join(out, f"fig_pareto_{objective}_{box}.png"))
     return {c: {"effort": p[0].tolist(), "ise": p[1].tolist(), "rho": p[2]}
             for c, p in points.items()}
