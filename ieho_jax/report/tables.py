@@ -196,8 +196,10 @@ def ranksum_note(s: int) -> str:
     """What the p of a rank-sum table is, for s values per sample (one sentence each)."""
     method = "exact" if s <= 8 else "normal approximation"
     note = (f"p is scipy.stats.mannwhitneyu's two-sided p-value (method 'auto': the exact "
-            f"distribution of U when a sample has at most 8 values and none is tied, "
-            f"otherwise the normal approximation with tie and continuity corrections). With "
+            f"distribution of U unless both samples have more than 8 values or a value is "
+            f"tied, otherwise the normal approximation with tie and continuity corrections). "
+            f"U is the first sample's statistic (pairs where its value is the larger, ties "
+            f"counting one half: 0 to n_a n_b, n_a n_b / 2 meaning no separation). With "
             f"{s} seeds each and no ties, complete separation gives p = "
             f"{number_text(smallest_p(s))} ({method})")
     tied = smallest_tied_p(s)
@@ -207,7 +209,9 @@ def ranksum_note(s: int) -> str:
         note += (f"; tied values (e.g. runs that reach the same optimum) {how} complete "
                  f"separation gives a smaller p, down to {number_text(tied)} when each "
                  "sample's values are all equal")
-    return note + ". Every value of both samples the same: U = n_a n_b / 2, p = 1."
+    return note + (f". Every value of both samples the same: U = n_a n_b / 2, p = 1 (U = "
+                   f"{number_text(s * s / 2)} with {s} seeds each: no separation, not an "
+                   "error).")
 
 def ranksum_table(summary: Mapping, config: Mapping) -> tuple[str, str]:
     """(Markdown, CSV) of the two-sided Mann-Whitney U (rank-sum) tests."""

@@ -24,12 +24,19 @@ def quartiles(values) -> dict:
 
 
 def ranksum(a, b) -> tuple[float, float]:
-    """(U, p) of the two-sided Mann-Whitney U test of samples a and b (U of ``a``):
-    ``scipy.stats.mannwhitneyu(a, b, alternative="two-sided")``, whose default method is the
-    exact distribution of U when a sample has at most 8 values and no value is tied, and
-    otherwise the normal approximation with tie and continuity corrections. When every value
-    of both samples is exactly the same, (n_a n_b / 2, 1): no evidence either way (older scipy
-    returns NaN there). Values that differ, however little, are ranked as they are."""
+    """(U, p) of the two-sided Mann-Whitney U test of samples a and b.
+
+    U is the statistic of ``a``: the number of pairs (a_i, b_j) with a_i > b_j, ties counting
+    one half; it runs from 0 (every a below every b) to n_a n_b (every a above), and n_a n_b / 2
+    is no separation at all. p is ``scipy.stats.mannwhitneyu(a, b,
+    alternative="two-sided").pvalue`` with scipy's default ``method="auto"``: the exact
+    distribution of U unless both samples have more than 8 values or a value is tied (then
+    the asymptotic normal approximation with tie and continuity corrections). So the smallest
+    p of two completely separated samples of 2 values is 1/3 (exact) without ties, but
+    0.19393 when each sample's values are tied ([0, 0] against [1, 1]: normal
+    approximation, lower than the exact bound). When every value of both samples is exactly
+    the same, (n_a n_b / 2, 1): no evidence either way (older scipy returns NaN there).
+    Values that differ, however little, are ranked as they are."""
     from scipy.stats import mannwhitneyu
 
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -37,6 +44,57 @@ def ranksum(a, b) -> tuple[float, float]:
         return a.size * b.size / 2.0, 1.0
     res = mannwhitneyu(a, b, alternative="two-sided")
     return float(res.statistic), float(res.pvalue)
+
+
+def wilcoxon_method(d) -> str:
+    """The method of ``scipy.stats.wilcoxon(d, method="auto")`` (scipy >= 1.13) for the
+    differences d: "exact" (the exact signed-rank distribution) for at most 50 differences
+    with no zero and no tied |d|; "permutation" (every one of the 2^n sign flips: exact too)
+    for at most 13 with zeros or ties; "asymptotic" (normal approximation) otherwise."""
+    d = np.asarray(d, float)
+    nonzero = np.abs(d[d != 0])
+    ties = np.unique(nonzero).size < nonzero.size
+    if d.size > 50:
+        return "asymptotic"
+    if not ties and nonzero.size == d.size:
+        return "exact"
+    return "permutation" if d.size <= 13 else "asymptotic"
+
+
+def paired_test(a, b, confidence: float = 0.95) -> dict:
+    """Paired comparison of a and b over the same realisations (lower is better).
+
+    Returns ``{"n", "mean_difference" (mean of a - b), "ci95": [lo, hi] (the t interval
+    mean ± t_{n-1} s / √n, ``confidence`` two-sided), "wins_a" (count of a < b), "wins_b",
+    "W", "p_value", "method"}``: W and p of the two-sided Wilcoxon signed-rank test
+    ``scipy.stats.wilcoxon(a, b)`` (zero differences dropped, zero_method "wilcox"), run
+    with the method its "auto" picks (:func:`wilcoxon_method`, passed explicitly so the
+    reported method is the one used). W is the smaller of the sums of the ranks of the
+    positive and of the negative differences. Every difference 0: W = 0, p = 1, method
+    "identical" (no evidence either way). Fewer than 2 realisations: no interval (NaN).
+    """
+    from scipy.stats import PermutationMethod, t, wilcoxon
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"a paired test needs two samples of the same length, got "
+                         f"{a.shape} and {b.shape}")
+    d = a - b
+    n = int(d.size)
+    mean = float(np.mean(d))
+    if n > 1:
+        half = float(t.ppf(0.5 + confidence / 2, n - 1) * np.std(d, ddof=1) / np.sqrt(n))
+        ci = [mean - half, mean + half]
+    else:
+        ci = [float("nan"), float("nan")]
+    out = {"n": n, "mean_difference": mean, "ci95": ci, "wins_a": int(np.sum(d < 0)),
+           "wins_b": int(np.sum(d > 0))}
+    if not np.any(d != 0):
+        return {**out, "W": 0.0, "p_value": 1.0, "method": "identical"}
+    method = wilcoxon_method(d)
+    res = wilcoxon(a, b, alternative="two-sided",
+                   method=PermutationMethod() if method == "permutation" else method)
+    return {**out, "W": float(res.statistic), "p_value": float(res.pvalue), "method": method}
 
 
 def _metric(record: Mapping, scenario: str, name: str) -> float:

@@ -7,16 +7,22 @@ kinematic constants: the *cascade*), then evaluates every winner the same way:
 
 * on the fixed point and every evaluation scenario at the task's eval_dt, under the tuning
   conditions (the objective's noise and torque limit): ISE = ISE_x + ISE_y, IAE = IAE_x +
-  IAE_y, peak distance error after 15 s, effort, chattering (total variation of both wheel
-  torques, N·m) and peak torque;
+  IAE_y, peak distance error after 15 s, effort, ρ·effort (the evaluation's ρ), chattering
+  (total variation of both wheel torques, N·m), the same per second of the run (N·m/s) and on
+  a noise-free rerun of the same gains (noise off, everything else the same), peak torque;
 * on the fixed held-out robust ensemble (:func:`~ieho_jax.sim.ensemble.heldout_key`) on the tuning
   scenario, under the realistic conditions (noise, 20 N·m limit, ρ = 1e-3) with random disturbance
-  pulses AND model uncertainty (docs/model.md#model_uncertainty): every metric's mean over the
-  realisations, and the per-realisation fitness (for box plots).
+  pulses AND model uncertainty (docs/model.md#model_uncertainty), keeping the task's
+  sampled-data settings (control_dt, integrator, delay: a ``hardware`` task is evaluated on
+  its sampled-data robot): every metric's mean over the realisations, and the per-realisation
+  fitness, ISE and ρ·effort (for box plots and the paired tests).
 
-:func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller) and two-sided
-Mann-Whitney U tests between every pair of controllers at the same algorithm. Nothing here
-writes files (the CLI and :mod:`ieho_jax.report.study` do).
+:func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller), paired
+Wilcoxon signed-rank tests between every pair of controllers at the same algorithm over the
+held-out realisations (:func:`paired_test`: which controller is better), two-sided
+Mann-Whitney U tests over the optimiser seeds (a reproducibility check: whether the tuning
+finds the same answer every seed, not which controller is better) and the count of runs whose
+winner is on a bound. Nothing here writes files (the CLI and :mod:`ieho_jax.report.study` do).
 """
 
 from __future__ import annotations
@@ -34,20 +40,33 @@ from ieho_jax.sim.objectives import get_objective, setting_names
 from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
-from ieho_jax.tuning.stats import quartiles, ranksum, representative_seed
+from ieho_jax.tuning.stats import paired_test, quartiles, ranksum, representative_seed
 from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.plugins import import_modules, with_imports
 
 FORMAT = "ieho_jax.study/1"
+#: The version of :func:`evaluate_winners` a record's ``study`` was computed by (its
+#: ``study_version``; absent: 1). A study resuming records evaluated by an earlier version
+#: evaluates them again (the tuning is kept).
+STUDY_VERSION = 2
 DEFAULT_CONTROLLERS = ("stsm", "smc", "pid")
 HELDOUT = "heldout"  # the key of the held-out ensemble's metrics in a study evaluation
 # Every metric a study reports, per evaluation (a scenario, or the held-out ensemble).
 METRICS = ("ise", "iae", "peak_error", "effort", "chattering", "max_torque")
 HELDOUT_METRICS = ("fitness",) + METRICS
+# Added by STUDY_VERSION 2 (absent from records evaluated before: NaN in the summary).
+NEW_METRICS = ("effort_term", "chattering_per_s", "chattering_noise_free_per_s")
+#: Per-realisation lists of the held-out evaluation (fitness since version 1).
+PER_REALISATION = ("fitness", "ise", "effort_term")
+#: The quantities of the paired tests between controllers (held-out, per realisation).
+PAIRED_QUANTITIES = tuple(f"heldout/{m}" for m in PER_REALISATION)
 METRIC_LABELS = {
     "fitness": "fitness", "ise": "ISE (m² s)", "iae": "IAE (m s)",
     "peak_error": "peak error t≥15 s (m)", "effort": "effort (N² m² s)",
-    "chattering": "chattering TV(τ) (N m)", "max_torque": "peak torque (N m)",
+    "effort_term": "ρ·effort", "chattering": "chattering TV(τ) (N m)",
+    "chattering_per_s": "TV(τ)/T (N m/s)",
+    "chattering_noise_free_per_s": "noise-free TV(τ)/T (N m/s)",
+    "max_torque": "peak torque (N m)", "reevaluated": "re-evaluated fitness",
 }
 
 
@@ -167,21 +186,49 @@ def total_variation(tau_r, tau_l) -> np.ndarray:
             + np.abs(np.diff(tau_l, axis=0)).sum(axis=0))
 
 
-def _scenario_metrics(metrics, tv, i: int) -> dict:
+def _scenario_metrics(metrics, tv, tv_free, i: int, rho: float, T: float) -> dict:
     m = {k: float(np.asarray(metrics[k])[i]) for k in
          ("ise_x", "ise_y", "iae_x", "iae_y", "peak_error", "effort", "max_torque")}
     return {"ise": m["ise_x"] + m["ise_y"], "iae": m["iae_x"] + m["iae_y"],
             "peak_error": m["peak_error"], "effort": m["effort"],
-            "chattering": float(tv[i]), "max_torque": m["max_torque"],
+            "effort_term": rho * m["effort"],
+            "chattering": float(tv[i]), "chattering_per_s": float(tv[i]) / T,
+            "chattering_noise_free_per_s": float(tv_free[i]) / T,
+            "max_torque": m["max_torque"],
             "diverged": bool(np.asarray(metrics["diverged"])[i])}
+
+
+def noise_free(task: Task) -> Task:
+    """The same task with the measurement noise off (everything else the same)."""
+    return task.replace(noise=(0.0, 0.0))
+
+
+def heldout_task(task: Task) -> Task:
+    """The task of the held-out evaluation: the robust objective's realistic conditions on
+    the task's scenario, keeping its sampled-data settings (control_dt, integrator, delay)
+    and steps, which would otherwise follow the new objective back to their defaults (a
+    ``hardware`` task is evaluated on its sampled-data robot)."""
+    return task.replace(objective="robust", control_dt=task.control_dt,
+                        integrator=task.integrator, delay=task.delay, dt=task.dt,
+                        eval_dt=task.eval_dt)
+
+
+def _tv(traj, penalty) -> np.ndarray:
+    tv = total_variation(traj.tau_r, traj.tau_l)
+    return np.where(np.asarray(traj.metrics.diverged), penalty, tv)
 
 
 def evaluate_winners(values, setup: CompareSetup, heldout: int) -> list[dict]:
     """The study's evaluation of winners (P, D) tuned by ``setup``: one dict per row.
 
-    ``{scenario: {ise, iae, peak_error, effort, chattering, max_torque, diverged}, ...,
-    "heldout": {metric: mean over the realisations, ..., "fitness_per_realisation": [K],
-    "diverged_fraction"}}``.
+    ``{scenario: {ise, iae, peak_error, effort, effort_term, chattering, chattering_per_s,
+    chattering_noise_free_per_s, max_torque, diverged}, ..., "heldout": {metric: mean over
+    the realisations, ..., "fitness_per_realisation": [K], "ise_per_realisation": [K],
+    "effort_term_per_realisation": [K], "diverged_fraction"}}``. ``effort_term`` is ρ·effort
+    with the ρ of that evaluation's task; ``chattering_per_s`` the total variation divided
+    by T; ``chattering_noise_free_per_s`` the same on a rerun of the same gains with the
+    noise off (on the same scenario, or the same held-out realisations: pulses and model
+    uncertainty kept); for a noise-free task it is ``chattering_per_s``.
     """
     values = np.atleast_2d(np.asarray(values, float))
     n, size = values.shape[0], engine.EVAL_BATCH
@@ -198,26 +245,47 @@ def evaluate_winners(values, setup: CompareSetup, heldout: int) -> list[dict]:
         t = task.replace(scenario=sc)
         traj = simulate(values, task=t, dt=t.eval_dt,
                         key=engine.eval_key() if t.noisy else None)
-        tv = total_variation(traj.tau_r, traj.tau_l)
-        tv = np.where(np.asarray(traj.metrics.diverged), task.penalty, tv)
+        tv = _tv(traj, task.penalty)
+        if t.noisy:
+            tv_free = _tv(simulate(values, task=noise_free(t), dt=t.eval_dt), task.penalty)
+        else:
+            tv_free = tv
         for i in range(n):
-            out[i][sc] = _scenario_metrics(traj.metrics, tv, i)
-    robust = task.replace(objective="robust")
+            out[i][sc] = _scenario_metrics(traj.metrics, tv, tv_free, i, t.rho, t.T)
+    robust = heldout_task(task)
     per = evaluate_ensemble(values, task=robust, dt=task.eval_dt, num_realisations=heldout,
                             uncertainty=True)
+    free = robust if not robust.noisy else noise_free(robust)
+    tv_free = (per["chattering"] if free is robust else evaluate_ensemble(
+        values, task=free, dt=task.eval_dt, num_realisations=heldout,
+        uncertainty=True)["chattering"])
     for i in range(n):
         col = {k: np.asarray(v)[:, i] for k, v in per.items()}
+        ise = col["ise_x"] + col["ise_y"]
+        effort_term = robust.rho * col["effort"]
         row = {
             "fitness": float(np.mean(col["fitness"])),
-            "ise": float(np.mean(col["ise_x"] + col["ise_y"])),
+            "ise": float(np.mean(ise)),
             "iae": float(np.mean(col["iae_x"] + col["iae_y"])),
         }
         for k in ("peak_error", "effort", "chattering", "max_torque"):
             row[k] = float(np.mean(col[k]))
+        row["effort_term"] = float(np.mean(effort_term))
+        row["chattering_per_s"] = row["chattering"] / robust.T
+        row["chattering_noise_free_per_s"] = float(np.mean(
+            np.asarray(tv_free)[:, i])) / robust.T
         row["fitness_per_realisation"] = col["fitness"].astype(float).tolist()
+        row["ise_per_realisation"] = ise.astype(float).tolist()
+        row["effort_term_per_realisation"] = effort_term.astype(float).tolist()
         row["diverged_fraction"] = float(np.mean(col["diverged"]))
         out[i][HELDOUT] = row
     return out
+
+
+def is_evaluated(record: Mapping, heldout: int) -> bool:
+    """Whether a record holds this version's study evaluation for ``heldout`` realisations."""
+    return (record.get("study_heldout") == heldout
+            and record.get("study_version", 1) == STUDY_VERSION)
 
 
 def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None = None,
@@ -226,7 +294,8 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
     """Run (or resume) every controller's comparison and its study evaluation.
 
     done: {controller: finished records}; a record without a ``study`` evaluation (or with
-    one for another held-out size) is evaluated again, not re-tuned.
+    one for another held-out size, or by an earlier :data:`STUDY_VERSION`) is evaluated
+    again, not re-tuned.
     on_batch(controller, algorithm, records) is called after each batch (to save it).
     Returns {controller: records}, each record with its ``study`` evaluation.
     """
@@ -236,12 +305,13 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
         finished = [dict(r) for r in done.get(controller, ())]
 
         def evaluated(algorithm, records, controller=controller, cmp=cmp):
-            need = [r for r in records if r.get("study_heldout") != setup.heldout]
+            need = [r for r in records if not is_evaluated(r, setup.heldout)]
             if need:
                 rows = evaluate_winners([r["best_gains"] for r in need], cmp, setup.heldout)
                 for r, row in zip(need, rows):
                     r["study"] = row
                     r["study_heldout"] = setup.heldout
+                    r["study_version"] = STUDY_VERSION
                     r["controller"] = controller
             if on_batch is not None and need:
                 on_batch(controller, algorithm, records)
@@ -268,40 +338,101 @@ def _quartiles(values) -> dict:
 
 
 def study_value(record: Mapping, evaluation: str, metric: str) -> float:
-    """One number of a record: its tuning fitness, or a study metric of one evaluation (NaN
-    for an unavailable one: stored as null, e.g. the peak error after 15 s when T < 15 s)."""
+    """One number of a record: its tuning fitness, its re-evaluated tuning fitness
+    (``record["reevaluation"]["mean"]``), or a study metric of one evaluation. NaN for an
+    unavailable one: stored as null (e.g. the peak error after 15 s when T < 15 s), or absent
+    (a record evaluated by an earlier version, or with no re-evaluation)."""
     if evaluation == "tuning":
-        return float(record["best_fitness"])
-    value = record["study"][evaluation][metric]
+        if metric == "reevaluated":
+            again = record.get("reevaluation")
+            value = again.get("mean") if isinstance(again, Mapping) else None
+        else:
+            value = record["best_fitness"]
+    else:
+        value = record["study"][evaluation].get(metric)
     return float("nan") if value is None else float(value)
 
 
 def quantities(eval_scenarios: Sequence[str]) -> list[tuple[str, str]]:
     """(evaluation, metric) pairs of the study, in table order."""
-    out = [("tuning", "fitness")]
-    out += [(sc, m) for sc in eval_scenarios for m in METRICS]
-    out += [(HELDOUT, m) for m in HELDOUT_METRICS]
+    out = [("tuning", "fitness"), ("tuning", "reevaluated")]
+    out += [(sc, m) for sc in eval_scenarios for m in METRICS + NEW_METRICS]
+    out += [(HELDOUT, m) for m in HELDOUT_METRICS + NEW_METRICS]
     return out
 
 
+def on_bound(values, lower, upper, tuned: Sequence[str], tol: float = 1e-3) -> dict:
+    """{name: "lower" | "upper"} of the values within ``tol`` of the box width of a bound
+    (the rule of the records' ``on_bound``; used for records written without it)."""
+    v, lo, hi = (np.asarray(x, float) for x in (values, lower, upper))
+    width = tol * (hi - lo)
+    out = {}
+    for i, name in enumerate(tuned):
+        if v[i] <= lo[i] + width[i]:
+            out[name] = "lower"
+        elif v[i] >= hi[i] - width[i]:
+            out[name] = "upper"
+    return out
+
+
+def _record_on_bound(record: Mapping, bounds) -> dict | None:
+    given = record.get("on_bound")
+    if isinstance(given, Mapping):
+        return dict(given)
+    box = record.get("bounds") or bounds
+    if box is None:
+        return None  # nothing to tell from
+    tuned = record.get("tuned") or []
+    return on_bound(record["best_gains"], box[0], box[1], tuned)
+
+
+def _heldout_lists(rs: Sequence[Mapping], metric: str):
+    """(K,) mean over the records (seeds) of their per-realisation lists; None if one lacks
+    it (a record evaluated by an earlier version) or their lengths differ."""
+    key = f"{metric}_per_realisation"
+    lists = [r["study"][HELDOUT].get(key) for r in rs]
+    if any(v is None for v in lists) or len({len(v) for v in lists}) != 1:
+        return None
+    return np.mean(np.asarray(lists, float), axis=0)
+
+
 def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequence[str],
-                    eval_scenarios: Sequence[str]) -> dict:
-    """Median [IQR] over seeds and controller-vs-controller rank-sum tests.
+                    eval_scenarios: Sequence[str],
+                    bounds: Mapping[str, tuple] | None = None) -> dict:
+    """Median [IQR] over seeds, paired tests over the held-out realisations, rank-sum tests
+    over seeds and on-bound counts.
+
+    bounds: {controller: (lower (D,), upper (D,))}, for records written without
+    ``on_bound`` (and without ``bounds``); their runs are left out of the counts otherwise.
 
     Returns ``{"cells": {algorithm: {controller: {"evaluation/metric": quartiles}}},
     "representative": {algorithm: {controller: seed}}, "gains": {algorithm: {controller:
-    {name: quartiles}}}, "ranksum": [{algorithm, quantity, a, b, median_a, median_b, U,
-    p_value}, ...]}``.
+    {name: quartiles}}}, "paired": [{algorithm, quantity, a, b, n, mean_difference, ci95,
+    wins_a, wins_b, W, p_value, method}, ...], "on_bound_counts": {algorithm: {controller:
+    {name: {"lower": n, "upper": n}}}}, "ranksum": [{algorithm, quantity, a, b, median_a,
+    median_b, n_a, n_b, U, p_value}, ...], "quantities": [...]}``.
+
+    "paired" answers which controller is better: for each algorithm, pair of controllers
+    and quantity of :data:`PAIRED_QUANTITIES`, a controller's value on held-out realisation
+    k is the mean over its seeds' winners of their value on k; the Wilcoxon signed-rank test
+    (:func:`~ieho_jax.tuning.stats.paired_test`) compares a and b over the realisations,
+    with the mean of a - b, its 95 % t interval and the win counts (lower wins).
+    "ranksum" (Mann-Whitney U over the optimiser seeds, U of a) is a reproducibility check:
+    whether the tuning lands on the same answer seed after seed, not which controller is
+    better.
     """
     qs = quantities(eval_scenarios)
     cells: dict = {}
     reps: dict = {}
     gains: dict = {}
+    counts: dict = {}
     tests = []
+    paired = []
     controllers = list(results)
     for algorithm in algorithms:
         cells[algorithm], reps[algorithm], gains[algorithm] = {}, {}, {}
-        values = {}
+        counts[algorithm] = {}
+        values, per_real = {}, {}
         for c in controllers:
             rs = [r for r in results[c] if r["algorithm"] == algorithm]
             if not rs:
@@ -312,7 +443,20 @@ def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequen
             gains[algorithm][c] = {n: _quartiles(g[:, i]) for i, n in enumerate(tuned)}
             values[c] = {q: [study_value(r, *q) for r in rs] for q in qs}
             cells[algorithm][c] = {f"{e}/{m}": _quartiles(v) for (e, m), v in values[c].items()}
+            per_real[c] = {m: _heldout_lists(rs, m) for m in PER_REALISATION}
+            box = (bounds or {}).get(c)
+            cnt = {n: {"lower": 0, "upper": 0} for n in tuned}
+            for r in rs:
+                for name, side in (_record_on_bound(r, box) or {}).items():
+                    cnt.setdefault(name, {"lower": 0, "upper": 0})[side] += 1
+            counts[algorithm][c] = cnt
         for a, b in itertools.combinations([c for c in controllers if c in values], 2):
+            for m in PER_REALISATION:
+                va, vb = per_real[a][m], per_real[b][m]
+                if va is None or vb is None or va.shape != vb.shape:
+                    continue
+                paired.append({"algorithm": algorithm, "quantity": f"{HELDOUT}/{m}", "a": a,
+                               "b": b, **paired_test(va, vb)})
             for q in qs:
                 va, vb = values[a][q], values[b][q]
                 u, p = ranksum(va, vb)
@@ -320,5 +464,6 @@ def summarize_study(results: Mapping[str, Sequence[Mapping]], algorithms: Sequen
                               "b": b, "median_a": float(np.median(va)),
                               "median_b": float(np.median(vb)), "n_a": len(va),
                               "n_b": len(vb), "U": u, "p_value": p})
-    return {"cells": cells, "representative": reps, "gains": gains, "ranksum": tests,
+    return {"cells": cells, "representative": reps, "gains": gains, "paired": paired,
+            "on_bound_counts": counts, "ranksum": tests,
             "quantities": [f"{e}/{m}" for e, m in qs]}
