@@ -254,3 +254,213 @@ def test_resumed_study_evaluation_is_bitwise_the_uninterrupted_one():
     assert [r["seed"] for r in redone] == [0, 1, 2]  # the batch, its seed 1 evaluated again
     same = [json.dumps(r, sort_keys=True) for r in (again["stsm"], full)]
     assert same[0] == same[1]  # every number, NaN (no peak_error at T < 15 s) included
+
+
+# ----------------------------------------------------------------------------------------
+# Issue 24 item 5: paired tests, on-bound counts, rho*effort, chattering per second
+
+
+def _hand_record(algorithm, seed, gains, fitness, per, on_bound=None):
+    """A finished study record built by hand: per = {metric: per-realisation list}."""
+    zero = {m: 0.0 for m in study.METRICS + study.NEW_METRICS}
+    held = {**zero, "fitness": float(np.mean(per["fitness"])),
+            **{f"{m}_per_realisation": list(v) for m, v in per.items()}}
+    r = {"algorithm": algorithm, "seed": seed, "tuned": ["k1", "k2"], "best_gains": gains,
+         "best_fitness": fitness, "study": {"scenario2": dict(zero), "heldout": held},
+         "study_heldout": len(per["fitness"]), "study_version": study.STUDY_VERSION}
+    if on_bound is not None:
+        r["on_bound"] = on_bound
+    return r
+
+
+def _per(fitness, ise):
+    fitness, ise = np.asarray(fitness, float), np.asarray(ise, float)
+    return {"fitness": fitness, "ise": ise, "effort_term": fitness - ise}
+
+
+def test_paired_test_is_the_hand_computation_with_scipy():
+    """Per realisation, each controller's value is the mean over its seeds' winners; the
+    Wilcoxon signed-rank test, mean difference, t interval and wins are those of scipy by
+    hand on those means."""
+    from scipy.stats import t, wilcoxon
+
+    fa = [[0.50, 0.61, 0.50, 0.70], [0.52, 0.60, 0.52, 0.69]]  # stsm, two seeds
+    fb = [[0.49, 0.57, 0.56, 0.64], [0.47, 0.59, 0.54, 0.66]]  # pid
+    ia = [[0.4, 0.5, 0.45, 0.6], [0.41, 0.49, 0.47, 0.58]]
+    ib = [[0.39, 0.47, 0.46, 0.50], [0.37, 0.50, 0.44, 0.55]]
+    results = {
+        "stsm": [_hand_record("pso", s, [1.0, 2.0], 0.5, _per(fa[s], ia[s])) for s in (0, 1)],
+        "pid": [_hand_record("pso", s, [1.0, 2.0], 0.4, _per(fb[s], ib[s])) for s in (0, 1)],
+    }
+    summary = study.summarize_study(results, ["pso"], ["scenario2"])
+    tests = {q["quantity"]: q for q in summary["paired"]}
+    assert set(tests) == set(study.PAIRED_QUANTITIES)
+    for q, (xa, xb) in {"heldout/fitness": (fa, fb), "heldout/ise": (ia, ib),
+                        "heldout/effort_term": (np.subtract(fa, ia),
+                                                np.subtract(fb, ib))}.items():
+        a, b = np.mean(xa, axis=0), np.mean(xb, axis=0)
+        d = a - b
+        ref = wilcoxon(a, b)
+        half = t.ppf(0.975, 3) * np.std(d, ddof=1) / 2.0
+        got = tests[q]
+        assert (got["a"], got["b"], got["n"]) == ("stsm", "pid", 4)
+        assert got["W"] == pytest.approx(float(ref.statistic))
+        assert got["p_value"] == pytest.approx(float(ref.pvalue))
+        assert got["mean_difference"] == pytest.approx(float(np.mean(d)))
+        assert got["ci95"] == pytest.approx([np.mean(d) - half, np.mean(d) + half])
+        assert (got["wins_a"], got["wins_b"]) == (int(np.sum(d < 0)), int(np.sum(d > 0)))
+    fit = tests["heldout/fitness"]
+    assert (fit["wins_a"], fit["wins_b"], fit["method"]) == (1, 3, "exact")
+    # U of the rank-sum check is stsm's: every stsm tuning fitness above pid's
+    rank = next(r for r in summary["ranksum"] if r["quantity"] == "tuning/fitness")
+    assert rank["U"] == 4.0
+
+
+def test_paired_test_identical_values_and_old_records():
+    """All differences 0: p = 1 and no crash; records evaluated by the first version (no
+    ise / effort_term lists, no new metrics) are read: NaN cells, no paired test for them."""
+    from ieho_jax.tuning.stats import paired_test
+
+    same = paired_test([0.5, 0.6, 0.7], [0.5, 0.6, 0.7])
+    assert (same["p_value"], same["W"], same["wins_a"], same["wins_b"]) == (1.0, 0.0, 0, 0)
+    assert same["ci95"] == [0.0, 0.0] and same["method"] == "identical"
+    tied = paired_test([1.0, 2.0, 3.0, 4.0], [2.0, 3.0, 4.0, 5.0])  # tied |d|: permutation
+    assert tied["method"] == "permutation" and tied["p_value"] == pytest.approx(0.125)
+    per = _per([0.5, 0.6, 0.7], [0.4, 0.5, 0.6])
+    results = {c: [_hand_record("pso", s, [1.0, 2.0], 0.5, per) for s in (0, 1)]
+               for c in ("stsm", "pid")}
+    summary = study.summarize_study(results, ["pso"], ["scenario2"])
+    assert {t["p_value"] for t in summary["paired"]} == {1.0}
+    for rs in results.values():
+        for r in rs:
+            held = r["study"]["heldout"]
+            for key in ("ise_per_realisation", "effort_term_per_realisation",
+                        *study.NEW_METRICS):
+                del held[key]
+            del r["study_version"]
+    summary = study.summarize_study(results, ["pso"], ["scenario2"])
+    assert [t["quantity"] for t in summary["paired"]] == ["heldout/fitness"]
+    cell = summary["cells"]["pso"]["pid"]
+    assert np.isnan(cell["heldout/effort_term"]["median"])
+    assert np.isnan(cell["tuning/reevaluated"]["median"])  # no record["reevaluation"]
+
+
+def test_on_bound_counts_from_records_and_from_bounds():
+    per = _per([0.5, 0.6], [0.4, 0.5])
+    stsm = [_hand_record("pso", 0, [1.0, 2.0], 0.5, per, on_bound={"k2": "upper"}),
+            _hand_record("pso", 1, [1.0, 2.0], 0.5, per, on_bound={"k2": "upper",
+                                                                   "k1": "lower"}),
+            _hand_record("pso", 2, [1.0, 2.0], 0.5, per, on_bound={})]
+    # no on_bound key: computed from best_gains and the given box (0.1 % of the width)
+    pid = [_hand_record("pso", 0, [0.0, 5.0], 0.4, per),
+           _hand_record("pso", 1, [0.0005, 9.995], 0.4, per),
+           _hand_record("pso", 2, [0.5, 9.0], 0.4, per)]
+    summary = study.summarize_study({"stsm": stsm, "pid": pid}, ["pso"], ["scenario2"],
+                                    bounds={"pid": ([0.0, 0.0], [1.0, 10.0])})
+    counts = summary["on_bound_counts"]["pso"]
+    assert counts["stsm"] == {"k1": {"lower": 1, "upper": 0}, "k2": {"lower": 0, "upper": 2}}
+    assert counts["pid"] == {"k1": {"lower": 2, "upper": 0}, "k2": {"lower": 0, "upper": 1}}
+    from ieho_jax.report.study import on_bound_text
+
+    assert on_bound_text(counts["stsm"], 3) == "k1: 1/3 lower, k2: 2/3 upper"
+
+
+@pytest.fixture(scope="module")
+def tiny_setups():
+    kw = dict(seeds=2, population_size=8, num_generations=2, T=3.0, dt=0.01, eval_dt=0.01,
+              scenarios=["scenario2"], heldout=4)
+    with pytest.warns(Warning):  # tuning on scenario1, evaluating on scenario2
+        return {objective: study.prepare_study(["pid"], ["pso"], objective=objective, **kw,
+                                               **({"control_dt": 0.02}
+                                                  if objective == "hardware" else {}))
+                for objective in ("paper", "realistic", "hardware")}
+
+
+GAINS = np.array([[20.0, 1.0, 0.5], [40.0, 2.0, 0.0]])  # Kp, Ki, Kd of two winners
+
+
+def test_noise_free_chattering_below_noisy_and_equal_without_noise(tiny_setups):
+    noisy = study.evaluate_winners(GAINS, tiny_setups["realistic"].compares["pid"], 4)
+    quiet = study.evaluate_winners(GAINS, tiny_setups["paper"].compares["pid"], 4)
+    for row in noisy:
+        for ev in ("scenario2", "heldout"):
+            m = row[ev]
+            assert m["chattering_noise_free_per_s"] < 0.9 * m["chattering_per_s"]
+            assert m["chattering_per_s"] == pytest.approx(m["chattering"] / 3.0)
+    for row in quiet:  # the paper objective has no noise: the rerun is the same run
+        m = row["scenario2"]
+        assert m["chattering_noise_free_per_s"] == m["chattering_per_s"]
+        assert m["effort_term"] == 0.0  # rho = 0 on the paper objective
+        held = row["heldout"]  # held-out: realistic conditions, noisy
+        assert held["chattering_noise_free_per_s"] < held["chattering_per_s"]
+    held = noisy[0]["heldout"]
+    np.testing.assert_allclose(np.add(held["ise_per_realisation"],
+                                      held["effort_term_per_realisation"]),
+                               held["fitness_per_realisation"], rtol=1e-5)
+    assert held["effort_term"] == pytest.approx(1e-3 * held["effort"], rel=1e-6)
+
+
+def test_hardware_heldout_keeps_the_sampled_data_settings(tiny_setups):
+    """The held-out evaluation of a hardware task runs its sampled-data robot (it fell back
+    to the continuous-time robot: task.replace(objective="robust") dropped control_dt)."""
+    cmp = tiny_setups["hardware"].compares["pid"]
+    held = study.heldout_task(cmp.task)
+    assert (held.control_dt, held.integrator, held.delay) == (0.02, "rk4", 1)
+    assert held.objective.name == "robust"
+    hw = study.evaluate_winners(GAINS, cmp, 4)
+    rl = study.evaluate_winners(GAINS, tiny_setups["realistic"].compares["pid"], 4)
+    ref = evaluate_ensemble(GAINS[0], scenario="scenario1", dt=0.01, T=3.0,
+                            controller="pid", objective="robust", control_dt=0.02,
+                            integrator="rk4", delay=1, num_realisations=4)
+    np.testing.assert_allclose(hw[0]["heldout"]["fitness_per_realisation"], ref["fitness"],
+                               rtol=1e-5)
+    assert not np.allclose(hw[0]["heldout"]["fitness_per_realisation"],
+                           rl[0]["heldout"]["fitness_per_realisation"], rtol=1e-3)
+
+
+def test_old_study_records_are_evaluated_again_not_tuned_again(tiny_setups):
+    """A record without study_version (the first evaluation) is evaluated again when the
+    study resumes; its tuning is kept; one of this version is left alone."""
+    from ieho_jax.report.study import check_study_evaluation
+
+    setup = tiny_setups["realistic"]
+    full = study.run_study(setup)["pid"]
+    assert {r["study_version"] for r in full} == {study.STUDY_VERSION}
+    old = json.loads(json.dumps(full))
+    for r in old:
+        del r["study_version"]
+        for key in ("ise_per_realisation", "effort_term_per_realisation",
+                    *study.NEW_METRICS):
+            del r["study"]["heldout"][key]
+        r["history"] = [h + 1.0 for h in r["history"]]  # marks the tuning as kept
+    assert check_study_evaluation(old[0], ["scenario2"], 4) is None
+    redone = []
+    again = study.run_study(setup, done={"pid": old},
+                            on_batch=lambda c, a, records: redone.extend(records))["pid"]
+    assert [r["seed"] for r in redone] == [0, 1]
+    for r, f in zip(again, full):
+        assert r["history"] == [h + 1.0 for h in f["history"]]  # not tuned again
+        assert r["study_version"] == study.STUDY_VERSION
+        assert json.dumps(r["study"], sort_keys=True) == json.dumps(f["study"],
+                                                                    sort_keys=True)
+    redone.clear()
+    study.run_study(setup, done={"pid": again},
+                    on_batch=lambda c, a, records: redone.extend(records))
+    assert redone == []
+
+
+def test_study_writes_the_paired_table_and_the_new_columns(tiny_study):
+    out, _ = tiny_study
+    summary = json.loads((out / "study_summary.json").read_text())
+    paired = [t for t in summary["paired"] if t["quantity"] == "heldout/fitness"]
+    assert len(paired) == 1 and paired[0]["n"] == DEFAULT_HELDOUT
+    assert paired[0]["wins_a"] + paired[0]["wins_b"] <= DEFAULT_HELDOUT
+    assert set(summary["on_bound_counts"]["pso"]) == {"stsm", "pid"}
+    md = (out / "study_paired.md").read_text()
+    assert "Wilcoxon" in md and "| PSO | held-out fitness | stsm | pid |" in md
+    assert (out / "study_paired.csv").read_text().startswith("algorithm,quantity,a,b,n,")
+    table = (out / "study_table.md").read_text()
+    for text in ("best of noisy evaluations", "re-evaluated on fresh noise", "ρ·effort",
+                 "noise-free TV(τ)/T (N m/s)", "on a bound"):
+        assert text in table, text
+    assert "Reproducibility check" in (out / "study_ranksum.md").read_text()

@@ -305,6 +305,9 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
         finished = [dict(r) for r in done.get(controller, ())]
 
         def evaluated(algorithm, records, controller=controller, cmp=cmp):
+            for r in records:  # records written without it (by an earlier version)
+                if not isinstance(r.get("on_bound"), Mapping):
+                    r["on_bound"] = bound_report(r["best_gains"], cmp.task)
             need = [r for r in records if not is_evaluated(r, setup.heldout)]
             if need:
                 rows = evaluate_winners([r["best_gains"] for r in need], cmp, setup.heldout)
@@ -373,6 +376,17 @@ def on_bound(values, lower, upper, tuned: Sequence[str], tol: float = 1e-3) -> d
         elif v[i] >= hi[i] - width[i]:
             out[name] = "upper"
     return out
+
+
+def bound_report(values, task: Task) -> dict:
+    """{name: "lower" | "upper"} of a winner's values on a bound of ``task``'s box:
+    :func:`ieho_jax.tuning.reliability.bound_report` where the package has it, else
+    :func:`on_bound` with the task's bounds (the same rule)."""
+    try:
+        from ieho_jax.tuning.reliability import bound_report as report
+    except ImportError:
+        return on_bound(values, task.lower, task.upper, task.tuned)
+    return dict(report(np.asarray(values, float), task))
 
 
 def _record_on_bound(record: Mapping, bounds) -> dict | None:
