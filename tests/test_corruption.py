@@ -21,7 +21,7 @@ from ieho_jax.report import study as report_study
 from ieho_jax.tuning import checkpoint as ckpt
 from ieho_jax.tuning import prepare_compare, run_compare
 from ieho_jax.tuning.compat import upgrade_compare_config
-from ieho_jax.tuning.study import prepare_study
+from ieho_jax.tuning.study import STUDY_VERSION, prepare_study
 from ieho_jax.tuning.sweep import read_records, sweep
 from ieho_jax.util.files import FileWarning
 
@@ -241,15 +241,17 @@ def _evaluated_record(setup, controller, seed):
     tuned = cmp.config["task"]["tuned"]
     metrics = {"ise_x": 0.1, "ise_y": 0.2, "iae_x": 0.3, "iae_y": 0.4, "diverged": False}
     scen = {m: 1.0 for m in ("ise", "iae", "peak_error", "effort", "chattering",
-                             "max_torque")}
+                             "max_torque", "effort_term", "chattering_per_s",
+                             "chattering_noise_free_per_s")}
     study = {sc: dict(scen) for sc in cmp.eval_scenarios}
     study["heldout"] = {"fitness": 1.0, **scen, "diverged_fraction": 0.0,
-                        "fitness_per_realisation": [1.0] * setup.heldout}
+                        **{f"{m}_per_realisation": [1.0] * setup.heldout
+                           for m in ("fitness", "ise", "effort_term")}}
     return {"algorithm": "pso", "seed": seed, "tuned": list(tuned),
             "best_gains": [1.0] * len(tuned), "best_fitness": 1.0, "history": [1.0, 1.0],
             "metrics": {sc: dict(metrics) for sc in cmp.eval_scenarios},
             "run_time_s": 0.1, "study": study, "study_heldout": setup.heldout,
-            "controller": controller}
+            "study_version": STUDY_VERSION, "controller": controller}
 
 
 def test_study_directory_damaged_parts(tmp_path):

@@ -19,10 +19,11 @@ kinematic constants: the *cascade*), then evaluates every winner the same way:
 
 :func:`summarize_study` gives median [IQR] over seeds per (algorithm, controller), paired
 Wilcoxon signed-rank tests between every pair of controllers at the same algorithm over the
-held-out realisations (:func:`paired_test`: which controller is better), two-sided
-Mann-Whitney U tests over the optimiser seeds (a reproducibility check: whether the tuning
-finds the same answer every seed, not which controller is better) and the count of runs whose
-winner is on a bound. Nothing here writes files (the CLI and :mod:`ieho_jax.report.study` do).
+held-out realisations (:func:`~ieho_jax.tuning.stats.paired_test`: which controller is
+better), two-sided Mann-Whitney U tests over the optimiser seeds (a reproducibility check:
+whether the tuning finds the same answer every seed, not which controller is better) and the
+count of runs whose winner is on a bound. Nothing here writes files (the CLI and
+:mod:`ieho_jax.report.study` do).
 """
 
 from __future__ import annotations
