@@ -464,3 +464,27 @@ def test_study_writes_the_paired_table_and_the_new_columns(tiny_study):
                  "noise-free TV(τ)/T (N m/s)", "on a bound"):
         assert text in table, text
     assert "Reproducibility check" in (out / "study_ranksum.md").read_text()
+
+
+def test_study_table_ranks_by_the_reevaluated_fitness():
+    """pid's tuning fitness is the lower, but re-evaluated on fresh noise stsm's is: the
+    table ranks stsm first, and by the tuning fitness when a controller lacks it."""
+    from ieho_jax.report.study import study_table
+
+    with pytest.warns(Warning):
+        setup = study.prepare_study(["stsm", "pid"], ["pso"], seeds=2, T=3.0, dt=0.01,
+                                    eval_dt=0.01, scenarios=["scenario2"], heldout=2)
+    per = _per([0.5, 0.6], [0.4, 0.5])
+    res = {c: [_hand_record("pso", s, [1.0, 2.0], f, per) for s in (0, 1)]
+           for c, f in (("stsm", 0.5), ("pid", 0.4))}
+    for c, again in (("stsm", 0.55), ("pid", 0.6)):
+        for r in res[c]:
+            r["reevaluation"] = {"mean": again}
+    md, csv_text = study_table(study.summarize_study(res, ["pso"], ["scenario2"]), setup)
+    assert "| PSO | stsm | 1 | 0.5 [0.5, 0.5] | 0.55 [0.55, 0.55] |" in md
+    assert "| PSO | pid | 2 | 0.4 [0.4, 0.4] | 0.6 [0.6, 0.6] |" in md
+    assert "pso,pid,tuning/reevaluated,0.6,0.6,0.6,2" in csv_text
+    for r in res["stsm"]:
+        del r["reevaluation"]
+    md, _ = study_table(study.summarize_study(res, ["pso"], ["scenario2"]), setup)
+    assert "| PSO | pid | 1 | 0.4 [0.4, 0.4] |" in md

@@ -182,19 +182,30 @@ def _quantity_label(q: str) -> str:
     return f"{evaluation} {label}"
 
 
-def rank_key(cell: Mapping) -> float:
+def rank_key(cell: Mapping, reevaluated: bool = True) -> float:
     """What the study table ranks a cell by: the median re-evaluated tuning fitness where
-    the records have one, else the median tuning fitness."""
+    there is one (and ``reevaluated``), else the median tuning fitness."""
     again = (cell.get("tuning/reevaluated") or {}).get("median")
-    if again is not None and math.isfinite(again):
+    if reevaluated and again is not None and math.isfinite(again):
         return again
     return cell["tuning/fitness"]["median"]
 
 
+def _has_reevaluation(cell: Mapping) -> bool:
+    again = (cell.get("tuning/reevaluated") or {}).get("median")
+    return again is not None and math.isfinite(again)
+
+
 def _ranked(cells: Mapping) -> list[tuple[str, str, Mapping]]:
-    """(algorithm, controller, cell) with each algorithm's controllers best first."""
-    return [(a, c, per_c[c]) for a, per_c in cells.items()
-            for c in sorted(per_c, key=lambda c: rank_key(per_c[c]))]
+    """(algorithm, controller, cell) with each algorithm's controllers best first: by the
+    re-evaluated tuning fitness when every controller has one, else by the tuning fitness
+    (one scale per algorithm, never a mix of the two)."""
+    out = []
+    for a, per_c in cells.items():
+        again = all(_has_reevaluation(cell) for cell in per_c.values())
+        out += [(a, c, per_c[c]) for c in sorted(per_c, key=lambda c: rank_key(per_c[c],
+                                                                              again))]
+    return out
 
 
 def on_bound_text(counts: Mapping, runs: int) -> str:
@@ -214,15 +225,16 @@ def study_table(summary: Mapping, setup) -> tuple[str, str]:
     quantities = summary["quantities"]
     groups: dict = {}
     for q in quantities:
-        evaluation, metric = q.split("/")
+        groups.setdefault(q.split("/")[0], set()).add(q)
+    sections = []
+    for evaluation, present in groups.items():
         shown = {"tuning": ("fitness", "reevaluated"),
                  _study.HELDOUT: HELDOUT_TABLE_METRICS}.get(evaluation, TABLE_METRICS)
-        if metric in shown:
-            groups.setdefault(evaluation, []).append(q)
-    sections = []
-    for evaluation, qs in groups.items():
-        header = ["algorithm", "controller"] + [_quantity_label(q).replace(
-            f"{evaluation} ", "") if evaluation != "tuning" else _quantity_label(q) for q in qs]
+        qs = [f"{evaluation}/{m}" for m in shown if f"{evaluation}/{m}" in present]
+        prefix = "held-out " if evaluation == _study.HELDOUT else f"{evaluation} "
+        header = ["algorithm", "controller"] + [_quantity_label(q).removeprefix(prefix)
+                                                if evaluation != "tuning"
+                                                else _quantity_label(q) for q in qs]
         if evaluation == "tuning":
             header.insert(2, "rank")
         rows = []
@@ -235,7 +247,7 @@ def study_table(summary: Mapping, setup) -> tuple[str, str]:
         title = {"tuning": "Tuning fitness (the objective, on the tuning scenario): the best "
                  "of the noisy evaluations the optimiser saw, and the winner re-evaluated "
                  "on fresh noise (–: a noise-free objective, or a record without it); "
-                 "ranked by the re-evaluated value where there is one",
+                 "ranked by the re-evaluated value where every controller has one",
                  _study.HELDOUT: f"Held-out robust ensemble ({setup.heldout} realisations of "
                  "noise, disturbance pulses and model uncertainty; realistic conditions; "
                  "mean over the realisations; fitness = ISE + ρ·effort)"}.get(
