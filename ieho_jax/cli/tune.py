@@ -100,6 +100,7 @@ def print_report(result, files) -> None:
         fitness_formula,
         gains_table,
         metrics_table,
+        reevaluation_line,
         robust_table,
         sig,
     )
@@ -115,10 +116,18 @@ def print_report(result, files) -> None:
               f"{result.backend} backend; "
               f"dt = {task['dt']:g} s, T = {task['T']:g} s")
     con.print()
+    re = result.reevaluation
+    label = ("tuning fitness (best of noisy evaluations)" if re is not None else "fitness")
     con.print(gains_table(result.tuned, result.best_gains, result.controller,
-                          bounds=task.get("bounds"),
-                          title=f"best values: fitness {sig(result.best_fitness)} at "
+                          bounds=task.get("bounds"), on_bound=result.on_bound,
+                          title=f"best values: {label} {sig(result.best_fitness)} at "
                           f"dt = {task['dt']:g} s"))
+    if re is not None:
+        con.print(f"  {reevaluation_line(re)} (at dt = {re['dt']:g} s, the unbiased "
+                  "fitness)", soft_wrap=True)
+    bound_warning = result.bound_warning
+    if bound_warning:
+        con.print(f"warning: {bound_warning}", soft_wrap=True)
     con.print()
     con.print(metrics_table(result.metrics, title=f"metrics at dt = {task['eval_dt']:g} s",
                             rho=task.get("rho"), horizon=task["T"]))

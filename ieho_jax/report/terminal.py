@@ -66,9 +66,16 @@ def _table(*columns: str, title: str | None = None, right: Sequence[int] = ()):
 
 
 def gains_table(names: Sequence[str], values: Sequence[float], controller: str,
-                bounds: Mapping | None = None, title: str | None = None):
-    """The tuned values with their names, units (and search boxes, when given)."""
-    columns = ["parameter", "value", "unit"] + (["search box"] if bounds else []) + ["meaning"]
+                bounds: Mapping | None = None, title: str | None = None,
+                on_bound: Mapping[str, str] | None = None):
+    """The tuned values with their names, units (and search boxes, when given).
+
+    on_bound: {name: "lower" | "upper"} of the values on a bound of the search box
+    (:func:`ieho_jax.tuning.reliability.bound_report`): marked "at upper bound" etc. in a
+    column of their own (shown only when some value is on a bound)."""
+    marks = dict(on_bound or {})
+    columns = (["parameter", "value", "unit"] + (["search box"] if bounds else [])
+               + (["bound"] if marks else []) + ["meaning"])
     table = _table(*columns, title=title, right=(1,))
     for name, value in zip(names, values):
         unit, description = parameter_info(name, controller)
@@ -76,8 +83,19 @@ def gains_table(names: Sequence[str], values: Sequence[float], controller: str,
         if bounds:
             lo, hi = bounds[name]
             row.append(f"[{lo:g}, {hi:g}]")
+        if marks:
+            row.append(f"at {marks[name]} bound" if name in marks else "")
         table.add_row(*row, description)
     return table
+
+
+def reevaluation_line(reevaluation: Mapping) -> str:
+    """The winner's re-evaluation on fresh noise keys in words: "re-evaluated on 32 fresh
+    noise keys: mean X [lo, hi] (95 %)"."""
+    lo, hi = reevaluation["ci95"]
+    return (f"re-evaluated on {reevaluation['n']} fresh noise keys: mean "
+            f"{sig(reevaluation['mean'])} [{sig(lo)}, {sig(hi)}] (95 %), std "
+            f"{sig(reevaluation['std'], 3)}")
 
 
 def fitness_formula(rho: float | None, objective: Mapping | str | None = None) -> str:

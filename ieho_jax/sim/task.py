@@ -70,6 +70,9 @@ DEFAULT_T = 63.0  # s, horizon
 EVAL_DT = 1e-3  # s, step of reported metrics, tables and figures
 DEFAULT_PENALTY = 1e6  # fitness of a diverged rollout (docs/model.md#metrics)
 DEFAULT_SMOOTH_EPS = 1e-2  # width of the smooth surrogate of the STSM law
+# fresh noise keys on which the winner of a noisy objective is re-evaluated
+# (ieho_jax.tuning.reliability.reevaluate; docs/model.md#reading_a_result)
+NUM_REEVALUATIONS = 32
 FORMAT = "ieho_jax.task/1"
 HORIZON_RTOL = 1e-6  # T must be N dt to this relative tolerance
 
@@ -394,6 +397,10 @@ def _check_integrator(value, resolved) -> str:
                          f"{value!r}", "integrator")
 
 
+def _check_reevaluations(value, resolved) -> int:
+    return check_int("reevaluations", value, 2)
+
+
 def _check_delay(value, resolved) -> int:
     delay = check_int("delay", value, 0)
     if delay == 0:
@@ -644,6 +651,11 @@ class Task:
         0, "whole control samples between computing a torque and applying it (0 is applied "
         "until the first arrives)", check=_check_delay, follows="objective",
         flag=Flag(kind="int"))
+    # Written only when set too (configs and run ids of earlier tasks unchanged).
+    reevaluations: int = setting(
+        NUM_REEVALUATIONS, "fresh noise keys on which the winner of a noisy objective is "
+        "re-evaluated at the tuning dt (its unbiased fitness, docs/model.md#reading_a_result)",
+        check=_check_reevaluations, flag=Flag(kind="int", metavar="M"))
 
     def __post_init__(self):
         check_fields(self, _default_of)

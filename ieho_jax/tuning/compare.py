@@ -22,7 +22,7 @@ from ieho_jax.sharding import num_devices
 from ieho_jax.sim.api import simulate
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import Task, make_task, option_names, task_options
-from ieho_jax.tuning import engine
+from ieho_jax.tuning import engine, reliability
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -168,6 +168,7 @@ def prepare_compare(
         for a, name in zip(algorithms, names)
     }
     engine.guard_reports(the_task, len(budget.seeds))
+    reliability.guard_reevaluation(the_task, len(budget.seeds))
     first = next(iter(plans.values()))
     fingerprints = {a: p.identity for a, p in plans.items() if p.identity is not None}
     config = jsonable({
@@ -226,6 +227,8 @@ def run_compare(
                                              backend=plan.backend)
             per_scenario[sc] = rows
             compile_s += c
+        reevaluations, c = reliability.reevaluate(winners, setup.task, with_compile_time=True)
+        compile_s += c
         batch = []
         for i, seed in enumerate(missing):
             record = {
@@ -236,6 +239,8 @@ def run_compare(
                 "best_fitness": float(best_fitness[i]),
                 "history": history[i].tolist(),
                 "metrics": {sc: rows[i] for sc, rows in per_scenario.items()},
+                "on_bound": reliability.bound_report(winners[i], setup.task),
+                "reevaluation": reevaluations[i],
                 "run_time_s": run_s / len(missing),  # the batch's run time, per seed
                 "batch_run_time_s": run_s,
                 "batch_compile_time_s": compile_s,
@@ -282,8 +287,13 @@ def compare(
 
     Returns:
       Tidy records, one dict per (algorithm, seed): ``algorithm, seed, tuned, best_gains,
-      best_fitness, history (G,), metrics {scenario: {metric: value}}, run_time_s`` (the
-      batch's generation time divided by its seeds), batch timings and ``num_devices``.
+      best_fitness, history (G,), metrics {scenario: {metric: value}}, on_bound, reevaluation,
+      run_time_s`` (the batch's generation time divided by its seeds), batch timings and
+      ``num_devices``. ``on_bound``: {tuned name: "lower" | "upper"} of the winner's values
+      on a bound of the search box; ``reevaluation``: None for a noise-free objective, else
+      the winner's tuning fitness on fresh noise keys
+      (:func:`ieho_jax.tuning.reliability.reevaluate`). Records of earlier versions lack
+      both keys.
     """
     setup = prepare_compare(algorithms, scenarios, seeds, **kwargs)
     return run_compare(setup, done=done, progress=progress, on_batch=on_batch)

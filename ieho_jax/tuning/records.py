@@ -67,6 +67,9 @@ def check_record(record) -> str | None:
         "batch_seeds": schema.sequence(schema.integer(0)),
         "num_devices": schema.integer(1),
         "finished_at": finite,
+        # written since issue 24 (lines of earlier versions lack them)
+        "on_bound": schema.mapping(schema.text(("lower", "upper"))),
+        "reevaluation": _reevaluation_check,
     })
     if why:
         return why
@@ -78,6 +81,17 @@ def check_record(record) -> str | None:
     if record["config"].get("seed", record["seed"]) != record["seed"]:
         return "seed differs from its config's"
     return None
+
+
+def _reevaluation_check(value) -> str | None:
+    """None, or the winner's re-evaluation on fresh noise keys (``reliability.reevaluate``;
+    a non-finite mean is written as null)."""
+    if value is None:
+        return None
+    maybe = schema.number(finite=False, optional=True)
+    return schema.fields(value, {"mean": maybe, "n": schema.integer(2)},
+                         {"ci95": schema.sequence(maybe, length=2), "std": maybe,
+                          "dt": schema.number(), "seed": schema.integer()})
 
 
 def _is_record_line(line: bytes) -> bool:

@@ -30,7 +30,7 @@ from ieho_jax.optimizers.registry import algorithm_name, get_factory, static_opt
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import make_task, option_names, task_options
-from ieho_jax.tuning import engine
+from ieho_jax.tuning import engine, reliability
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.tuning.compare import check_algorithms, check_scenarios
 from ieho_jax.tuning.records import (
@@ -193,6 +193,7 @@ def prepare_sweep(
                     configs[s] = tune_config(plan, s, imports)
                     ids[s] = run_id(configs[s])
                 batches.append(SweepBatch(name, jsonable(point), sc, plan, configs, ids))
+    reliability.guard_reevaluation(the_task, len(seeds))
     batches_all = batches
     if part is not None:
         batches = batches[index::count]
@@ -289,6 +290,8 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
     best_fitness = np.asarray(state.best_fitness, dtype=float)
     rows, c = engine.evaluate_values(winners, batch.plan.task, backend=batch.plan.backend)
     compile_s += c
+    reevaluations, c = reliability.reevaluate(winners, batch.plan.task, with_compile_time=True)
+    compile_s += c
     records = []
     for i, s in enumerate(missing):
         record = {
@@ -303,6 +306,8 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
             "best_fitness": float(best_fitness[i]),
             "history": history[i].tolist(),
             "metrics": rows[i],
+            "on_bound": reliability.bound_report(winners[i], batch.plan.task),
+            "reevaluation": reevaluations[i],
             "num_evaluations": batch.plan.population_size * batch.plan.num_generations,
             "run_time_s": run_s / len(missing),
             "batch_run_time_s": run_s,
@@ -355,10 +360,12 @@ def sweep(
 
     Returns:
       One record per run (also the lines of ``out``): ``run_id, algorithm, scenario, seed,
-      grid, objective, best_gains, best_fitness, history, metrics, num_evaluations,
-      run_time_s`` (batch time / seeds), batch timings, ``num_devices``, ``finished_at`` and
-      ``config`` (``ieho_jax.tune(**config)`` reruns that run alone). Every input, and that
-      ``out`` is writable, is checked before anything compiles.
+      grid, objective, best_gains, best_fitness, history, metrics, on_bound, reevaluation,
+      num_evaluations, run_time_s`` (batch time / seeds), batch timings, ``num_devices``,
+      ``finished_at`` and ``config`` (``ieho_jax.tune(**config)`` reruns that run alone).
+      ``on_bound`` and ``reevaluation`` are those of :class:`~ieho_jax.TuneResult`
+      (:mod:`ieho_jax.tuning.reliability`); lines of earlier versions lack them. Every
+      input, and that ``out`` is writable, is checked before anything compiles.
     """
     setup = prepare_sweep(out, algorithms, grid, scenarios, seeds, **kwargs)
     return run_sweep(setup, progress=progress, on_batch=on_batch)

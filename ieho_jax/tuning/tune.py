@@ -30,7 +30,7 @@ from ieho_jax.sim.kernel import DEFAULT_BACKEND
 from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
-from ieho_jax.tuning import compat, engine
+from ieho_jax.tuning import compat, engine, reliability
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -77,6 +77,31 @@ class TuneResult:
     # relative difference and whether it exceeds 2 % (engine.discretisation_check); None
     # when eval_dt equals dt.
     discretisation: dict | None = None
+    # {tuned name: "lower" | "upper"} of the best values on (within reliability.BOUND_RTOL
+    # of the box width of) a bound of the search box: the box decided them; {} when none.
+    on_bound: dict = dataclasses.field(default_factory=dict)
+    # A noisy objective (noise or an ensemble): the tuning fitness of the best values on
+    # ``reevaluations`` fresh noise keys at the tuning dt (reliability.reevaluate: "mean",
+    # "ci95", "std", "n", "dt", "seed"); None for a noise-free one (its fitness is exact).
+    reevaluation: dict | None = None
+
+    @property
+    def unbiased_fitness(self) -> float:
+        """The winner's fitness without the optimism of a minimum over noisy evaluations:
+        the re-evaluated mean for a noisy objective, else ``best_fitness`` (exact)."""
+        r = self.reevaluation
+        return self.best_fitness if r is None else r["mean"]
+
+    @property
+    def bound_warning(self) -> str | None:
+        """One line naming the best values on a bound of the search box and how to widen it
+        (None when none is)."""
+        if not self.on_bound:
+            return None
+        from ieho_jax.tuning.reliability import bound_warning
+
+        return bound_warning(make_task(self.config["task"]), self.best_solution,
+                             self.on_bound)
 
     @property
     def discretisation_warning(self) -> str | None:
@@ -116,6 +141,21 @@ class TuneResult:
         out["history"] = list(self.history)
         out["tuned"] = list(self.tuned)
         return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping) -> "TuneResult":
+        """The result of a :meth:`to_dict` (a ``result.json``), also one written by an earlier
+        version: keys it lacks take their defaults (``on_bound`` {}, ``reevaluation`` None,
+        ...), keys this version does not know (``files``) are ignored."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in data.items() if k in known}
+        kw["best_solution"] = tuple(data["best_gains"] if "best_gains" in data
+                                    else data["best_solution"])
+        for k in ("history", "tuned"):
+            if k in kw:
+                kw[k] = tuple(kw[k])
+        kw["on_bound"] = dict(kw.get("on_bound") or {})
+        return cls(**kw)
 
 
 def tune_config(plan: engine.Plan, seed: int, imports: Sequence[str] = (), **extra) -> dict:
@@ -281,6 +321,8 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         eval_compile_s += disc.pop("compile_time_s")
     ensemble = task.objective.ensemble
     robust_metrics = robust_report(best, task) if ensemble is not None else None
+    (reevaluation,), c = reliability.reevaluate(best[None], task, with_compile_time=True)
+    eval_compile_s += c
     return TuneResult(
         algorithm=plan.algorithm,
         scenario=task.scenario.name,
@@ -301,6 +343,8 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         tuned=tuple(task.tuned),
         backend=plan.backend,
         discretisation=disc,
+        on_bound=reliability.bound_report(best, task),
+        reevaluation=reevaluation,
     )
 
 
@@ -308,6 +352,7 @@ def guard_report(task: Task) -> None:
     """Refuse, before the run compiles, a final report (:func:`_result`) that would not fit."""
     ensemble = task.objective.ensemble
     engine.guard_reports(task, 1, heldout=None if ensemble is None else ensemble.heldout)
+    reliability.guard_reevaluation(task, 1)
 
 
 def robust_report(best, task: Task) -> dict:
