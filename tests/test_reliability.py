@@ -141,8 +141,10 @@ NOISY = dict(objective="realistic", **SMALL)
 
 @pytest.fixture(scope="module")
 def noisy_records():
-    setup = prepare_compare(["ieho"], ["scenario1"], range(4),
-                                    hyperparams={"ieho": {"num_clans": 5}}, **NOISY)
+    # 30 generations, each on fresh noise: the best-so-far is a minimum over 30 noise draws
+    setup = prepare_compare(["ieho"], ["scenario1"], range(4), tuning_scenario="scenario1",
+                            hyperparams={"ieho": {"num_clans": 5}},
+                            **{**NOISY, "num_generations": 30})
     return setup, run_compare(setup)
 
 
@@ -159,6 +161,7 @@ def test_compare_records_carry_both_keys_and_the_reevaluation_is_less_optimistic
     tuning = np.mean([r["best_fitness"] for r in records])
     fresh = np.mean([r["reevaluation"]["mean"] for r in records])
     assert fresh >= tuning, (fresh, tuning)
+    assert sum(r["reevaluation"]["mean"] > r["best_fitness"] for r in records) >= 3
 
 
 def test_reevaluate_is_the_objective_on_the_documented_keys(noisy_records):
@@ -182,7 +185,7 @@ def test_tune_reevaluates_a_noisy_winner(noisy_records):
     setup, _ = noisy_records
     result = ieho_jax.tune(num_clans=5, reevaluations=4, **NOISY)
     (expected,) = reliability.reevaluate(np.array(result.best_solution)[None],
-                                         make_task(**NOISY), 4)
+                                         make_task(result.config["task"]), 4)
     assert result.reevaluation == expected
     assert result.unbiased_fitness == expected["mean"]
     assert result.config["task"]["reevaluations"] == 4
