@@ -70,8 +70,8 @@ DEFAULT_T = 63.0  # s, horizon
 EVAL_DT = 1e-3  # s, step of reported metrics, tables and figures
 DEFAULT_PENALTY = 1e6  # fitness of a diverged rollout (docs/model.md#metrics)
 DEFAULT_SMOOTH_EPS = 1e-2  # width of the smooth surrogate of the STSM law
-# fresh noise keys on which the winner of a noisy objective is re-evaluated
-# (ieho_jax.tuning.reliability.reevaluate; docs/model.md#reading_a_result)
+#: Fresh noise keys on which the winner of a noisy objective is re-evaluated by default (the
+#: task setting ``reevaluations``; ieho_jax.tuning.reliability.reevaluate).
 NUM_REEVALUATIONS = 32
 FORMAT = "ieho_jax.task/1"
 HORIZON_RTOL = 1e-6  # T must be N dt to this relative tolerance

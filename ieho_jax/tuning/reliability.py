@@ -68,8 +68,9 @@ def on_bound(values, lower, upper, names: Sequence[str]) -> dict:
 
 def bound_report(values, task: Task) -> dict:
     """:func:`on_bound` of ``values`` (D,) in the task's search box, by tuned name."""
-    lower, upper = task.box  # SEARCH COORDINATES: switch to task.search_box and
-    coords = np.asarray(values, float)  # task.to_search(values) once the search scale exists
+    # SEARCH SCALE: the one line to switch to search coordinates once tasks have them:
+    #     lower, upper, coords = *task.search_box, task.to_search(values)
+    lower, upper, coords = *task.box, np.asarray(values, float)
     return on_bound(coords, lower, upper, task.tuned)
 
 
