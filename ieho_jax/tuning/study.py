@@ -41,6 +41,8 @@ from ieho_jax.sim.objectives import get_objective, setting_names
 from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
+from ieho_jax.tuning.reliability import bound_report as _bound_report
+from ieho_jax.tuning.reliability import reevaluate
 from ieho_jax.tuning.stats import paired_test, quartiles, ranksum, representative_seed
 from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.plugins import import_modules, with_imports
@@ -347,6 +349,11 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
             for r in records:  # records written without it (by an earlier version)
                 if not isinstance(r.get("on_bound"), Mapping):
                     r["on_bound"] = bound_report(r["best_gains"], cmp.task)
+            stale = [r for r in records if "reevaluation" not in r]
+            if stale:  # tuned by an earlier version: the winners on fresh noise keys now
+                again = reevaluate([r["best_gains"] for r in stale], cmp.task)
+                for r, row in zip(stale, again):
+                    r["reevaluation"] = row
             need = [r for r in records if not is_evaluated(r, setup.heldout)]
             if need:
                 rows = evaluate_winners([r["best_gains"] for r in need], cmp, setup.heldout)
@@ -355,7 +362,7 @@ def run_study(setup: StudySetup, *, done: Mapping[str, Iterable[Mapping]] | None
                     r["study_heldout"] = setup.heldout
                     r["study_version"] = STUDY_VERSION
                     r["controller"] = controller
-            if on_batch is not None and need:
+            if on_batch is not None and (need or stale):
                 on_batch(controller, algorithm, records)
             return records
 
@@ -418,14 +425,9 @@ def on_bound(values, lower, upper, tuned: Sequence[str], tol: float = 1e-3) -> d
 
 
 def bound_report(values, task: Task) -> dict:
-    """{name: "lower" | "upper"} of a winner's values on a bound of ``task``'s box:
-    :func:`ieho_jax.tuning.reliability.bound_report` where the package has it, else
-    :func:`on_bound` with the task's bounds (the same rule)."""
-    try:
-        from ieho_jax.tuning.reliability import bound_report as report
-    except ImportError:
-        return on_bound(values, task.lower, task.upper, task.tuned)
-    return dict(report(np.asarray(values, float), task))
+    """{name: "lower" | "upper"} of a winner's values on a bound of ``task``'s box
+    (:func:`ieho_jax.tuning.reliability.bound_report`)."""
+    return dict(_bound_report(np.asarray(values, float), task))
 
 
 def _record_on_bound(record: Mapping, bounds) -> dict | None:
