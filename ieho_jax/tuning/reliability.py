@@ -20,7 +20,7 @@ Nothing here prints, reads or writes files.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 
 import jax
 import numpy as np
@@ -29,13 +29,11 @@ from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.sim.limits import guard_rollout
 from ieho_jax.sim.task import NUM_REEVALUATIONS, Task
 from ieho_jax.tuning import engine
+from ieho_jax.util.box import BOUND_RTOL, on_bound_of
 
 __all__ = ["BOUND_RTOL", "NUM_REEVALUATIONS", "REEVAL_SEED", "bound_report", "bound_warning",
            "guard_reevaluation", "is_noisy", "on_bound", "reevaluate", "reevaluation_keys",
            "widen_hint"]
-
-#: A tuned value within this fraction of its box width of a bound is "on" that bound.
-BOUND_RTOL = 1e-3
 
 #: Seed of the fresh noise keys of :func:`reevaluate`: ``split(fold_in(key(REEVAL_SEED), 0),
 #: num_keys)``. Distinct from ``engine.EVAL_NOISE_SEED`` (2024, the fixed key of reported
@@ -48,22 +46,7 @@ REEVAL_SEED = 907_513
 # Values on the bounds of the search box
 
 
-def on_bound(values, lower, upper, names: Sequence[str]) -> dict:
-    """``{name: "lower" | "upper"}`` for each dimension whose value lies within
-    :data:`BOUND_RTOL` x (upper - lower) of a bound ({} when none). values, lower, upper:
-    (D,)."""
-    v, lo, hi = (np.asarray(a, float).reshape(-1) for a in (values, lower, upper))
-    if not v.shape == lo.shape == hi.shape == (len(names),):
-        raise ValueError(f"on_bound needs {len(names)} values and bounds, got shapes "
-                         f"{v.shape}, {lo.shape}, {hi.shape}")
-    tol = BOUND_RTOL * (hi - lo)
-    out = {}
-    for name, x, a, b, t in zip(names, v, lo, hi, tol):
-        if x <= a + t:
-            out[str(name)] = "lower"
-        elif x >= b - t:
-            out[str(name)] = "upper"
-    return out
+on_bound = on_bound_of  # the rule (ieho_jax.tuning.stats.on_bound_of)
 
 
 def bound_report(values, task: Task) -> dict:

@@ -7,6 +7,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ieho_jax.tuning.compat import GAIN_NAMES  # records written before "tuned" existed
+from ieho_jax.util.box import BOUND_RTOL, on_bound_of
 from ieho_jax.util.paper import TABLE5_METRICS
 
 
@@ -39,30 +40,23 @@ def all_reevaluated(records: Sequence[Mapping]) -> bool:
 
 #: A winner within this fraction of its box width of a bound is on it (as
 #: ``ieho_jax.tuning.reliability.bound_report`` marks ``record["on_bound"]``).
-ON_BOUND_FRACTION = 1e-3
+ON_BOUND_FRACTION = BOUND_RTOL  # its earlier name
 
 
 def on_bound(record: Mapping, bounds: Mapping | None = None) -> dict | None:
     """{tuned name: "lower" | "upper"} of a record's winner: ``record["on_bound"]``, or for a
     record written before that key existed, computed from its ``best_gains`` and ``bounds``
-    ({name: (lower, upper)}, the task's) with :data:`ON_BOUND_FRACTION`; None when neither
-    is known."""
+    ({name: (lower, upper)}, the task's) by :func:`on_bound_of`; None when neither is
+    known."""
     if isinstance(record.get("on_bound"), Mapping):
         return dict(record["on_bound"])
     if bounds is None:
         return None
     names = record.get("tuned") or GAIN_NAMES
-    out = {}
-    for name, value in zip(names, record["best_gains"]):
-        if name not in bounds:
-            return None
-        lo, hi = (float(v) for v in bounds[name])
-        tol = ON_BOUND_FRACTION * (hi - lo)
-        if value <= lo + tol:
-            out[name] = "lower"
-        elif value >= hi - tol:
-            out[name] = "upper"
-    return out
+    if any(name not in bounds for name in names):
+        return None
+    lower, upper = zip(*(bounds[name] for name in names))
+    return on_bound_of(record["best_gains"], lower, upper, names)
 
 
 def on_bound_counts(records: Sequence[Mapping], names: Sequence[str],

@@ -43,7 +43,13 @@ from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
 from ieho_jax.tuning.reliability import bound_report as _bound_report
 from ieho_jax.tuning.reliability import reevaluate
-from ieho_jax.tuning.stats import paired_test, quartiles, ranksum, representative_seed
+from ieho_jax.tuning.stats import (
+    paired_test,
+    quartiles,
+    ranksum,
+    representative_seed,
+)
+from ieho_jax.util.box import on_bound_of
 from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.plugins import import_modules, with_imports
 
@@ -410,20 +416,6 @@ def quantities(eval_scenarios: Sequence[str]) -> list[tuple[str, str]]:
     return out
 
 
-def on_bound(values, lower, upper, tuned: Sequence[str], tol: float = 1e-3) -> dict:
-    """{name: "lower" | "upper"} of the values within ``tol`` of the box width of a bound
-    (the rule of the records' ``on_bound``; used for records written without it)."""
-    v, lo, hi = (np.asarray(x, float) for x in (values, lower, upper))
-    width = tol * (hi - lo)
-    out = {}
-    for i, name in enumerate(tuned):
-        if v[i] <= lo[i] + width[i]:
-            out[name] = "lower"
-        elif v[i] >= hi[i] - width[i]:
-            out[name] = "upper"
-    return out
-
-
 def bound_report(values, task: Task) -> dict:
     """{name: "lower" | "upper"} of a winner's values on a bound of ``task``'s box
     (:func:`ieho_jax.tuning.reliability.bound_report`)."""
@@ -438,7 +430,7 @@ def _record_on_bound(record: Mapping, bounds) -> dict | None:
     if box is None:
         return None  # nothing to tell from
     tuned = record.get("tuned") or []
-    return on_bound(record["best_gains"], box[0], box[1], tuned)
+    return on_bound_of(record["best_gains"], box[0], box[1], tuned)
 
 
 def _heldout_lists(rs: Sequence[Mapping], metric: str):
