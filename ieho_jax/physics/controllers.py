@@ -281,11 +281,23 @@ class PIDState(NamedTuple):
     prev_e_v: jnp.ndarray  # e_v at the previous step, m/s
     prev_e_w: jnp.ndarray  # e_ω at the previous step, rad/s
     started: jnp.ndarray  # 0 at the first step, 1 after it (ė = 0 at the first step)
+    d_v: jnp.ndarray  # filtered ė_v of the previous step, m/s² (Tf > 0; else 0)
+    d_w: jnp.ndarray  # filtered ė_ω of the previous step, rad/s² (Tf > 0; else 0)
+
+
+class PIDParams(NamedTuple):
+    """The PID's constants (docs/model.md#pid_controller)."""
+
+    Tf: float = 0.0  # s, time constant of the derivative's first-order filter (0: unfiltered)
+    #: Constants a task's config writes only when they differ from these defaults (configs
+    #: and run ids of PID tasks stay those earlier versions wrote).
+    written_when_set = ("Tf",)
 
 
 def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext):
-    """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference
-    (docs/model.md#pid_controller).
+    """U = (ref_dot + Kp e + Ki ∫e dt + Kd ė) / g, ė the backward difference, or with
+    ``Tf > 0`` that difference through a first-order filter (docs/model.md#pid_controller):
+    d[n] = d[n-1] + Ts / (Tf + Ts) (ė_raw[n] − d[n-1]), d = 0 at the first step, Ts = dt.
 
     Anti-windup (conditional integration): when a torque limit is set and either wheel's
     torque (τR, τL) = ((U1 + U2)/2, (U1 − U2)/2) exceeds it at this step, neither integral is
@@ -293,8 +305,15 @@ def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext
     """
     kp, ki, kd = gains
     inv_dt = 1.0 / ctx.dt
-    de_v = state.started * (inp.e_v - state.prev_e_v) * inv_dt
-    de_w = state.started * (inp.e_w - state.prev_e_w) * inv_dt
+    raw_v = state.started * (inp.e_v - state.prev_e_v) * inv_dt
+    raw_w = state.started * (inp.e_w - state.prev_e_w) * inv_dt
+    tf = ctx.params.Tf
+    filtered = tf > 0  # Tf = 0 selects the raw difference: the unfiltered law, bit for bit
+    alpha = ctx.dt / (tf + ctx.dt)
+    d_v = jnp.where(filtered, state.d_v + alpha * (raw_v - state.d_v), 0.0)
+    d_w = jnp.where(filtered, state.d_w + alpha * (raw_w - state.d_w), 0.0)
+    de_v = jnp.where(filtered, d_v, raw_v)
+    de_w = jnp.where(filtered, d_w, raw_w)
     u1 = (inp.u_ref_dot + kp * inp.e_v + ki * state.int_e_v + kd * de_v) * ctx.inv_g1
     u2 = (inp.w_ref_dot + kp * inp.e_w + ki * state.int_e_w + kd * de_w) * ctx.inv_g2
     tau_r, tau_l = wheel_torques(u1, u2)
@@ -306,6 +325,8 @@ def pid_law(gains, inp: ControllerInput, state: PIDState, ctx: ControllerContext
         inp.e_v,
         inp.e_w,
         jnp.ones_like(state.started),
+        d_v,
+        d_w,
     )
     return u1, u2, next_state
 
@@ -321,6 +342,7 @@ PID = Controller(
     ),
     init=zeros_init(PIDState),
     law=pid_law,
+    default_params=PIDParams(),
     description="velocity-loop PID with feed-forward and conditional-integration anti-windup "
     "(docs/model.md#pid_controller)",
 )
@@ -352,10 +374,15 @@ def _real(value) -> float | None:
 
 def check_constants(owner: str, params) -> None:
     """A controller's constants (``default_params`` or a task's ``controller_params``): real
-    finite numbers, and stsm's ``k2_sign`` ±1 (the sign of eq. 22)."""
+    finite numbers, stsm's ``k2_sign`` ±1 (the sign of eq. 22) and pid's ``Tf`` >= 0."""
     if isinstance(params, STSMParams) and _real(params.k2_sign) not in (1.0, -1.0):
         raise ValueError(f"{owner}: k2_sign must be +1 (eq. 22 as derived) or -1 (as printed), "
                          f"got {params.k2_sign!r}")
+    if isinstance(params, PIDParams):
+        tf = _real(params.Tf)
+        if tf is None or not (math.isfinite(tf) and tf >= 0):
+            raise ValueError(f"{owner}: Tf must be a finite time constant >= 0 s (0: the "
+                             f"unfiltered derivative), got {params.Tf!r}")
 
 
 def _check_gain(name: str, g) -> None:

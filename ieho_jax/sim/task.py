@@ -419,6 +419,17 @@ def _as_dict(value, values) -> dict:
     return value._asdict() if value else {}
 
 
+def _params_json(value, values) -> dict:
+    """A controller's constants, less those its type writes only when set that are at their
+    defaults (pid's ``Tf = 0``: configs and run ids are those earlier versions wrote)."""
+    out = _as_dict(value, values)
+    when_set = getattr(type(value), "written_when_set", ()) if out else ()
+    for name in when_set:
+        if name in out and same(out[name], type(value)._field_defaults.get(name)):
+            del out[name]
+    return out
+
+
 def _as_list(value, values):
     return None if value is None else list(value)
 
@@ -548,7 +559,8 @@ class Task:
     controller_params: Any = setting(
         None, "the controller's constants (stsm: k2_sign; None: the controller's defaults)",
         check=_check_controller_params, reset_with=("controller",),
-        merge=_merge_controller_params, traced="controller", written="always", to_json=_as_dict,
+        merge=_merge_controller_params, traced="controller", written="always",
+        to_json=_params_json,
         from_json=lambda v: v or None, flag=None)
     scenario: Scenario = setting(
         "scenario1", "the reference to track: a registered name or a Scenario",
