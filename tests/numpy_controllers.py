@@ -23,7 +23,8 @@ update with this step's error, explicit Euler):
 * ``pid``   (Kp, Ki, Kd):  U = (ref_dot + Kp*e + Ki*int(e) + Kd*e_dot)/g, e_dot the backward
   difference of e (0 at n = 0).  Anti-windup: with a torque limit, if |tau_r| or |tau_l|
   computed from the unclipped U1, U2 exceeds it, neither integral is updated at that step
-  (``anti_windup=False`` switches this off, to show that it matters).
+  (``anti_windup=False`` switches this off, to show that it matters).  ``Tf > 0`` filters
+  e_dot: d[n] = d[n-1] + dt/(Tf + dt) * (e_dot_raw[n] - d[n-1]), d[-1] = 0, and Kd*d is used.
 * ``p_ff``  (Kp,):         test variant written directly as U = (ref_dot + Kp*e)/g, the
   Ki = Kd = 0 case of ``pid``.
 
@@ -86,7 +87,8 @@ def split_values(controller, values, tuned=None, gains=None):
 def simulate_controller_numpy(controller, values, scenario="scenario1", dt=5e-3, T=63.0, *,
                               tuned=None, gains=None, robot=None, kinematic=None,
                               disturbance=True, tau_max=None, mismatch=None, anti_windup=True,
-                              start=None, penalty=1e6, record=False, dtype=np.float64):
+                              start=None, penalty=1e6, record=False, dtype=np.float64,
+                              Tf=0.0):
     """Roll out the closed loop with ``controller`` for every row of ``values`` ((P, D) or (D,)).
 
     ``kinematic`` values may be scalars or (P,) arrays (one per row); tuned kinematic columns
@@ -142,6 +144,7 @@ def simulate_controller_numpy(controller, values, scenario="scenario1", dt=5e-3,
     int_ev, int_ew = zeros.copy(), zeros.copy()      # integrals of e_v, e_omega
     int_s1, int_s2 = zeros.copy(), zeros.copy()      # STSM: integrals of sign(S)
     ev_prev, ew_prev = zeros.copy(), zeros.copy()    # PID: previous errors
+    fd_v, fd_w = zeros.copy(), zeros.copy()          # PID: filtered derivatives (Tf > 0)
     u_ref_prev, w_ref_prev = zeros.copy(), zeros.copy()
     ise_x, ise_y, iae_x, iae_y = (zeros.copy() for _ in range(4))
     effort, peak, max_tau = zeros.copy(), zeros.copy(), zeros.copy()
@@ -205,6 +208,11 @@ def simulate_controller_numpy(controller, values, scenario="scenario1", dt=5e-3,
                 else:
                     dev = (e_v - ev_prev) / dtf
                     dew = (e_w - ew_prev) / dtf
+                if Tf > 0:
+                    alpha = dtf / (f(Tf) + dtf)
+                    fd_v = fd_v + alpha * (dev - fd_v)
+                    fd_w = fd_w + alpha * (dew - fd_w)
+                    dev, dew = fd_v, fd_w
                 U1 = (u_ref_dot + Kp * e_v + Ki * int_ev + Kd * dev) / g1
                 U2 = (w_ref_dot + Kp * e_w + Ki * int_ew + Kd * dew) / g2
             else:  # p_ff

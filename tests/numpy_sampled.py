@@ -83,10 +83,12 @@ def pulse(t, amp, start, end, h):
 
 
 def controller_law(controller, gv, st, e_v, e_w, u_ref_dot, w_ref_dot, Ts, g1, g2, *,
-                   first, k2_sign=1.0):
+                   first, k2_sign=1.0, Tf=0.0):
     """One sample of a dynamic controller (docs/model.md#controllers).
 
-    ``st`` holds the controller's states (int_ev, int_ew, int_s1, int_s2, ev_prev, ew_prev);
+    ``st`` holds the controller's states (int_ev, int_ew, int_s1, int_s2, ev_prev, ew_prev,
+    and PID's filtered derivatives dv, dw: with ``Tf > 0`` the difference is filtered,
+    d = d_prev + Ts/(Tf + Ts) (raw - d_prev), d_prev = 0 at k = 0);
     returns (U1, U2, advance) where ``advance(saturated)`` returns the states after the sample
     (integrals advanced by Ts; PID's frozen where ``saturated`` when anti-windup is on).
     """
@@ -118,13 +120,19 @@ def controller_law(controller, gv, st, e_v, e_w, u_ref_dot, w_ref_dot, Ts, g1, g
         else:
             dev = (e_v - st["ev_prev"]) / Ts
             dew = (e_w - st["ew_prev"]) / Ts
+        dv, dw = st["dv"], st["dw"]
+        if Tf > 0:
+            alpha = Ts / (type(Ts)(Tf) + Ts)
+            dv = dv + alpha * (dev - dv)
+            dw = dw + alpha * (dew - dw)
+            dev, dew = dv, dw
         U1 = (u_ref_dot + Kp * e_v + Ki * st["int_ev"] + Kd * dev) / g1
         U2 = (w_ref_dot + Kp * e_w + Ki * st["int_ew"] + Kd * dew) / g2
 
         def advance(saturated):
             return dict(st, int_ev=np.where(saturated, st["int_ev"], st["int_ev"] + e_v * Ts),
                         int_ew=np.where(saturated, st["int_ew"], st["int_ew"] + e_w * Ts),
-                        ev_prev=e_v, ew_prev=e_w)
+                        ev_prev=e_v, ew_prev=e_w, dv=dv, dw=dw)
     else:
         raise ValueError(f"unknown controller {controller!r}")
     return U1, U2, advance
@@ -135,7 +143,7 @@ def simulate_sampled_numpy(controller, values, scenario="scenario1", dt=5e-3, T=
                            robot=None, kinematic=None, disturbance=True, tau_max=None,
                            mismatch=None, anti_windup=True, literal_k2_sign=False, start=None,
                            noise=None, noise_z=None, rho=0.0, penalty=1e6, record=False,
-                           dtype=np.float64):
+                           dtype=np.float64, Tf=0.0):
     """Sampled-data closed loop for every row of ``values`` ((P, D) or (D,); columns in
     ``tuned`` order, by default the controller's gains).
 
@@ -235,7 +243,7 @@ def simulate_sampled_numpy(controller, values, scenario="scenario1", dt=5e-3, T=
     zeros = np.zeros(P, dtype=dtype)
     state = (zeros + f(x0), zeros + f(y0), zeros + f(psi0), zeros.copy(), zeros.copy())
     cst = {k: zeros.copy() for k in ("int_ev", "int_ew", "int_s1", "int_s2", "ev_prev",
-                                     "ew_prev")}
+                                     "ew_prev", "dv", "dw")}
     u_ref_prev, w_ref_prev = zeros.copy(), zeros.copy()
     computed = []  # torques computed at samples 0..k (the delay line)
     tau_r = tau_l = zeros
@@ -271,7 +279,7 @@ def simulate_sampled_numpy(controller, values, scenario="scenario1", dt=5e-3, T=
                 e_w = w_ref - om_meas
                 U1, U2, advance = controller_law(controller, gv, cst, e_v, e_w, u_ref_dot,
                                                  w_ref_dot, Ts, g1, g2, first=(k == 0),
-                                                 k2_sign=k2_sign)
+                                                 k2_sign=k2_sign, Tf=Tf)
                 tr = (U1 + U2) / two
                 tl = (U1 - U2) / two
                 if tau_max is not None:

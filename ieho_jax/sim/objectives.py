@@ -24,6 +24,12 @@ attributes (never inferred from a name):
 * ``configure``: ``(**settings) -> Objective``, how new settings make a new objective (its
   settings are then keywords of ``make_task``, ``tune``, ... and, for an ensemble, flags).
 
+An objective may also declare default search boxes per controller, ``boxes={controller name:
+{gain name: (lower, upper)}}`` (docs/model.md#default_boxes): a task's default bounds of those
+gains, in place of the controller's own; the gains and controllers it does not name keep the
+controller's boxes. ``realistic``, ``hardware`` and ``robust`` declare the widened boxes of
+:data:`WIDE_BOXES`; ``paper`` none (the contract's boxes, the controllers' own).
+
 The flags a fitness is called with are exactly those its declared capabilities allow
 (:meth:`Objective.bind`). A capability left as None is read from the fitness's signature once,
 when the objective is checked (:func:`check_objective`: registering it, or building a task
@@ -48,6 +54,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
 from functools import lru_cache, partial
 from typing import Any, Callable, Mapping, NamedTuple, Protocol
 
@@ -95,6 +102,13 @@ class Objective(NamedTuple):
     noise_switch: bool | None = None  # fitness takes noisy=False (None: from its signature)
     ensemble: Ensemble | None = None  # an ensemble objective's settings
     configure: Callable[..., "Objective"] | None = None  # (**settings) -> Objective
+    boxes: Mapping[str, Mapping[str, tuple]] | None = None  # {controller: {gain: (lo, hi)}}
+    # default search boxes (None: the controllers' own)
+
+    def box(self, controller: str, gain: str) -> tuple[float, float] | None:
+        """The default search box this objective declares for ``gain`` of the controller
+        named ``controller`` (None: none; the controller's own applies)."""
+        return (self.boxes or {}).get(controller, {}).get(gain)
 
     @property
     def options(self) -> Mapping[str, Any]:
@@ -192,6 +206,14 @@ REALISTIC_OPTIONS = {"noise": (0.01, 0.02), "tau_max": 20.0, "rho": 1e-3}
 #: measurement (tuning and re-evaluation agree within 0.5 % for tuned stsm, smc and pid).
 HARDWARE_OPTIONS = {**REALISTIC_OPTIONS, "control_dt": 5e-3, "delay": 1, "integrator": "rk4",
                     "dt": 5e-3, "eval_dt": 1e-3}
+#: The default search boxes of the objectives that model the hardware (realistic, hardware,
+#: robust), where the controllers' own boxes bind (docs/model.md#default_boxes): measured with
+#: IEHO on ``realistic`` and checked on ``hardware``, the winners are interior in these.
+WIDE_BOXES = {
+    "stsm": {"k2": (0.0, 30.0)},
+    "smc": {"phi": (0.001, 10.0)},
+    "pid": {"Ki": (0.0, 2000.0)},
+}
 _SINGLE = dict(smooth=True, backends=ALL_BACKENDS, noise_switch=True)
 
 _BUILT_IN = [
@@ -208,6 +230,7 @@ _BUILT_IN = [
         "a 20 N m torque limit (docs/model.md#realistic_objective)",
         REALISTIC_OPTIONS,
         single_rollout_fitness,
+        boxes=WIDE_BOXES,
         **_SINGLE,
     ),
     Objective(
@@ -217,6 +240,7 @@ _BUILT_IN = [
         "plant by RK4 (docs/model.md#hardware_objective)",
         HARDWARE_OPTIONS,
         single_rollout_fitness,
+        boxes=WIDE_BOXES,
         **_SINGLE,
     ),
 ]
@@ -242,7 +266,7 @@ def _robust(settings: Ensemble) -> Objective:
     return Objective("robust", desc, REALISTIC_OPTIONS, fitness, settings.to_config(),
                      smooth=False, needs_noise_key=True, backends=ALL_BACKENDS,
                      noise_switch=False, ensemble=settings,
-                     configure=partial(_configure_robust, settings))
+                     configure=partial(_configure_robust, settings), boxes=WIDE_BOXES)
 
 
 def _configure_robust(settings: Ensemble, **given) -> Objective:
@@ -299,9 +323,37 @@ def _check_settings(name: str, settings) -> None:
                         f"got {settings!r}"[:300]) from None
 
 
+def _check_boxes(name: str, boxes) -> dict | None:
+    """An objective's default search boxes: None or {controller name: {gain name: (lower,
+    upper)}}, finite lower < upper (each gain's domain is checked when a task uses it)."""
+    if boxes is None:
+        return None
+    what = (f"objective {name!r}: boxes must be None or a dict {{controller name: {{gain name: "
+            f"(lower, upper)}}}}, got")
+    if not isinstance(boxes, Mapping):
+        raise TypeError(f"{what} {boxes!r}"[:300])
+    out = {}
+    for controller, gains in boxes.items():
+        if not isinstance(controller, str) or not isinstance(gains, Mapping):
+            raise TypeError(f"{what} {{{controller!r}: {gains!r}}}"[:300])
+        out[controller] = {}
+        for gain, pair in gains.items():
+            try:
+                lo, hi = (float(v) for v in pair)
+            except (TypeError, ValueError):
+                raise TypeError(f"objective {name!r}: the box of {controller} {gain} must be a "
+                                f"pair (lower, upper), got {pair!r}") from None
+            if not isinstance(gain, str) or not (math.isfinite(lo) and math.isfinite(hi)
+                                                 and lo < hi):
+                raise ValueError(f"objective {name!r}: the box of {controller} {gain} needs "
+                                 f"finite lower < upper, got {pair!r}")
+            out[controller][gain] = (lo, hi)
+    return out
+
+
 def check_objective(objective: Objective) -> Objective:
     """Validate an Objective and return it with every capability declared (the registry
-    checks its type and name): its defaults (None: none), its settings (JSON), that its
+    checks its type and name): its defaults (None: none), its boxes, its settings (JSON), that its
     fitness takes the five arguments, and each capability left as None read from the
     fitness's signature (once). What the fitness returns is checked where it is bound
     (:meth:`Objective.bind`)."""
@@ -314,6 +366,8 @@ def check_objective(objective: Objective) -> Objective:
         raise TypeError(f"objective {name!r}: defaults must be a dict of task settings "
                         f"({', '.join(DEFAULTABLE)}) or None, got {objective.defaults!r}")
     _check_settings(name, objective.settings)
+    if objective.boxes is not None:
+        objective = objective._replace(boxes=_check_boxes(name, objective.boxes))
     unknown = sorted(set(objective.defaults) - set(DEFAULTABLE))
     if unknown:
         raise ValueError(f"objective {name!r}: unknown option(s) {unknown}; objectives may "
@@ -343,8 +397,11 @@ def check_objective(objective: Objective) -> Objective:
 
 #: The objectives by name (``paper``, ``realistic``, ``robust`` and any registered with
 #: :func:`register_objective`); see docs/model.md#metrics.
+#: ``boxes`` is left out of an objective's fingerprint: a config records the task's bounds
+#: anyway, and fingerprints recorded before objectives had boxes still match.
 OBJECTIVES: Registry[Objective] = Registry(
     "objective", Objective, check_objective, _BUILT_IN + [robust_objective()],
+    exclude=("description", "boxes"),
     like_builtin=lambda builtin, value: builtin.from_config(dict(value.settings or {})))
 register_objective = OBJECTIVES.register
 

@@ -132,19 +132,28 @@ def _gain(name: str, controller: Controller):
     return next((g for g in controller.gains if g.name == name), None)
 
 
-def _default_bounds(name: str, controller: Controller) -> tuple[float, float]:
+def _default_bounds(name: str, controller: Controller,
+                    objective: Objective | None = None) -> tuple[float, float]:
+    """The default search box of ``name``: the objective's box for this controller's gain
+    when it declares one (docs/model.md#default_boxes), else the gain's own bounds (a
+    kinematic constant: its range in ``kinematic.TUNABLE``)."""
     gain = _gain(name, controller)
     if gain is not None:
+        box = objective.box(controller.name, name) if objective is not None else None
+        if box is not None:
+            return float(box[0]), float(box[1])
         return float(gain.lower), float(gain.upper)
     lo, hi, _ = _kin.TUNABLE[name]
     return lo, hi
 
 
 def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
-    """None | {name: (lo, hi)} overrides | (lower (D,), upper (D,)) -> (lower, upper)."""
+    """None | {name: (lo, hi)} overrides | (lower (D,), upper (D,)) -> (lower, upper); the
+    names not given take their default boxes (the objective's, else the controller's)."""
     tuned, controller = resolved["tuned"], resolved["controller"]
-    lower = [_default_bounds(n, controller)[0] for n in tuned]
-    upper = [_default_bounds(n, controller)[1] for n in tuned]
+    defaults = [_default_bounds(n, controller, resolved["objective"]) for n in tuned]
+    lower = [lo for lo, _ in defaults]
+    upper = [hi for _, hi in defaults]
     if bounds is None:
         pass
     elif isinstance(bounds, Mapping):
@@ -190,15 +199,29 @@ def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
     return tuple(float(v) for v in lower), tuple(float(v) for v in upper)
 
 
+class _PriorBounds(dict):
+    """The base task's bounds as {tuned name: (lower, upper)}, with ``defaults``: the names
+    whose bounds were their default boxes then (under the base task's objective)."""
+
+    defaults: frozenset = frozenset()
+
+
 def _bounds_by_name(base) -> dict:
     """The base task's bounds as {tuned name: (lower, upper)} (what ``_merge_bounds`` keeps)."""
-    return {n: (lo, hi) for n, lo, hi in zip(base.tuned, *base.bounds)}
+    prior = _PriorBounds((n, (lo, hi)) for n, lo, hi in zip(base.tuned, *base.bounds))
+    prior.defaults = frozenset(
+        n for n, b in prior.items()
+        if b == _default_bounds(n, base.controller, base.objective))
+    return prior
 
 
 def _merge_bounds(given, prior, resolved):
     """The base task's bounds of the names still tuned, updated by bounds given as a dict
-    (bounds given as two arrays replace them; a new controller resets them instead)."""
-    kept = {n: b for n, b in prior.items() if n in resolved["tuned"]}
+    (bounds given as two arrays replace them; a new controller resets them instead). A name
+    left at its default box follows the objective (``task.replace(objective="paper")`` gets
+    the paper's box back); one the user gave is kept."""
+    kept = {n: b for n, b in prior.items()
+            if n in resolved["tuned"] and n not in getattr(prior, "defaults", ())}
     if given is None:
         return kept or None
     if isinstance(given, Mapping):
@@ -516,8 +539,16 @@ def _tuned_help() -> str:
 def _bounds_help() -> str:
     boxes = [f"{g.name} [{g.lower:g}, {g.upper:g}]" for c in CONTROLLERS.values() for g in c.gains]
     boxes += [f"{n} [{lo:g}, {hi:g}]" for n, (lo, hi, _unit) in _kin.TUNABLE.items()]
+    by_boxes: dict = {}  # the objectives declaring the same boxes, listed together
+    for name, objective in OBJECTIVES.items():
+        listed = [f"{c} {g} [{lo:g}, {hi:g}]" for c, gains in (objective.boxes or {}).items()
+                  for g, (lo, hi) in gains.items() if c in CONTROLLERS]
+        if listed:
+            by_boxes.setdefault("; ".join(listed), []).append(name)
+    per_objective = "".join(f"; objective {', '.join(names)}: {listed}"
+                            for listed, names in by_boxes.items())
     return ("search box of one tuned parameter (repeatable), e.g. --bounds k1=0.1,40; "
-            f"defaults: {', '.join(boxes)}")
+            f"defaults: {', '.join(boxes)}{per_objective}")
 
 
 def _objective_help() -> str:
@@ -580,7 +611,8 @@ class Task:
     bounds: tuple = setting(
         None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
         "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
-        reset_with=("controller",), merge=_merge_bounds, merge_with=("tuned",),
+        reset_with=("controller",), merge=_merge_bounds,
+        merge_with=("tuned", "objective"),
         prior=_bounds_by_name, written="always", to_json=_bounds_json,
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
     gains: tuple = setting(
