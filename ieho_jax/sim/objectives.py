@@ -208,10 +208,11 @@ HARDWARE_OPTIONS = {**REALISTIC_OPTIONS, "control_dt": 5e-3, "delay": 1, "integr
                     "dt": 5e-3, "eval_dt": 1e-3}
 #: The default search boxes of the objectives that model the hardware (realistic, hardware,
 #: robust), where the controllers' own boxes bind (docs/model.md#default_boxes): measured with
-#: IEHO on ``realistic`` and checked on ``hardware``, the winners are interior in these.
+#: IEHO on ``realistic`` and checked on ``hardware``, the winners are interior in these. smc
+#: keeps its own: its winner is a linear law (the boundary layer never left), flat along
+#: K/phi = const, so no box makes K and phi interior.
 WIDE_BOXES = {
-    "stsm": {"k2": (0.0, 30.0)},
-    "smc": {"phi": (0.001, 10.0)},
+    "stsm": {"k1": (0.01, 100.0), "k2": (0.0, 30.0)},
     "pid": {"Ki": (0.0, 2000.0)},
 }
 _SINGLE = dict(smooth=True, backends=ALL_BACKENDS, noise_switch=True)

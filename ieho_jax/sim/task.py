@@ -609,8 +609,10 @@ class Task:
         reset_with=("controller",), written="always", to_json=_as_list,
         flag=Flag("--tune", kind="names", metavar="NAMES", help=_tuned_help))
     bounds: tuple = setting(
-        None, "search box of the tuned parameters: None (the defaults), {name: (lower, "
-        "upper)} overrides or (lower (D,), upper (D,))", check=_check_bounds,
+        None, "search box of the tuned parameters: None (the defaults: the objective's boxes "
+        "for the controller where it declares them, else the controller's), {name: (lower, "
+        "upper)} overrides or (lower (D,), upper (D,)); names left at their defaults follow "
+        "the objective", check=_check_bounds,
         reset_with=("controller",), merge=_merge_bounds,
         merge_with=("tuned", "objective"),
         prior=_bounds_by_name, written="always", to_json=_bounds_json,
