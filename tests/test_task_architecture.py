@@ -423,9 +423,13 @@ def test_compare_directory_of_the_earlier_version_resumes(tmp_path):
     out = tmp_path / "compare"
     shutil.copytree(LEGACY / "compare", out)
     before = {p.name: p.read_bytes() for p in (out / "records").iterdir()}
+    # the earlier version searched the paper's box on every objective; the realistic objective's
+    # default box is wider now (docs/model.md#default_boxes), so the call that resumes it
+    # names that box (without it the configs differ in the bounds and nothing is resumed)
+    paper_box = {"k1": (0.01, 30.0), "k2": (0.0, 1.0)}
     setup = prepare_compare(["pso", "gwo"], ["scenario1"], range(2), population_size=8,
                             num_generations=2, T=1.0, dt=0.02, eval_dt=0.02,
-                            objective="realistic")
+                            objective="realistic", bounds=paper_box)
     assert upgrade_compare_config(json.loads((out / "config.json").read_text())) == setup.config
     done = report_files.open_compare_dir(str(out), setup.config, upgrade=upgrade_compare_config)
     assert sorted((r["algorithm"], r["seed"]) for r in done) == [
@@ -436,9 +440,14 @@ def test_compare_directory_of_the_earlier_version_resumes(tmp_path):
     assert {p.name: p.read_bytes() for p in (out / "records").iterdir()} == before
     other = prepare_compare(["pso", "gwo"], ["scenario1"], range(2), population_size=8,
                             num_generations=3, T=1.0, dt=0.02, eval_dt=0.02,
-                            objective="realistic")
+                            objective="realistic", bounds=paper_box)
     with pytest.raises(ValueError, match="num_generations"):
         report_files.open_compare_dir(str(out), other.config, upgrade=upgrade_compare_config)
+    wider = prepare_compare(["pso", "gwo"], ["scenario1"], range(2), population_size=8,
+                            num_generations=2, T=1.0, dt=0.02, eval_dt=0.02,
+                            objective="realistic")
+    with pytest.raises(ValueError, match="bounds"):
+        report_files.open_compare_dir(str(out), wider.config, upgrade=upgrade_compare_config)
 
 
 def test_sweep_file_of_the_earlier_version_resumes(tmp_path):
@@ -489,15 +498,20 @@ def test_checkpoint_of_the_earlier_version_resumes(tmp_path):
     meta, history, _ = ckpt.read(str(path))
     assert "task" not in meta["fingerprint"] and meta["done"] == 2  # stopped half-way
     seen = []
+    # the run searched the paper's box, then every objective's default; the realistic
+    # objective's default box is wider now (docs/model.md#default_boxes): the call names it
+    call = {**run["call"], "bounds": {"k1": (0.01, 30.0), "k2": (0.0, 1.0)}}
     resumed = tune("ieho", checkpoint=str(path), progress=lambda d, t, b: seen.append(d),
-                   **run["call"])
+                   **call)
     assert seen[0] == 2  # started from the saved generation 2, not from 0
     assert list(resumed.best_gains) == run["best_gains"]
     assert list(resumed.history) == run["history"]
     assert "task" in ckpt.read(str(path))[0]["fingerprint"]  # saved again in today's layout
     shutil.copy(LEGACY / "checkpoint.npz", path)
     with pytest.raises(ValueError, match="another run"):
-        tune("ieho", checkpoint=str(path), **{**run["call"], "seed": 6})
+        tune("ieho", checkpoint=str(path), **{**call, "seed": 6})
+    with pytest.raises(ValueError, match="another run"):  # today's default box: another run
+        tune("ieho", checkpoint=str(path), **run["call"])
 
 
 def test_user_objective_by_value_and_by_name():
