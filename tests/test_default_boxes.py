@@ -4,8 +4,8 @@
   (k1, lam in [0.01, 30], k2 in [0, 1]; c, K in [0.01, 30], phi in [0.001, 1]; Kp in
   [0.01, 100], Ki in [0, 500], Kd in [0, 1]).
 * ``realistic``, ``hardware`` and ``robust`` declare the widened boxes of
-  ``objectives.WIDE_BOXES`` (stsm k1 up to 100 and k2 up to 30, pid Ki up to 2000), only for
-  the gains that bound; smc keeps its own.
+  ``objectives.WIDE_BOXES`` (stsm k1 up to 100 and k2 up to 30), only for the gains that
+  bind; smc and pid keep their own.
 * Bounds left at their defaults follow the objective (``replace(objective=...)``), each name on
   its own; bounds given are kept; configs (which always record the bounds, also those written
   before objectives had boxes) load with their recorded bounds.
@@ -51,8 +51,7 @@ def test_hardware_objectives_widen_the_binding_gains(objective, controller):
 
 def test_the_widened_boxes_are_the_measured_ones():
     """The values docs/model.md#default_boxes reports (change both together)."""
-    assert WIDE == {"stsm": {"k1": (0.01, 100.0), "k2": (0.0, 30.0)},
-                    "pid": {"Ki": (0.0, 2000.0)}}
+    assert WIDE == {"stsm": {"k1": (0.01, 100.0), "k2": (0.0, 30.0)}}
     assert ieho_jax.make_task(objective="realistic").bounds[1][2] == 30.0  # stsm k2 upper
 
 
@@ -82,8 +81,8 @@ def test_new_tuned_names_and_controllers_take_the_objectives_boxes():
     task = ieho_jax.make_task(objective="realistic")
     assert box(task.replace(tuned=("k2", "k_x"))) == {"k2": WIDE["stsm"]["k2"],
                                                       "k_x": (0.05, 5.0)}
-    pid = task.replace(controller="pid")
-    assert box(pid) == {**CONTRACT["pid"], **WIDE["pid"]}
+    assert box(task.replace(controller="pid")) == CONTRACT["pid"]  # no box declared for pid
+    assert box(task.replace(controller="smc").replace(controller="stsm")) == box(task)
 
 
 def test_configs_load_with_their_recorded_bounds():
@@ -131,5 +130,5 @@ def test_bounds_help_lists_the_per_objective_defaults():
     from ieho_jax.sim.task import _bounds_help
     text = _bounds_help()
     assert "k2 [0, 1]" in text
-    assert ("objective realistic, hardware, robust: stsm k1 [0.01, 100]; stsm k2 [0, 30]; "
-            "pid Ki [0, 2000]") in text
+    assert text.endswith("objective realistic, hardware, robust: stsm k1 [0.01, 100]; "
+                         "stsm k2 [0, 30]")

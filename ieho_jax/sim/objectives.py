@@ -210,10 +210,10 @@ HARDWARE_OPTIONS = {**REALISTIC_OPTIONS, "control_dt": 5e-3, "delay": 1, "integr
 #: robust), where the controllers' own boxes bind (docs/model.md#default_boxes): measured with
 #: IEHO on ``realistic`` and checked on ``hardware``, the winners are interior in these. smc
 #: keeps its own: its winner is a linear law (the boundary layer never left), flat along
-#: K/phi = const, so no box makes K and phi interior.
+#: K/phi = const, so no box makes K and phi interior; pid too: its Ki does not bind (the
+#: winners' Ki is 260-325 of 500) and Kd = 0 is the law's own lower bound.
 WIDE_BOXES = {
     "stsm": {"k1": (0.01, 100.0), "k2": (0.0, 30.0)},
-    "pid": {"Ki": (0.0, 2000.0)},
 }
 _SINGLE = dict(smooth=True, backends=ALL_BACKENDS, noise_switch=True)
 
