@@ -115,10 +115,15 @@ def test_tf_is_written_only_when_set(api):
     assert stsm == {"k2_sign": 1.0}  # other controllers' constants are written as before
 
 
-@pytest.mark.parametrize("bad", [-0.01, float("nan"), float("inf"), "0.1"])
+@pytest.mark.parametrize("bad", [-0.01, -1e-12, float("nan"), float("inf"), "0.1", True])
 def test_negative_or_non_finite_tf_is_refused(api, bad):
-    with pytest.raises((ValueError, TypeError), match="Tf"):
+    from ieho_jax.physics import PID, PIDParams
+    from ieho_jax.physics.controllers import check_controller
+    with pytest.raises((ValueError, TypeError), match="Tf") as info:
         api.make_task(controller="pid", controller_params={"Tf": bad})
+    assert info.value.parameter == "controller_params"
+    with pytest.raises(ValueError, match="Tf"):  # a controller value declaring it
+        check_controller(PID._replace(name="pid_bad", default_params=PIDParams(Tf=-0.01)))
 
 
 # ---------------------------------------------------------------------------- Tf > 0: oracles
