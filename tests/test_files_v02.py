@@ -53,9 +53,12 @@ def test_sweep_file_resumes_without_running_anything(tmp_path):
     shutil.copy(DATA / "sweep.jsonl", path)
     data = path.read_bytes()
     before = compiles()
+    # 0.2.0 searched the paper's box on every objective; the robust objective's default box is
+    # wider now (docs/model.md#default_boxes), so the call that finds its runs names that box
     records = sweep(str(path), ["pso", "ieho"], {"w": [0.5, 0.7]}, seeds=2, population_size=8,
                     num_generations=2, T=1.0, dt=0.02, eval_dt=0.02, objective="robust",
-                    ensemble=2, uncertainty=False, hyperparams={"ieho": {"num_clans": 4}})
+                    ensemble=2, uncertainty=False, hyperparams={"ieho": {"num_clans": 4}},
+                    bounds={"k1": (0.01, 30.0), "k2": (0.0, 1.0)})
     assert len(records) == 6 and compiles() == before  # every run id found: none rerun
     assert path.read_bytes() == data
     assert len(read_records(str(path))) == 6
