@@ -260,6 +260,9 @@ def _argparse_kwargs(f: TaskFlag) -> dict:
         kw.update(type=_named_numbers(spec.metavar or "NAME=LO,HI", 2), action="append")
     elif kind == "factors":
         kw.update(type=_named_numbers(spec.metavar or "NAME=FACTOR", 1), action="append")
+    elif kind == "words":
+        kw.update(type=_named_word(spec.metavar or "NAME=WORD", _value(spec.choices)),
+                  action="append")
     else:
         kw["type"] = {"number": number, "numbers": number, "int": int, "str": str,
                       "names": names}[kind]
@@ -267,7 +270,7 @@ def _argparse_kwargs(f: TaskFlag) -> dict:
         kw["nargs"] = spec.nargs
     if spec.metavar is not None:
         kw["metavar"] = spec.metavar
-    if spec.choices is not None:
+    if spec.choices is not None and kind != "words":  # words: checked by their type
         kw["choices"] = _value(spec.choices)
     return kw
 
@@ -314,7 +317,7 @@ def task_kwargs(args: argparse.Namespace) -> dict:
         value = getattr(args, f.name, None)
         if value is None:
             continue
-        if f.spec.kind in ("pairs", "factors"):  # NAME=... flags: a dict
+        if f.spec.kind in ("pairs", "factors", "words"):  # NAME=... flags: a dict
             named: dict = {}
             for name, v in value:
                 if name in named:
@@ -341,6 +344,20 @@ def _named_numbers(metavar: str, count: int) -> Callable[[str], tuple]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected {metavar}, got {text!r}") from None
         return name, numbers[0] if count == 1 else numbers
+
+    return parse
+
+
+def _named_word(metavar: str, words) -> Callable[[str], tuple]:
+    """An argparse type for ``NAME=WORD`` with WORD one of ``words`` (any case)."""
+
+    def parse(text: str) -> tuple:
+        name, sep, word = text.partition("=")
+        name, word = name.strip(), word.strip().lower()
+        if not sep or not name or word not in words:
+            raise argparse.ArgumentTypeError(f"expected {metavar} with {' or '.join(words)}, "
+                                             f"got {text!r}")
+        return name, word
 
     return parse
 

@@ -6,6 +6,10 @@ import functools
 from typing import Callable, Sequence
 
 import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
 from . import gradient
 from .base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE, check_box
@@ -19,6 +23,50 @@ def _cached_run(fitness_fn, factory, population_size, num_dims, num_generations,
     return make_run(fitness_fn, strategy, batched=batched)
 
 
+def check_scale(scale, lower, upper) -> tuple[bool, ...]:
+    """``scale`` ("linear", "log" or one of them per dimension) as a per-dimension tuple of
+    "is log", after checking that every log dimension has ``lower > 0``."""
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    d = lower.shape[0]
+    words = (scale,) * d if isinstance(scale, str) else scale
+    try:
+        words = tuple(words)
+    except TypeError:
+        raise ParameterTypeError(f"{{scale}} must be 'linear', 'log' or a sequence of them per "
+                                 f"dimension, got {scale!r}", "scale") from None
+    if len(words) != d:
+        raise ParameterError(f"{{scale}} needs one entry per dimension ({d}), got {len(words)}",
+                             "scale")
+    out = []
+    for i, word in enumerate(words):
+        if not isinstance(word, str) or word.lower() not in ("linear", "log"):
+            raise ParameterError(f"{{scale}} of dimension {i} must be 'linear' or 'log', got "
+                                 f"{word!r}", "scale")
+        log = word.lower() == "log"
+        if log and not lower[i] > 0:
+            raise ParameterError(f"{{scale}} of dimension {i} is 'log', which needs a lower "
+                                 f"bound > 0, got ({lower[i]:g}, {upper[i]:g})", "scale",
+                                 "bounds")
+        out.append(log)
+    return tuple(out)
+
+
+def _to_natural(x, mask: tuple):
+    m = np.asarray(mask)
+    return jnp.where(m, jnp.power(10.0, jnp.where(m, x, 0.0)), x)
+
+
+@functools.lru_cache(maxsize=64)
+def _in_search(fitness_fn, mask: tuple) -> Callable:
+    """``fitness_fn`` of points in search coordinates (one wrapper per (function, scales), so
+    the compiled runs stay cached)."""
+
+    def fitness(x):
+        return fitness_fn(_to_natural(x, mask))
+
+    return fitness
+
+
 def minimize(
     fitness_fn: Callable,
     bounds: Sequence,
@@ -27,6 +75,8 @@ def minimize(
     num_generations: int = DEFAULT_NUM_GENERATIONS,
     seed: int | Sequence[int] = 0,
     key: jax.Array | None = None,
+    *,
+    scale="linear",
     **hyperparams,
 ) -> OptimizeResult:
     """Minimise ``fitness_fn`` over a box with one jitted scan over generations.
@@ -54,13 +104,39 @@ def minimize(
         not recompile — and static options of its factory (e.g. ``num_clans``, ``elitism``,
         ``clan_layout``, ``center_mode``, ``r0_mode``, ``alpha_schedule``, ``plus_one``,
         ``preset="wang"`` for EHO).
+      scale: the search scale, "linear" (default: the box itself), "log" (every dimension:
+        the optimiser searches log10 of the box, uniform over decades; every lower bound
+        must be > 0) or a sequence with one of them per dimension. ``fitness_fn`` still
+        sees natural values; docs/model.md#search_scale.
 
     Returns:
-      ``OptimizeResult(best_solution, best_fitness, history, num_evaluations, state)``.
-      Compiled runs are cached per (fitness_fn, algorithm, sizes, static options).
+      ``OptimizeResult(best_solution, best_fitness, history, num_evaluations, state)``;
+      ``best_solution`` in natural units (with a log scale: 10**x of the optimiser's point,
+      clipped into the box), ``state`` in the optimiser's (search) coordinates.
+      Compiled runs are cached per (fitness_fn, algorithm, sizes, static options, scale).
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
+    lower, upper = check_box(bounds)
+    mask = check_scale(scale, lower, upper)
+    if any(mask):
+        natural_box = (lower, upper)
+        m = np.asarray(mask)
+        lower, upper = (jnp.where(m, jnp.log10(jnp.where(m, b, 1.0)), b) for b in natural_box)
+        try:
+            fitness_fn = _in_search(fitness_fn, mask)
+        except TypeError:  # an unhashable fitness_fn: an uncached wrapper
+            fitness_fn = _in_search.__wrapped__(fitness_fn, mask)
+        result = _minimize(fitness_fn, (lower, upper), algorithm, population_size,
+                           num_generations, seed, key, hyperparams)
+        best = jnp.clip(_to_natural(result.best_solution, mask), *natural_box)
+        return result._replace(best_solution=best)
+    return _minimize(fitness_fn, (lower, upper), algorithm, population_size, num_generations,
+                     seed, key, hyperparams)
+
+
+def _minimize(fitness_fn, bounds, algorithm, population_size, num_generations, seed, key,
+              hyperparams) -> OptimizeResult:
     if gradient.is_gradient_algorithm(algorithm):
         return gradient.minimize_gradient(fitness_fn, bounds, algorithm, population_size,
                                           num_generations, seed, key, **hyperparams)

@@ -50,6 +50,13 @@ class Gain(NamedTuple):
     default: float | None = None  # used when the gain is not tuned (None: the box midpoint)
     description: str = ""
     domain: str = "real"  # values the law accepts: "real", "nonnegative" or "positive"
+    # the search scale of the gain when tuned: "linear" (uniform in the box) or "log" (uniform
+    # in log10 of the box; its default bounds must then be > 0). docs/model.md#search_scale
+    scale: str = "linear"
+
+    #: Fields added after the first version: a value at this default leaves the gain's
+    #: fingerprint (ieho_jax.util.fingerprint) as earlier versions computed it.
+    NEWER_FIELDS = {"scale": "linear"}
 
     def accepts(self, value: float) -> bool:
         """Whether the law is defined for this value (bounds and fixed values are checked)."""
@@ -331,6 +338,7 @@ PID = Controller(
 
 
 GAIN_DOMAINS = ("real", "nonnegative", "positive")
+GAIN_SCALES = ("linear", "log")  # the search scales of a tuned gain (Gain.scale)
 #: Names a gain may not take: the kinematic law's constants (docs/model.md#tuned_parameters).
 #: Tuned names share one namespace (``tuned=("k1", "k_x")``), so a gain called ``a`` would
 #: also set the kinematic law's ``a`` (docs/model.md#kinematic_law).
@@ -386,6 +394,12 @@ def _check_gain(name: str, g) -> None:
     if not (g.accepts(lo) and g.accepts(g.value)):
         raise ValueError(f"controller {name!r}: gain {g.name} must be "
                          f"{g.domain}, but its default bounds or value are not")
+    if g.scale not in GAIN_SCALES:
+        raise ValueError(f"controller {name!r}: gain {g.name} has scale {g.scale!r}; choose "
+                         f"one of {', '.join(GAIN_SCALES)}")
+    if g.scale == "log" and not lo > 0:
+        raise ValueError(f"controller {name!r}: gain {g.name} has scale 'log', which needs "
+                         f"default bounds > 0, got ({g.lower}, {g.upper})")
 
 
 def check_controller(controller: Controller) -> Controller:

@@ -245,7 +245,8 @@ class Ensemble:
     uncertainty: bool = setting(
         True, "robust: realisations perturb the plant too (m_c, I_c x U[0.8, 1.2], b x "
         "U[0.98, 1.02], the controller keeping its nominal g1, g2)",
-        check=lambda v, r: check_uncertainty(v), written=bool, missing=False,
+        check=lambda v, r: check_uncertainty(v), written=lambda v, values: bool(v),
+        missing=False,
         flag=Flag("--no-uncertainty", kind="off", group="objective",
                   help="robust: realisations perturb noise and disturbance only, not the "
                   "plant (by default m_c, I_c x U[0.8, 1.2] and b x U[0.98, 1.02], the "

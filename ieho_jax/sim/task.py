@@ -31,6 +31,8 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.physics import kinematic as _kin
@@ -204,6 +206,84 @@ def _merge_bounds(given, prior, resolved):
     if isinstance(given, Mapping):
         return {**kept, **given}
     return given
+
+
+SCALES = ("linear", "log")  # the search scales of a tuned parameter (docs/model.md#search_scale)
+
+
+def _default_scale(name: str, controller: Controller) -> str:
+    """A tuned name's default search scale: its Gain's ``scale`` (kinematic constants:
+    linear)."""
+    gain = _gain(name, controller)
+    return "linear" if gain is None else gain.scale
+
+
+def _default_scales(values: Mapping) -> tuple:
+    return tuple(_default_scale(n, values["controller"]) for n in values["tuned"])
+
+
+def _check_scale(scale, resolved) -> tuple:
+    """None | {name: "linear" | "log"} overrides | a sequence per tuned name -> the scales."""
+    tuned = resolved["tuned"]
+    scales = list(_default_scales(resolved))
+    if scale is None:
+        pass
+    elif isinstance(scale, Mapping):
+        for name, word in scale.items():
+            if name not in tuned:
+                raise ParameterError(f"{{scale}} given for {name!r}, which is not tuned "
+                                     f"(tuned: {', '.join(tuned)})", "scale")
+            scales[tuned.index(name)] = word
+    elif isinstance(scale, str):
+        raise ParameterTypeError(f"{{scale}} must be a dict {{name: 'linear' or 'log'}} or one "
+                                 f"word per tuned name ({', '.join(tuned)}), got {scale!r}",
+                                 "scale")
+    else:
+        try:
+            scales = list(scale)
+        except TypeError:
+            raise ParameterTypeError(f"{{scale}} must be a dict {{name: 'linear' or 'log'}} or "
+                                     f"a sequence per tuned name, got {scale!r}",
+                                     "scale") from None
+        if len(scales) != len(tuned):
+            raise ParameterError(f"{{scale}} needs {len(tuned)} entries ({', '.join(tuned)}), "
+                                 f"got {len(scales)}", "scale")
+    out = []
+    for name, word, lo, hi in zip(tuned, scales, *resolved["bounds"]):
+        if not isinstance(word, str) or word.lower() not in SCALES:
+            raise ParameterError(f"{{scale}} of {name} must be 'linear' or 'log', got "
+                                 f"{word!r}", "scale")
+        word = word.lower()
+        if word == "log" and not lo > 0:
+            raise ParameterError(f"{{scale}} of {name} is 'log', which needs {{bounds}} with "
+                                 f"lower > 0, got ({lo:g}, {hi:g})", "scale", "bounds")
+        out.append(word)
+    return tuple(out)
+
+
+def _scale_by_name(base) -> dict:
+    return dict(zip(base.tuned, base.scale))
+
+
+def _merge_scale(given, prior, resolved):
+    """The base task's scales of the names still tuned, updated by scales given as a dict
+    (a sequence replaces them; a new controller resets them instead)."""
+    kept = {n: s for n, s in prior.items() if n in resolved["tuned"]}
+    if given is None:
+        return kept or None
+    if isinstance(given, Mapping):
+        return {**kept, **given}
+    return given
+
+
+def _scale_written(scale, values) -> bool:
+    """Written only when some scale differs from its default (default tasks' configs are
+    those earlier versions wrote)."""
+    return tuple(scale) != _default_scales(values)
+
+
+def _scale_json(scale, values) -> dict:
+    return dict(zip(values["tuned"], scale))
 
 
 class _Recorded(dict):
@@ -462,7 +542,7 @@ def _scenario_start(value, resolved):
     return resolved["scenario"].start if value is None else value
 
 
-def _unmismatched(value) -> bool:
+def _unmismatched(value, values=None) -> bool:
     return any(v != 1.0 for v in value)
 
 
@@ -507,6 +587,12 @@ def _bounds_help() -> str:
     boxes += [f"{n} [{lo:g}, {hi:g}]" for n, (lo, hi, _unit) in _kin.TUNABLE.items()]
     return ("search box of one tuned parameter (repeatable), e.g. --bounds k1=0.1,40; "
             f"defaults: {', '.join(boxes)}")
+
+
+def _scale_help() -> str:
+    return ("search scale of one tuned parameter (repeatable): NAME=log searches log10 of its "
+            "box (lower bound > 0), NAME=linear the box itself, e.g. --scale k1=log; default: "
+            "each gain's own scale (every built-in gain linear), kinematic constants linear")
 
 
 def _objective_help() -> str:
@@ -644,6 +730,16 @@ class Task:
         0, "whole control samples between computing a torque and applying it (0 is applied "
         "until the first arrives)", check=_check_delay, follows="objective",
         flag=Flag(kind="int"))
+    # The search scale (docs/model.md#search_scale); written only when some scale differs
+    # from its default.
+    scale: tuple = setting(
+        None, "search scale of each tuned parameter, 'linear' or 'log' (log10 of its box, "
+        "lower > 0): None (each gain's own, kinematic constants linear), {name: scale} "
+        "overrides or one per tuned name", check=_check_scale, reset_with=("controller",),
+        merge=_merge_scale, merge_with=("tuned",), prior=_scale_by_name,
+        written=_scale_written, to_json=_scale_json, from_json=dict,
+        flag=Flag(kind="words", metavar="NAME=SCALE", choices=lambda: SCALES,
+                  help=_scale_help))
 
     def __post_init__(self):
         check_fields(self, _default_of)
@@ -685,6 +781,51 @@ class Task:
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """(lower (D,), upper (D,)) float64 NumPy arrays."""
         return np.asarray(self.lower, float), np.asarray(self.upper, float)
+
+    @property
+    def scales(self) -> tuple[str, ...]:
+        """The search scale of each tuned name, "linear" or "log" (docs/model.md#search_scale)."""
+        return self.scale
+
+    @property
+    def _log_mask(self) -> np.ndarray:
+        return np.asarray([s == "log" for s in self.scale], bool)
+
+    @property
+    def search_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (D,), upper (D,)) float64 NumPy arrays in search coordinates: log10 of the
+        bounds of the log dimensions, the bounds themselves otherwise (what the optimisers
+        search)."""
+        lower, upper = self.box
+        mask = self._log_mask
+        if not mask.any():
+            return lower, upper
+        return (np.where(mask, np.log10(np.where(mask, lower, 1.0)), lower),
+                np.where(mask, np.log10(np.where(mask, upper, 1.0)), upper))
+
+    def to_natural(self, x):
+        """Values (..., D) in search coordinates -> natural units (10**x in the log
+        dimensions). A NumPy array stays NumPy; a jax array (traced or not) uses jnp."""
+        mask = self._log_mask
+        if not mask.any():
+            return x
+        if not isinstance(x, jax.Array):  # NumPy (or a sequence)
+            x = np.asarray(x, float)
+            return np.where(mask, 10.0 ** np.where(mask, x, 0.0), x)
+        # the inner where keeps the linear dimensions out of the power (no inf, no NaN
+        # gradient through the branch not taken)
+        return jnp.where(mask, jnp.power(10.0, jnp.where(mask, x, 0.0)), x)
+
+    def to_search(self, x):
+        """Values (..., D) in natural units -> search coordinates (log10 in the log
+        dimensions, which must be > 0); the inverse of :meth:`to_natural`."""
+        mask = self._log_mask
+        if not mask.any():
+            return x
+        if not isinstance(x, jax.Array):
+            x = np.asarray(x, float)
+            return np.where(mask, np.log10(np.where(mask, x, 1.0)), x)
+        return jnp.where(mask, jnp.log10(jnp.where(mask, x, 1.0)), x)
 
     @property
     def noisy(self) -> bool:

@@ -218,7 +218,7 @@ def run_compare(
             state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
         finally:
             close()
-        winners = np.asarray(state.best_solution, dtype=float)
+        winners = engine.natural(plan, state.best_solution)
         best_fitness = np.asarray(state.best_fitness, dtype=float)
         per_scenario = {}
         for sc in setup.eval_scenarios:

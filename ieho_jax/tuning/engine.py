@@ -7,6 +7,10 @@ rollout of the whole population:
 
     fitness(key, population (P, D), params) = objective.fitness(key, population, params, model, N)
 
+The optimisers search the task's search box (:attr:`~ieho_jax.Task.search_box`: log10 of the
+bounds of the dimensions whose ``scale`` is "log"); the fitness maps the population to natural
+units first and :func:`natural` converts the points of a run's state.
+
 ``params`` (:class:`~ieho_jax.sim.task.RolloutParams`) go in as traced ``data``, so new
 robot, disturbance or option values reuse the compiled run; only the sizes (population P,
 generations per chunk, rollout steps N, seeds S), the algorithm's static options, the model
@@ -222,8 +226,13 @@ def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
                                   backend=plan.backend)
     if plan.backend == "pallas" and mesh is not None:
         objective = per_shard(objective, mesh)
+    # The optimiser searches the task's search box: log dimensions are mapped to natural
+    # units first (every dimension linear: no map, the program of earlier versions).
+    to_natural = plan.task.to_natural if "log" in plan.task.scales else None
 
     def fitness(key, population, params):
+        if to_natural is not None:
+            population = to_natural(population)
         if pad:
             population = jnp.concatenate([population, jnp.repeat(population[-1:], pad, axis=0)])
         population = constrain_population(population, mesh)
@@ -253,7 +262,8 @@ def _run_name(plan: Plan, batched: bool) -> tuple:
         ident = (plan.tx, plan.space)
     return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
             plan.num_generations, task.model, task.objective.name, task.objective.fitness,
-            plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched, plan.backend)
+            plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched, plan.backend,
+            task.scales)
 
 
 def build_run(plan: Plan, batched: bool):
@@ -282,7 +292,12 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
 
     checkpoint: a :class:`~ieho_jax.tuning.checkpoint.RunCheckpoint` or None; the run starts
     from its saved carry (if any) and saves the carry between chunks.
-    starts: (P, D) starting points of a gradient run (None: uniform in the box).
+    starts: (P, D) starting points of a gradient run in search coordinates (None: uniform
+    in the box).
+
+    The optimiser searches the task's :attr:`~ieho_jax.Task.search_box` (log10 of the
+    bounds of its log dimensions): the state's points (``best_solution`` ...) are in search
+    coordinates; :func:`natural` converts them.
 
     Returns (state, history (G,) or (S, G) NumPy, compile seconds, run seconds).
     """
@@ -290,7 +305,7 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     guard_run(plan, keys.shape[0] if batched else 1)
     name = _run_name(plan, batched)
     dtype = plan.params.dt.dtype
-    lower, upper = (jnp.asarray(b, dtype) for b in plan.task.bounds)
+    lower, upper = (jnp.asarray(b, dtype) for b in plan.task.search_box)
     run = build_run(plan, batched)
     if starts is None:
         init, compile_s = compiled(name + ("init",), run.init, keys, lower, upper, plan.hyper)
@@ -331,6 +346,19 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
         if progress is not None:
             progress(done, total, float(np.min(h[..., -1])))
     return carry.state, np.concatenate(history, axis=-1), compile_s, run_s
+
+
+def natural(plan: Plan, x) -> np.ndarray:
+    """Points (..., D) of a run's state (search coordinates, e.g. ``state.best_solution``)
+    in natural units, float64 NumPy: 10**x in the log dimensions, clipped into the task's
+    box (against the rounding of 10**log10(bound)); the points themselves when every
+    dimension is linear."""
+    task = plan.task
+    x = np.asarray(x, dtype=float)
+    if "log" not in task.scales:
+        return x
+    lower, upper = task.box
+    return np.clip(task.to_natural(x), lower, upper)
 
 
 # ----------------------------------------------------------------------------------------

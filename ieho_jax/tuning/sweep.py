@@ -285,7 +285,7 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
         state, history, compile_s, run_s = engine.run_generations(batch.plan, keys, callback)
     finally:
         close()
-    winners = np.asarray(state.best_solution, dtype=float)
+    winners = engine.natural(batch.plan, state.best_solution)
     best_fitness = np.asarray(state.best_fitness, dtype=float)
     rows, c = engine.evaluate_values(winners, batch.plan.task, backend=batch.plan.backend)
     compile_s += c

@@ -262,7 +262,7 @@ def tune(
             plan, jax.random.key(seed), callback, saver)
     finally:
         close()
-    best = np.asarray(state.best_solution, dtype=float)
+    best = engine.natural(plan, state.best_solution)
     return _result(plan, seed, best, float(state.best_fitness), history, compile_s, run_s, t0,
                    plan.population_size * plan.num_generations, num_devices(plan.mesh),
                    tune_config(plan, seed, imports))
@@ -363,13 +363,13 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
         history.extend(np.asarray(h, float).tolist())
         k = min(opts["refine_top_k"], population_size)
         starts = _hybrid.refine_starts(st, k)
-        first_best = np.asarray(st.best_solution, float)
+        first_best = engine.natural(first, st.best_solution)  # IEHO searched the search box
         num_starts, key = k, jax.random.fold_in(key, 1)
         evaluations = population_size * g1
     else:
         steps, num_starts = num_generations, population_size
         k_starts, key = jax.random.split(key)
-        lower, upper = task.box
+        lower, upper = task.search_box
         u = np.asarray(jax.random.uniform(k_starts, (num_starts, task.num_dims), float_dtype()))
         starts = lower[None] + (upper - lower)[None] * u  # uniform, like the metaheuristics
     record.update(opts, smooth_eps=task.smooth_eps)
@@ -380,7 +380,7 @@ def _tune_gradient(algorithm, task: Task, population_size, num_generations, seed
     evaluations += opts["grad_cost"] * num_starts * steps
 
     # Exact re-score at the tuning dt (one fixed noise key): the per-start bests (+ IEHO best).
-    cand = np.asarray(state.start_best_solution, float)
+    cand = engine.natural(plan, state.start_best_solution)
     if first_best is not None:
         cand = np.concatenate([first_best[None], cand])
     exact, c = engine.exact_fitness(cand, task)

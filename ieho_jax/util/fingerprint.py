@@ -7,8 +7,9 @@ wrote reads as before); any other value (a registered user value, an unregistere
 registration replaced with ``replace=True``) is also identified by :func:`fingerprint`, a hash
 of its definition:
 
-* numbers, strings, tuples, lists, dicts, NamedTuples (their type's name and fields) and arrays
-  (dtype, shape, bytes) by value;
+* numbers, strings, tuples, lists, dicts, NamedTuples (their type's name and fields; a field a
+  newer version added, listed in the type's ``NEWER_FIELDS``, only when it is not at its
+  default) and arrays (dtype, shape, bytes) by value;
 * a function by its code (``co_code``, constants recursively, names, argument names), its
   defaults, the contents of its closure cells and the module-level values its code reads
   (functions of the user's own modules by their code, library functions and modules by name);
@@ -113,7 +114,7 @@ def _canon(x, seen: set, depth: int, root: bool = False):
         return ("scalar", str(x.dtype), x.tobytes().hex())
     if isinstance(x, tuple) and hasattr(x, "_fields"):
         return ("namedtuple", type(x).__qualname__,
-                tuple((f, _canon(v, seen, depth + 1)) for f, v in zip(x._fields, x)))
+                tuple((f, _canon(v, seen, depth + 1)) for f, v in _defined_fields(x)))
     if isinstance(x, (tuple, list)):
         return (type(x).__name__, tuple(_canon(v, seen, depth + 1) for v in x))
     if isinstance(x, (set, frozenset)):
@@ -150,6 +151,15 @@ def _canon(x, seen: set, depth: int, root: bool = False):
         except (OSError, TypeError):
             pass
     return out
+
+
+def _defined_fields(x) -> list:
+    """A NamedTuple's (field, value) pairs, less the fields a newer version added that hold
+    their default (its type's ``NEWER_FIELDS`` {field: default}, e.g. ``Gain.scale``), so a
+    value defined before them keeps its fingerprint."""
+    newer = getattr(type(x), "NEWER_FIELDS", None) or {}
+    return [(f, v) for f, v in zip(x._fields, x)
+            if not (f in newer and isinstance(v, type(newer[f])) and v == newer[f])]
 
 
 def definition_hash(value, exclude: Iterable[str] = ()) -> str:

@@ -29,8 +29,10 @@ A field's :class:`Setting` (its ``metadata["setting"]``) holds
 * ``none_is_value``: whether ``None`` given for it is a value (else it means "not given");
 * ``written``: ``"always"``, ``"when_set"`` (written to JSON only when it differs from its
   default, so configs — and the run ids hashed from them — of values that do not use a
-  newer setting stay as they were) or a predicate of the value; ``to_json(value, values)``
-  (``values``: every field of the value) / ``from_json(value)`` convert for JSON;
+  newer setting stay as they were) or a predicate ``written(value, values)`` (``values``:
+  every field of the value, e.g. to compare with the controller's defaults);
+  ``to_json(value, values)`` (``values``: every field of the value) / ``from_json(value)``
+  convert for JSON;
   ``missing``: the value when a config lacks the key (default: the default);
 * ``flag``: how the setting appears on the command line: None (not at all), ``"auto"``
   (a flag ``--name`` typed by the default: float, int, str), or a :class:`Flag`.
@@ -50,7 +52,8 @@ class Flag(NamedTuple):
 
     spelling: the flag (default ``--`` + the name with dashes); kind: "number" (a float),
     "int", "str", "names" (comma-separated), "pairs" (repeatable NAME=LO,HI), "factors"
-    (repeatable NAME=FACTOR), "off" (a switch storing False), "on" (a switch storing True),
+    (repeatable NAME=FACTOR), "words" (repeatable NAME=WORD, the words ``choices``), "off" (a
+    switch storing False), "on" (a switch storing True),
     "numbers" (``nargs`` floats); nargs, metavar: as argparse's; choices: a callable
     returning the valid values (read when the parser is built); group: "task" or
     "objective"; help: the help text, or a callable returning it (read when the parser is
@@ -196,14 +199,15 @@ def check_fields(instance, default_of: Callable[[Field, Mapping], Any]) -> None:
         object.__setattr__(instance, name, value)
 
 
-def written(field: Field, value) -> bool:
-    """Whether a setting's value goes into its value's JSON (see ``Setting.written``)."""
+def written(field: Field, value, values: Mapping | None = None) -> bool:
+    """Whether a setting's value goes into its value's JSON (see ``Setting.written``;
+    ``values``: every field of the value, for a predicate)."""
     rule = field.setting.written
     if rule == "always":
         return True
     if rule == "when_set":
         return not same(value, field.default)
-    return bool(rule(value))
+    return bool(rule(value, {} if values is None else values))
 
 
 def to_config(instance) -> dict:
@@ -213,7 +217,7 @@ def to_config(instance) -> dict:
     out = {}
     for f in fields_of(type(instance)):
         value = values[f.name]
-        if written(f, value):
+        if written(f, value, values):
             out[f.name] = f.setting.to_json(value, values) if f.setting.to_json else value
     return out
 
