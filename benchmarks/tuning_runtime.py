@@ -30,6 +30,12 @@ measure that luck more than the search. The table therefore also gives each winn
 re-evaluated at eval_dt on the one fixed evaluation noise sequence ("re-evaluated"), and the
 ``_clean`` tasks give runtimes that measure the search.
 
+``--scale NAME=log`` (repeatable) runs every task a second time with those parameters
+searched on a log scale (``scale={NAME: "log"}``, docs/model.md#search_scale), written to
+``--out/<task>+log/``; both variants share the task's target (the best of any run of either)
+and appear as ``<algorithm>`` and ``<algorithm> log`` rows, so the table says whether the log
+scale reaches the target in fewer evaluations.
+
 Each (task, algorithm) is one resumable compare batch (all seeds in one compiled call)
 written to ``--out/<task>/``. ``--reuse DIR`` reads finished records of the same task from a
 controller-study directory (``benchmarks/controller_study.py``'s ``--out``: ``paper/``,
@@ -67,11 +73,14 @@ DEFAULT_TASKS = ("paper", "realistic", "cascade", "realistic_clean", "cascade_cl
 PRECISIONS = (1e-4, 1e-3, 1e-2)  # relative distance to the best fitness found by any run
 
 
-def setup_for(task: str, algorithms, args):
+def setup_for(task: str, algorithms, args, scale=None):
     return prepare_compare(algorithms, ("scenario1", "scenario2"), range(args.seeds),
                            population_size=args.population_size,
                            num_generations=args.num_generations, T=args.T,
-                           controller="stsm", **TASKS[task])
+                           controller="stsm", scale=scale, **TASKS[task])
+
+
+LOG_SUFFIX = " log"  # the label of an algorithm's runs with the --scale parameters on log
 
 
 def _same_task(a: dict, b: dict) -> bool:
@@ -139,7 +148,10 @@ def table(results: dict, args) -> str:
     lines = ["# Evaluations to reach the target on the controller-tuning tasks", "",
              f"scenario 1, P = {args.population_size}, G = {args.num_generations} (budget "
              f"{args.population_size * args.num_generations} evaluations), {args.seeds} seeds, "
-             f"T = {args.T:g} s. Target: the best fitness of any run × (1 + precision). "
+             f"T = {args.T:g} s. "
+             + (f"Rows '<algorithm>{LOG_SUFFIX}': scale {args.scale} (log10 of the box). "
+                if args.scale else "")
+             + "Target: the best fitness of any run × (1 + precision). "
              "success: fraction of seeds reaching it; median: evaluations of the successful "
              "runs; ERT: all evaluations spent / successes (COCO's aRT).", ""]
     for task, res in results.items():
@@ -199,7 +211,17 @@ def parse(argv=None):
     p.add_argument("--T", type=float, default=63.0)
     p.add_argument("--reuse", default=None, help="controller-study directory to reuse")
     p.add_argument("--tiny", action="store_true", help="P = 8, G = 3, 2 seeds, T = 2 s")
+    p.add_argument("--scale", action="append", default=[], metavar="NAME=log",
+                   help="also run every task with NAME searched on a log scale (repeatable; "
+                   "rows '<algorithm> log' beside the linear ones, the same target)")
     args = p.parse_args(argv)
+    scale = {}
+    for text in args.scale:
+        name, sep, word = text.partition("=")
+        if not sep or not name.strip() or word.strip().lower() not in ("log", "linear"):
+            p.error(f"--scale: expected NAME=log, got {text!r}")
+        scale[name.strip()] = word.strip().lower()
+    args.scale = scale
     if args.tiny:
         args.population_size, args.num_generations, args.seeds, args.T = 8, 3, 2, 2.0
     args.tasks = [t for t in args.tasks.split(",") if t]
@@ -214,28 +236,32 @@ def main(argv=None) -> int:
     args = parse(argv)
     t0 = time.perf_counter()
     results, reused = {}, {}
+    variants = [("", None)] + ([(LOG_SUFFIX, args.scale)] if args.scale else [])
     for task in args.tasks:
-        setup = setup_for(task, args.algorithms, args)
-        out = os.path.join(args.out, task)
-        done = open_compare_dir(out, setup.config)
         by_alg = {}
-        for a in args.algorithms:
-            mine = [r for r in done if r["algorithm"] == a]
-            if len(mine) < args.seeds:
-                other = reused_records(task, a, args, setup.config)
-                if other is not None:
-                    save_records(out, a, other)
-                    reused.setdefault(task, []).append(a)
-                    mine = other
-            by_alg[a] = mine
-        finished = [r for rs in by_alg.values() for r in rs]
+        for suffix, scale in variants:
+            setup = setup_for(task, args.algorithms, args, scale)
+            out = os.path.join(args.out, task + suffix.replace(" ", "+"))
+            done = open_compare_dir(out, setup.config)
+            mine_by_alg = {}
+            for a in args.algorithms:
+                mine = [r for r in done if r["algorithm"] == a]
+                if len(mine) < args.seeds and scale is None:
+                    other = reused_records(task, a, args, setup.config)
+                    if other is not None:
+                        save_records(out, a, other)
+                        reused.setdefault(task, []).append(a)
+                        mine = other
+                mine_by_alg[a] = mine
+            finished = [r for rs in mine_by_alg.values() for r in rs]
 
-        def on_batch(algorithm, records, out=out):
-            save_records(out, algorithm, records)
-            print(f"ran {algorithm} on {out}", file=sys.stderr, flush=True)
+            def on_batch(algorithm, records, out=out):
+                save_records(out, algorithm, records)
+                print(f"ran {algorithm} on {out}", file=sys.stderr, flush=True)
 
-        records = run_compare(setup, done=finished, on_batch=on_batch)
-        by_alg = {a: [r for r in records if r["algorithm"] == a] for a in args.algorithms}
+            records = run_compare(setup, done=finished, on_batch=on_batch)
+            for a in args.algorithms:
+                by_alg[a + suffix] = [r for r in records if r["algorithm"] == a]
         results[task] = analyse(by_alg, args.population_size, args.num_generations)
     os.makedirs(args.out, exist_ok=True)
     text = table(results, args)

@@ -52,7 +52,7 @@ def check_scale(scale, lower, upper) -> tuple[bool, ...]:
 
 
 def _to_natural(x, mask: tuple):
-    m = np.asarray(mask)
+    m = np.broadcast_to(np.asarray(mask), jnp.shape(x))
     return jnp.where(m, jnp.power(10.0, jnp.where(m, x, 0.0)), x)
 
 
@@ -129,7 +129,8 @@ def minimize(
             fitness_fn = _in_search.__wrapped__(fitness_fn, mask)
         result = _minimize(fitness_fn, (lower, upper), algorithm, population_size,
                            num_generations, seed, key, hyperparams)
-        best = jnp.clip(_to_natural(result.best_solution, mask), *natural_box)
+        best = _to_natural(result.best_solution, mask)
+        best = jnp.clip(best, *(jnp.broadcast_to(b, best.shape) for b in natural_box))
         return result._replace(best_solution=best)
     return _minimize(fitness_fn, (lower, upper), algorithm, population_size, num_generations,
                      seed, key, hyperparams)

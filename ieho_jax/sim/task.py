@@ -814,6 +814,7 @@ class Task:
             return np.where(mask, 10.0 ** np.where(mask, x, 0.0), x)
         # the inner where keeps the linear dimensions out of the power (no inf, no NaN
         # gradient through the branch not taken)
+        mask = np.broadcast_to(mask, jnp.shape(x))
         return jnp.where(mask, jnp.power(10.0, jnp.where(mask, x, 0.0)), x)
 
     def to_search(self, x):
@@ -825,6 +826,7 @@ class Task:
         if not isinstance(x, jax.Array):
             x = np.asarray(x, float)
             return np.where(mask, np.log10(np.where(mask, x, 1.0)), x)
+        mask = np.broadcast_to(mask, jnp.shape(x))
         return jnp.where(mask, jnp.log10(jnp.where(mask, x, 1.0)), x)
 
     @property
@@ -992,7 +994,8 @@ def make_task(task=None, **options) -> Task:
       **options: any setting of :class:`Task` (see its table): ``controller``, ``scenario``,
         ``objective``, ``tuned``, ``bounds``, ``gains``, ``controller_params``, ``dt``, ``T``,
         ``eval_dt``, ``robot``, ``kinematic``, ``disturbance``, ``tau_max``, ``noise``,
-        ``rho``, ``start``, ``penalty``, ``smooth_eps``, ``mismatch``, ...;
+        ``rho``, ``start``, ``penalty``, ``smooth_eps``, ``mismatch``, ``scale`` (the search
+        scale per tuned name, ``{"k1": "log"}``; docs/model.md#search_scale), ...;
         ``literal_k2_sign=True`` (the printed −k2 of eq. 22, stsm); and the settings of the
         objective (the robust objective's ``ensemble``, ``risk``, ``cvar_alpha``, ``ranges``,
         ``heldout``, ``uncertainty``).

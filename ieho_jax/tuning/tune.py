@@ -198,6 +198,10 @@ def tune(
       bounds: None (the defaults of docs/model.md#search_space), {name: (lower, upper)}
         overrides, or (lower (D,), upper (D,)) in ``tuned`` order.
       task: a Task (or task config dict) to tune; the other arguments override it.
+      scale (a keyword among ``**options``): the search scale per tuned name, e.g.
+        ``scale={"k1": "log"}``: the optimiser searches log10 of that parameter's box (lower
+        bound > 0; docs/model.md#search_scale). ``best_solution`` and every metric are in
+        natural units whatever the scale.
       eval_dt: step of the final re-evaluation of the best point, s (1e-3).
       hyperparams: the algorithm's numeric hyper-parameters (IEHO: gamma, beta, r0; EHO:
         alpha, beta; PSO: w, c1, c2, vmax_fraction; DE: F, CR; CMA-ES: sigma0, bound_penalty; GWO
