@@ -51,9 +51,9 @@ on_bound = on_bound_of  # the rule (ieho_jax.tuning.stats.on_bound_of)
 
 def bound_report(values, task: Task) -> dict:
     """:func:`on_bound` of ``values`` (D,) in the task's search box, by tuned name."""
-    # SEARCH SCALE: the one line to switch to search coordinates once tasks have them:
-    #     lower, upper, coords = *task.search_box, task.to_search(values)
-    lower, upper, coords = *task.box, np.asarray(values, float)
+    # in search coordinates: 0.1 % of a log-scaled box is 0.1 % of its decades
+    lower, upper = task.search_box
+    coords = np.asarray(task.to_search(np.asarray(values, float)), float)
     return on_bound(coords, lower, upper, task.tuned)
 
 
