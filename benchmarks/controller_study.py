@@ -132,7 +132,8 @@ def plan_parts(args) -> list[dict]:
                     "key": f"{objective}/{box}/{rho_name(rho)}", "objective": objective,
                     "box": box, "rho": rho, "sweep": sweep,
                     "dir": os.path.join(args.out, objective, box, rho_name(rho)),
-                    "algorithms": args.rho_algorithms if sweep else args.algorithms,
+                    "algorithms": (args.rho_algorithms if sweep else
+                                   args.objective_algorithms.get(objective, args.algorithms)),
                     "seeds": args.rho_seeds if sweep else args.seeds, "extra": extra,
                 })
     return parts
@@ -405,6 +406,9 @@ def parse(argv=None):
                    help="algorithms of the cascade (default: --algorithms)")
     p.add_argument("--no-cascade", action="store_true", help=argparse.SUPPRESS)  # the default
     p.add_argument("--no-pareto", action="store_true", help="write no ISE-effort figures")
+    p.add_argument("--objective-algorithms", action="append", default=[], metavar="OBJ=ALGS",
+                   help="the algorithms of one objective's own-ρ parts (repeatable), e.g. "
+                   "hardware=ieho,cmaes to fit a budget (default: --algorithms)")
     p.add_argument("--tiny", action="store_true",
                    help="smoke run: P = 8, G = 2, 2 seeds, T = 3 s, ieho and pso, ρ 1e-3 and "
                    "1e-2")
@@ -418,6 +422,14 @@ def parse(argv=None):
             args.rhos = "1e-3,1e-2"
     for name in ("controllers", "algorithms", "objectives", "boxes"):
         setattr(args, name, _list(getattr(args, name), ()))
+    given = {}
+    for item in args.objective_algorithms:
+        objective, sep, algorithms = item.partition("=")
+        if not sep or objective not in args.objectives or not _list(algorithms, ()):
+            p.error(f"--objective-algorithms takes OBJ=ALG,ALG with OBJ among --objectives "
+                    f"({', '.join(args.objectives)}), got {item!r}")
+        given[objective] = _list(algorithms, ())
+    args.objective_algorithms = given
     args.rho_objectives = _list(args.rho_objectives, args.objectives)
     args.rho_boxes = _list(args.rho_boxes, args.boxes)
     args.rho_algorithms = _list(args.rho_algorithms, args.algorithms)

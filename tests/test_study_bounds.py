@@ -141,6 +141,13 @@ def test_benchmark_plans_every_objective_box_and_rho_part(tmp_path):
     assert all(p["algorithms"] == ["ieho"] and p["seeds"] == 4 for p in sweep)
     assert next(p for p in sweep if p["rho"] == 0.01)["extra"][-2:] == ["--rho", "0.01"]
     assert len(cut) == 4 + 3
+    # one objective's own-rho parts cut to a budget; the others keep --algorithms
+    per = cs.plan_parts(cs.parse(["--out", str(tmp_path), "--objective-algorithms",
+                                  "hardware=ieho,cmaes", "--rhos", "1e-3"]))
+    assert {p["objective"]: p["algorithms"] for p in per} == {
+        "realistic": ["ieho", "pso", "cmaes"], "hardware": ["ieho", "cmaes"]}
+    with pytest.raises(SystemExit):
+        cs.parse(["--out", str(tmp_path), "--objective-algorithms", "paper=ieho"])
 
 
 def test_benchmark_boxes_pass_the_gain_bounds_in_tuned_order(tmp_path):
