@@ -56,9 +56,15 @@ def test_explicit_default_boxes_give_the_default_config():
     names = ["stsm", "smc", "pid"]
     bounds = {f"{c}.{g.name}": (g.lower, g.upper) for c in names
               for g in get_controller(c).gains}
+    given = study.prepare_study(names, ["pso"], bounds=bounds, objective="paper")
+    default = study.prepare_study(names, ["pso"], objective="paper")
+    assert given.config == default.config
+    # realistic widens stsm's default box (docs/model.md#default_boxes): only smc, pid agree
     given = study.prepare_study(names, ["pso"], bounds=bounds, objective="realistic")
     default = study.prepare_study(names, ["pso"], objective="realistic")
-    assert given.config == default.config
+    assert given.config["compare"]["stsm"] != default.config["compare"]["stsm"]
+    for c in ("smc", "pid"):
+        assert given.config["compare"][c] == default.config["compare"][c]
 
 
 @pytest.mark.parametrize("bounds, match", [
