@@ -119,7 +119,7 @@ def plan_parts(args) -> list[dict]:
     parts = []
     for objective in args.objectives:
         own = default_rho(objective)
-        for box in args.boxes:
+        for box in args.objective_boxes.get(objective, args.boxes):
             for rho in args.rhos:
                 sweep = not math.isclose(rho, own, rel_tol=1e-12, abs_tol=0.0)
                 if sweep and (objective not in args.rho_objectives
@@ -409,6 +409,9 @@ def parse(argv=None):
     p.add_argument("--objective-algorithms", action="append", default=[], metavar="OBJ=ALGS",
                    help="the algorithms of one objective's own-ρ parts (repeatable), e.g. "
                    "hardware=ieho,cmaes to fit a budget (default: --algorithms)")
+    p.add_argument("--objective-boxes", action="append", default=[], metavar="OBJ=BOXES",
+                   help="the boxes of one objective (repeatable), e.g. hardware=contract,default "
+                   "(default: --boxes)")
     p.add_argument("--tiny", action="store_true",
                    help="smoke run: P = 8, G = 2, 2 seeds, T = 3 s, ieho and pso, ρ 1e-3 and "
                    "1e-2")
@@ -430,6 +433,14 @@ def parse(argv=None):
                     f"({', '.join(args.objectives)}), got {item!r}")
         given[objective] = _list(algorithms, ())
     args.objective_algorithms = given
+    given = {}
+    for item in args.objective_boxes:
+        objective, sep, boxes = item.partition("=")
+        if not sep or objective not in args.objectives or not _list(boxes, ()):
+            p.error(f"--objective-boxes takes OBJ=BOX,BOX with OBJ among --objectives "
+                    f"({', '.join(args.objectives)}), got {item!r}")
+        given[objective] = _list(boxes, ())
+    args.objective_boxes = given
     args.rho_objectives = _list(args.rho_objectives, args.objectives)
     args.rho_boxes = _list(args.rho_boxes, args.boxes)
     args.rho_algorithms = _list(args.rho_algorithms, args.algorithms)
@@ -438,7 +449,7 @@ def parse(argv=None):
     if args.rho_seeds is None:
         args.rho_seeds = args.seeds
     args.rhos = [float(r) for r in args.rhos.split(",") if r]
-    bad = sorted(set(args.boxes) - set(ALL_BOXES))
+    bad = sorted(set(args.boxes).union(*args.objective_boxes.values()) - set(ALL_BOXES))
     if bad:
         p.error(f"unknown box(es) {', '.join(bad)}; choose from {', '.join(ALL_BOXES)}")
     return args

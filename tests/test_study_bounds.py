@@ -154,6 +154,13 @@ def test_benchmark_plans_every_objective_box_and_rho_part(tmp_path):
         "realistic": ["ieho", "pso", "cmaes"], "hardware": ["ieho", "cmaes"]}
     with pytest.raises(SystemExit):
         cs.parse(["--out", str(tmp_path), "--objective-algorithms", "paper=ieho"])
+    boxes = cs.plan_parts(cs.parse(["--out", str(tmp_path), "--boxes", "contract,default,wide",
+                                    "--objective-boxes", "hardware=contract", "--rhos", "1e-3"]))
+    assert sorted(p["key"] for p in boxes) == [
+        "hardware/contract/rho0.001", "realistic/contract/rho0.001",
+        "realistic/default/rho0.001", "realistic/wide/rho0.001"]
+    with pytest.raises(SystemExit):
+        cs.parse(["--out", str(tmp_path), "--objective-boxes", "hardware=narrow"])
 
 
 def test_benchmark_boxes_pass_the_gain_bounds_in_tuned_order(tmp_path):
