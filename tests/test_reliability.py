@@ -211,3 +211,16 @@ def test_sweep_records_carry_both_keys_and_old_lines_still_read(tmp_path):
     with open(out, "a") as f:
         f.write(json.dumps({**old, "run_id": "0" * 16}) + "\n")
     assert len(read_records(out)) == 2
+
+
+def test_bound_report_measures_a_log_scaled_box_in_decades():
+    """0.0101 in k1's [0.01, 30]: within 0.1 % of the linear width (0.03) of the lower bound,
+    but 0.0043 decades above it on a log scale, more than 0.1 % of its 3.48 decades."""
+    from ieho_jax.sim.task import make_task
+    from ieho_jax.tuning.reliability import bound_report
+
+    values = [0.0101, 2.0, 0.5]
+    assert bound_report(values, make_task()) == {"k1": "lower"}
+    assert bound_report(values, make_task(scale={"k1": "log"})) == {}
+    assert bound_report([0.01, 2.0, 1.0], make_task(scale={"k1": "log"})) == {
+        "k1": "lower", "k2": "upper"}
