@@ -54,8 +54,8 @@ class Gain(NamedTuple):
     # in log10 of the box; its default bounds must then be > 0). docs/model.md#search_scale
     scale: str = "linear"
 
-    #: Fields added after the first version: a value at this default leaves the gain's
-    #: fingerprint (ieho_jax.util.fingerprint) as earlier versions computed it.
+    #: The fields added after the first version, with the default at which a gain's
+    #: fingerprint (ieho_jax.util.fingerprint) is the one earlier versions computed.
     NEWER_FIELDS = {"scale": "linear"}
 
     def accepts(self, value: float) -> bool:

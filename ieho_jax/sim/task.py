@@ -851,9 +851,10 @@ class Task:
 
     @property
     def search_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lower (D,), upper (D,)) float64 NumPy arrays in search coordinates: log10 of the
-        bounds of the log dimensions, the bounds themselves otherwise (what the optimisers
-        search)."""
+        """The box the optimisers search, as float64 NumPy arrays (lower (D,), upper (D,)).
+
+        In search coordinates, that is log10 of the bounds of the log dimensions and the
+        bounds themselves otherwise."""
         lower, upper = self.box
         mask = self._log_mask
         if not mask.any():
