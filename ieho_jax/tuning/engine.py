@@ -131,7 +131,13 @@ class Plan(NamedTuple):
     @property
     def noisy(self) -> bool:
         """Whether the fitness needs the noise path (noise on, or an ensemble objective)."""
-        return self.task.noisy or self.task.objective.needs_noise_key
+        return needs_noise(self.task)
+
+
+def needs_noise(task: Task) -> bool:
+    """Whether the task's fitness is random: measurement noise, or an objective that draws
+    realisations from its key (then the best-so-far fitness of a run is biased low)."""
+    return bool(task.noisy or task.objective.needs_noise_key)
 
 
 def task_backend(backend, task: Task, **kwargs) -> str:

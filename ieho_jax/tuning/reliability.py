@@ -130,10 +130,7 @@ def bound_warning(task: Task, values, on_bound: Mapping[str, str]) -> str | None
 # The winner's fitness on fresh noise
 
 
-def is_noisy(task: Task) -> bool:
-    """Whether the task's tuning fitness is random (measurement noise, or an objective that
-    draws realisations from its key): then the best-so-far fitness is biased low."""
-    return bool(task.noisy or task.objective.needs_noise_key)
+is_noisy = engine.needs_noise  # whether the tuning fitness is random (biased low when so)
 
 
 def reevaluation_keys(num_keys: int):
