@@ -41,15 +41,15 @@ from ieho_jax.sim.objectives import get_objective, setting_names
 from ieho_jax.sim.task import Task
 from ieho_jax.tuning import engine
 from ieho_jax.tuning.compare import CompareSetup, prepare_compare, run_compare
-from ieho_jax.tuning.reliability import bound_report as _bound_report
-from ieho_jax.tuning.reliability import reevaluate
+from ieho_jax.tuning.compat import GAIN_NAMES  # records written before "tuned" existed
+from ieho_jax.tuning.reliability import bound_report, reevaluate
+from ieho_jax.tuning.stats import on_bound as stats_on_bound
 from ieho_jax.tuning.stats import (
     paired_test,
     quartiles,
     ranksum,
     representative_seed,
 )
-from ieho_jax.util.box import on_bound_of
 from ieho_jax.util.errors import ParameterError
 from ieho_jax.util.plugins import import_modules, with_imports
 
@@ -416,21 +416,12 @@ def quantities(eval_scenarios: Sequence[str]) -> list[tuple[str, str]]:
     return out
 
 
-def bound_report(values, task: Task) -> dict:
-    """{name: "lower" | "upper"} of a winner's values on a bound of ``task``'s box
-    (:func:`ieho_jax.tuning.reliability.bound_report`)."""
-    return dict(_bound_report(np.asarray(values, float), task))
-
-
 def _record_on_bound(record: Mapping, bounds) -> dict | None:
-    given = record.get("on_bound")
-    if isinstance(given, Mapping):
-        return dict(given)
+    """:func:`ieho_jax.tuning.stats.on_bound` of a record, its box given as (lower, upper)
+    in tuned order (None: nothing to tell from for a record without ``on_bound``)."""
     box = record.get("bounds") or bounds
-    if box is None:
-        return None  # nothing to tell from
-    tuned = record.get("tuned") or []
-    return on_bound_of(record["best_gains"], box[0], box[1], tuned)
+    names = record.get("tuned") or GAIN_NAMES
+    return stats_on_bound(record, None if box is None else dict(zip(names, zip(*box))))
 
 
 def _heldout_lists(rs: Sequence[Mapping], metric: str):
