@@ -367,6 +367,18 @@ def _list(text: str | None, default):
     return [s for s in text.split(",") if s]
 
 
+def _per_objective(p, args, name: str, spelling: str) -> dict:
+    """{objective: [names]} of a repeatable ``--objective-...`` flag OBJ=NAME,NAME."""
+    given = {}
+    for item in getattr(args, name):
+        objective, sep, names = item.partition("=")
+        if not sep or objective not in args.objectives or not _list(names, ()):
+            p.error(f"--{name.replace('_', '-')} takes OBJ={spelling} with OBJ among "
+                    f"--objectives ({', '.join(args.objectives)}), got {item!r}")
+        given[objective] = _list(names, ())
+    return given
+
+
 def parse(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="benchmarks/out/controller_study")
@@ -425,22 +437,8 @@ def parse(argv=None):
             args.rhos = "1e-3,1e-2"
     for name in ("controllers", "algorithms", "objectives", "boxes"):
         setattr(args, name, _list(getattr(args, name), ()))
-    given = {}
-    for item in args.objective_algorithms:
-        objective, sep, algorithms = item.partition("=")
-        if not sep or objective not in args.objectives or not _list(algorithms, ()):
-            p.error(f"--objective-algorithms takes OBJ=ALG,ALG with OBJ among --objectives "
-                    f"({', '.join(args.objectives)}), got {item!r}")
-        given[objective] = _list(algorithms, ())
-    args.objective_algorithms = given
-    given = {}
-    for item in args.objective_boxes:
-        objective, sep, boxes = item.partition("=")
-        if not sep or objective not in args.objectives or not _list(boxes, ()):
-            p.error(f"--objective-boxes takes OBJ=BOX,BOX with OBJ among --objectives "
-                    f"({', '.join(args.objectives)}), got {item!r}")
-        given[objective] = _list(boxes, ())
-    args.objective_boxes = given
+    args.objective_algorithms = _per_objective(p, args, "objective_algorithms", "ALG,ALG")
+    args.objective_boxes = _per_objective(p, args, "objective_boxes", "BOX,BOX")
     args.rho_objectives = _list(args.rho_objectives, args.objectives)
     args.rho_boxes = _list(args.rho_boxes, args.boxes)
     args.rho_algorithms = _list(args.rho_algorithms, args.algorithms)
