@@ -152,6 +152,13 @@ def _default_bounds(name: str, controller: Controller,
     return lo, hi
 
 
+def _check_tuned_name(name, tuned: tuple, setting_name: str) -> None:
+    """Refuse a value of a per-name setting (bounds, scale) given for a name not tuned."""
+    if name not in tuned:
+        raise ParameterError(f"{{{setting_name}}} given for {name!r}, which is not tuned "
+                             f"(tuned: {', '.join(tuned)})", setting_name)
+
+
 def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
     """None | {name: (lo, hi)} overrides | (lower (D,), upper (D,)) -> (lower, upper); the
     names not given take their default boxes (the objective's, else the controller's)."""
@@ -163,9 +170,7 @@ def _check_bounds(bounds, resolved) -> tuple[tuple, tuple]:
         pass
     elif isinstance(bounds, Mapping):
         for name, pair in bounds.items():
-            if name not in tuned:
-                raise ParameterError(f"{{bounds}} given for {name!r}, which is not tuned "
-                                     f"(tuned: {', '.join(tuned)})", "bounds")
+            _check_tuned_name(name, tuned, "bounds")
             try:
                 lo, hi = (float(v) for v in pair)
             except (TypeError, ValueError):
@@ -212,7 +217,7 @@ class _PriorBounds(dict):
 
 
 def _bounds_by_name(base) -> dict:
-    """The base task's bounds as {tuned name: (lower, upper)} (what ``_merge_bounds`` keeps)."""
+    """The base task's bounds as {tuned name: (lower, upper)} (what ``_merge_by_name`` keeps)."""
     prior = _PriorBounds((n, (lo, hi)) for n, lo, hi in zip(base.tuned, *base.bounds))
     prior.defaults = frozenset(
         n for n, b in prior.items()
@@ -220,11 +225,13 @@ def _bounds_by_name(base) -> dict:
     return prior
 
 
-def _merge_bounds(given, prior, resolved):
-    """The base task's bounds of the names still tuned, updated by bounds given as a dict
-    (bounds given as two arrays replace them; a new controller resets them instead). A name
-    left at its default box follows the objective (``task.replace(objective="paper")`` gets
-    the paper's box back); one the user gave is kept."""
+def _merge_by_name(given, prior, resolved):
+    """A setting held per tuned name (bounds, scale): the base task's values of the names
+    still tuned, updated by values given as a dict (values given per tuned name, as a
+    sequence or two arrays, replace them; a new controller resets them instead). A name the
+    prior marks as left at its default (``prior.defaults``: bounds, whose default box follows
+    the objective, so ``task.replace(objective="paper")`` gets the paper's box back) is not
+    kept; one the user gave is."""
     kept = {n: b for n, b in prior.items()
             if n in resolved["tuned"] and n not in getattr(prior, "defaults", ())}
     if given is None:
@@ -256,9 +263,7 @@ def _check_scale(scale, resolved) -> tuple:
         pass
     elif isinstance(scale, Mapping):
         for name, word in scale.items():
-            if name not in tuned:
-                raise ParameterError(f"{{scale}} given for {name!r}, which is not tuned "
-                                     f"(tuned: {', '.join(tuned)})", "scale")
+            _check_tuned_name(name, tuned, "scale")
             scales[tuned.index(name)] = word
     elif isinstance(scale, str):
         raise ParameterTypeError(f"{{scale}} must be a dict {{name: 'linear' or 'log'}} or one "
@@ -289,17 +294,6 @@ def _check_scale(scale, resolved) -> tuple:
 
 def _scale_by_name(base) -> dict:
     return dict(zip(base.tuned, base.scale))
-
-
-def _merge_scale(given, prior, resolved):
-    """The base task's scales of the names still tuned, updated by scales given as a dict
-    (a sequence replaces them; a new controller resets them instead)."""
-    kept = {n: s for n, s in prior.items() if n in resolved["tuned"]}
-    if given is None:
-        return kept or None
-    if isinstance(given, Mapping):
-        return {**kept, **given}
-    return given
 
 
 def _scale_written(scale, values) -> bool:
@@ -706,7 +700,7 @@ class Task:
         "for the controller where it declares them, else the controller's), {name: (lower, "
         "upper)} overrides or (lower (D,), upper (D,)); names left at their defaults follow "
         "the objective", check=_check_bounds,
-        reset_with=("controller",), merge=_merge_bounds,
+        reset_with=("controller",), merge=_merge_by_name,
         merge_with=("tuned", "objective"),
         prior=_bounds_by_name, written="always", to_json=_bounds_json,
         flag=Flag(kind="pairs", metavar="NAME=LO,HI", help=_bounds_help))
@@ -794,7 +788,7 @@ class Task:
         None, "search scale of each tuned parameter, 'linear' or 'log' (log10 of its box, "
         "lower > 0): None (each gain's own, kinematic constants linear), {name: scale} "
         "overrides or one per tuned name", check=_check_scale, reset_with=("controller",),
-        merge=_merge_scale, merge_with=("tuned",), prior=_scale_by_name,
+        merge=_merge_by_name, merge_with=("tuned",), prior=_scale_by_name,
         written=_scale_written, to_json=_scale_json, from_json=dict,
         flag=Flag(kind="words", metavar="NAME=SCALE", choices=lambda: SCALES,
                   help=_scale_help))
