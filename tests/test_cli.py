@@ -9,10 +9,10 @@ import sys
 
 import jax
 import pytest
+from cli_run import run_cli
 from compile_events import compiles
 
 import ieho_jax
-from ieho_jax import cli
 from ieho_jax.tuning import prepare_compare
 from ieho_jax.tuning.budget import MAX_SEED_COUNT, check_seeds
 from ieho_jax.tuning.compare import check_algorithms
@@ -24,13 +24,6 @@ TINY = ["--T", "3", "--dt", "0.01", "--eval-dt", "0.01", "--population-size", "1
         "--num-generations", "2"]
 CLANS = ["--num-clans", "5"]
 POPULATION = "cmaes, de, eho, gwo, ieho, pso, random"  # the registered population algorithms
-
-
-def run_cli(argv):
-    try:
-        return cli.main(argv)
-    except SystemExit as exc:  # argparse's own errors
-        return exc.code
 
 
 def env():

@@ -11,10 +11,10 @@ import time
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 from compile_events import compiles
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 
 tune_mod = importlib.import_module("ieho_jax.tuning")
 jax.devices()  # initialise the backend: in-process CLI calls must not change the device count
@@ -23,13 +23,6 @@ ALGORITHMS = ("ieho", "pso")  # two keep the CLI runs short; the API test and te
 CLI_TINY = ["--algorithms", ",".join(ALGORITHMS), "--seeds", "2",
             "--population-size", "10", "--num-clans", "5",
             "--num-generations", "3", "--T", "3", "--dt", "0.01", "--eval-dt", "0.01"]
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 def test_compare_api_matches_single_runs():

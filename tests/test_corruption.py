@@ -12,10 +12,10 @@ import warnings
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 from compile_events import compiles
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.report import files as report_files
 from ieho_jax.report import study as report_study
 from ieho_jax.tuning import checkpoint as ckpt
@@ -31,13 +31,6 @@ SMALL = dict(population_size=8, num_generations=2, T=1.0, dt=0.02, eval_dt=0.02)
 CLI_SMALL = ["--population-size", "8", "--num-generations", "2", "--T", "1", "--dt", "0.02",
              "--eval-dt", "0.02"]
 RANDOM = bytes(np.random.default_rng(0).integers(0, 256, 400, dtype=np.uint8))
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 def one_line_error(exc_info, path):

@@ -7,6 +7,7 @@ import warnings
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 
 from ieho_jax import cli
 from ieho_jax.tuning import prepare_compare, prepare_sweep
@@ -14,13 +15,6 @@ from ieho_jax.tuning import prepare_compare, prepare_sweep
 jax.devices()  # initialise JAX here: in-process cli.main must not change the device count
 
 KW = dict(population_size=8, num_generations=2, T=1.0, dt=0.01, eval_dt=0.01)
-
-
-def run_cli(argv):
-    try:
-        return cli.main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 # ---------------------------------------------------------------- the tuning scenario

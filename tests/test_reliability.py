@@ -7,9 +7,9 @@ import json
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.sim.task import make_task
 from ieho_jax.tuning import engine, reliability
 from ieho_jax.tuning.compare import prepare_compare, run_compare
@@ -23,13 +23,6 @@ SMALL = dict(population_size=10, num_generations=3, T=2.0, dt=0.01, eval_dt=0.01
 TINY_BOX = {"k1": (0.01, 0.02), "lam": (0.01, 0.02)}  # the optimum (k1, lam ~ 20) is outside
 CLI_SMALL = ["--population-size", "10", "--num-generations", "3", "--T", "2", "--dt", "0.01",
              "--eval-dt", "0.01", "--num-clans", "5"]
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 # ----------------------------------------------------------------------------------------

@@ -6,9 +6,9 @@ import json
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.sim import ensemble as ens
 from ieho_jax.sim.api import evaluate, evaluate_ensemble
 from ieho_jax.sim.objectives import OBJECTIVES, get_objective, robust_objective
@@ -22,13 +22,6 @@ REALISTIC = dict(noise=(0.01, 0.02), tau_max=20.0, rho=1e-3)
 # One tiny robust run shared by the tune and CLI tests (one compile).
 TINY_ROBUST = dict(algorithm="pso", objective="robust", population_size=6, num_generations=2,
                    ensemble=2, heldout=3, T=4.0, dt=5e-3, eval_dt=5e-3)
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 def test_realistic_defaults():

@@ -9,9 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from cli_run import run_cli
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.optimizers import OPTIMIZERS
 from ieho_jax.physics.controllers import get_controller
 from ieho_jax.util.errors import ParameterError
@@ -22,13 +22,6 @@ jax.devices()  # initialise the backend: in-process CLI calls must not change th
 TINY = dict(population_size=10, num_generations=3, T=2.0, dt=0.01, eval_dt=0.01, num_clans=5)
 BOUNDS = {"k1": (0.1, 30.0), "lam": (0.1, 30.0), "k2": (0.0, 0.5)}
 LOG = {"k1": "log", "lam": "log"}
-
-
-def run_cli(argv):
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:  # argparse's own errors
-        return exc.code
 
 
 # ----------------------------------------------------------------------------------------

@@ -10,9 +10,9 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from cli_run import run_cli
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.report import study as report_study
 from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.ensemble import DEFAULT_HELDOUT
@@ -24,13 +24,6 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY = ["--algorithms", "pso", "--seeds", "2", "--population-size", "8",
         "--num-generations", "2", "--T", "2", "--dt", "0.01", "--eval-dt", "0.01",
         "--scenarios", "scenario2"]
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 # The figures the tiny study saved, by file name (kept to look at their axes).

@@ -5,20 +5,13 @@ controller that tunes them, refusals before compiling) and settings every contro
 import json
 
 import pytest
+from cli_run import run_cli
 
-from ieho_jax.cli import main as cli_main
 from ieho_jax.tuning import study
 
 TINY = ["--algorithms", "pso", "--seeds", "1", "--population-size", "8",
         "--num-generations", "2", "--T", "2", "--dt", "0.01", "--eval-dt", "0.01",
         "--scenarios", "scenario2"]
-
-
-def run_cli(argv) -> int:
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 def _box(setup, controller, name):

@@ -10,10 +10,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from cli_run import run_cli
 from compile_events import compiles
 
 import ieho_jax
-from ieho_jax.cli import main as cli_main
 from ieho_jax.sim.objectives import OBJECTIVES, Objective
 from ieho_jax.tuning import engine
 
@@ -25,14 +25,6 @@ jax.devices()  # initialise the backend: in-process CLI calls must not change th
 TINY = dict(population_size=10, num_generations=3, T=3.0, dt=0.01, eval_dt=0.01, num_clans=5)
 TINY_OPT = {k: v for k, v in TINY.items() if k != "num_generations"}
 BOUNDS = ((1.0, 1.0, 0.0), (5.0, 4.0, 0.5))  # an interior box: the optimum is not a corner
-
-
-def run_cli(argv) -> int:
-    """The CLI in-process; argparse's own errors exit through SystemExit."""
-    try:
-        return cli_main(argv)
-    except SystemExit as exc:
-        return exc.code
 
 
 @pytest.fixture(scope="module")
