@@ -458,6 +458,58 @@ def minimize_multi(fitness_fn: Callable, bounds, num_objectives: int, *,
     return run(keys if batched else keys[0], lower, upper, params)
 
 
+# --------------------------------------------------------------------------------------------
+# Hypervolume (host-side NumPy, exact)
+# --------------------------------------------------------------------------------------------
+
+
+def _hv2(points: np.ndarray, ref: np.ndarray) -> float:
+    best, total = ref[1], 0.0
+    for x, y in points[np.lexsort((points[:, 1], points[:, 0]))]:
+        if y < best:
+            total += (ref[0] - x) * (best - y)
+            best = y
+    return total
+
+
+def _hv(points: np.ndarray, ref: np.ndarray) -> float:
+    m = points.shape[1]
+    if points.shape[0] == 0:
+        return 0.0
+    if m == 1:
+        return float(ref[0] - points[:, 0].min())
+    if m == 2:
+        return _hv2(points, ref)
+    # slicing along the last objective (HSO): the slab between consecutive values of it is
+    # the (M-1)-volume of the points at or below it times its thickness
+    order = np.argsort(points[:, -1], kind="stable")
+    p = points[order]
+    z = np.append(p[:, -1], ref[-1])
+    total = 0.0
+    for i in range(p.shape[0]):
+        thick = z[i + 1] - z[i]
+        if thick > 0:
+            total += _hv(p[: i + 1, :-1], ref[:-1]) * thick
+    return total
+
+
+def hypervolume(points, reference) -> float:
+    """The exact hypervolume (Lebesgue measure) dominated by ``points`` (n, M) and bounded by
+    ``reference`` (M,), all objectives minimised: O(n log n) for M = 2 (a sweep), slicing
+    along the last objective above (HSO; O(n^2 log n) for M = 3). Points not strictly
+    better than the reference in every objective, or not finite, add nothing. NumPy, on the
+    host."""
+    pts = np.asarray(points, float)
+    ref = np.asarray(reference, float)
+    if pts.ndim != 2 or ref.shape != (pts.shape[1],):
+        raise ParameterError(f"{{points}} must be (n, M) and {{reference}} (M,), got "
+                             f"{pts.shape} and {ref.shape}", "points", "reference")
+    if not np.all(np.isfinite(ref)):
+        raise ParameterError(f"{{reference}} must be finite, got {ref.tolist()}", "reference")
+    pts = pts[np.all(np.isfinite(pts), axis=1) & np.all(pts < ref, axis=1)]
+    return float(_hv(pts, ref))
+
+
 __all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "dominance", "make_mo_run",
-           "make_nsga2", "minimize_multi", "non_dominated_rank", "polynomial_mutation", "sbx",
+           "hypervolume", "make_nsga2", "minimize_multi", "non_dominated_rank", "polynomial_mutation", "sbx",
            "select", "survivor_order", "tournament"]
