@@ -1,5 +1,5 @@
 """Population optimisers (IEHO, EHO, PSO, GWO and the reference optimisers random search, DE,
-CMA-ES) with an evosax-style ``init / ask / tell``, the one wrapper that applies the rules
+CMA-ES, NSGA-II) with an evosax-style ``init / ask / tell``, the one wrapper that applies the rules
 every strategy obeys (:func:`~ieho_jax.optimizers.base.with_invariants`), the run protocol
 shared with the optax gradient runner, the ieho+adam composition, and ``minimize``."""
 
@@ -18,6 +18,7 @@ from .eho import EHOParams, make_eho
 from .gwo import GWOParams, make_gwo
 from .ieho import IEHOParams, make_ieho
 from .minimize import minimize
+from .nsga2 import MultiResult, NSGA2Params, hypervolume, make_nsga2, minimize_multi
 from .pso import PSOParams, make_pso
 from .random_search import RandomSearchParams, make_random_search
 from .registry import OPTIMIZERS, get_optimizer, register_optimizer
@@ -31,6 +32,8 @@ __all__ = [
     "EHOParams",
     "GWOParams",
     "IEHOParams",
+    "MultiResult",
+    "NSGA2Params",
     "InitFn",
     "InitialFn",
     "OptimizeResult",
@@ -40,15 +43,18 @@ __all__ = [
     "TellFn",
     "first_population",
     "get_optimizer",
+    "hypervolume",
     "make_cmaes",
     "make_de",
     "make_eho",
     "make_gwo",
     "make_ieho",
+    "make_nsga2",
     "make_pso",
     "make_random_search",
     "make_run",
     "minimize",
+    "minimize_multi",
     "register_optimizer",
     "with_invariants",
 ]

@@ -239,8 +239,9 @@ def sbx(key, x1, x2, lower, upper, params: NSGA2Params):
     safe = jnp.where(cross, delta, 1.0)
     u = jax.random.uniform(k_u, shape, x1.dtype)
     eta = params.crossover_eta
-    c1 = 0.5 * ((y1 + y2) - _betaq(1.0 + 2.0 * (y1 - lower) / safe, u, eta) * safe)
-    c2 = 0.5 * ((y1 + y2) + _betaq(1.0 + 2.0 * (upper - y2) / safe, u, eta) * safe)
+    lo, hi = lower[None], upper[None]
+    c1 = 0.5 * ((y1 + y2) - _betaq(1.0 + 2.0 * (y1 - lo) / safe, u, eta) * safe)
+    c2 = 0.5 * ((y1 + y2) + _betaq(1.0 + 2.0 * (hi - y2) / safe, u, eta) * safe)
     swap = jax.random.uniform(k_swap, shape, x1.dtype) < 0.5
     child1 = jnp.where(cross, jnp.where(swap, c2, c1), x1)
     child2 = jnp.where(cross, jnp.where(swap, c1, c2), x2)
@@ -252,8 +253,8 @@ def polynomial_mutation(key, x, lower, upper, params: NSGA2Params):
     k_ind, k_var, k_u = jax.random.split(key, 3)
     who = jax.random.uniform(k_ind, x.shape[:1], x.dtype) < params.mutation_prob
     mut = who[:, None] & (jax.random.uniform(k_var, x.shape, x.dtype) < params.mutation_var_prob)
-    width = upper - lower
-    d1, d2 = (x - lower) / width, (upper - x) / width
+    width = (upper - lower)[None]
+    d1, d2 = (x - lower[None]) / width, (upper[None] - x) / width
     u = jax.random.uniform(k_u, x.shape, x.dtype)
     eta = params.mutation_eta
     power = 1.0 / (eta + 1.0)

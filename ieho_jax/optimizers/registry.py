@@ -32,13 +32,14 @@ from .de import make_de
 from .eho import make_eho
 from .gwo import make_gwo
 from .ieho import make_ieho
+from .nsga2 import make_nsga2
 from .pso import make_pso
 from .random_search import make_random_search
 
 # name -> factory(population_size, num_dims, **static_options) -> Strategy. EHO with Wang's own
 # settings is ``get_optimizer("eho", ..., preset="wang")``. The last three are reference optimisers
 # from outside the paper (docs/model.md#reference_optimisers), baselines for the four.
-#: The optimisers by name: name -> factory (ieho, eho, pso, gwo, random, de, cmaes and any
+#: The optimisers by name: name -> factory (ieho, eho, pso, gwo, random, de, cmaes, nsga2 and any
 #: registered with :func:`register_optimizer`); see docs/model.md#optimisers.
 OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
     "ieho": make_ieho,
@@ -48,6 +49,7 @@ OPTIMIZERS: dict[str, Callable[..., Strategy]] = {
     "random": make_random_search,
     "de": make_de,
     "cmaes": make_cmaes,
+    "nsga2": make_nsga2,
 }
 
 
