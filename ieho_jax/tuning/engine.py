@@ -56,6 +56,7 @@ from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import algorithm_identity, build_strategy, get_factory
 from ieho_jax.optimizers.run import make_run
 from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
+from ieho_jax.sim.constraints import constrained_fitness
 from ieho_jax.sim.kernel import check_resolved, resolve_for, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES
@@ -127,6 +128,9 @@ class Plan(NamedTuple):
     # the optimiser's fingerprint when it is not the built-in of its name (registry.
     # algorithm_identity; configs record it), else None
     identity: str | None = None
+    # checked metric bounds ((name, bound), ...): the fitness under Deb's feasibility rule
+    # (:mod:`ieho_jax.sim.constraints`); () for none
+    constraints: tuple = ()
 
     @property
     def noisy(self) -> bool:
@@ -228,8 +232,12 @@ def population_fitness(plan: Plan, smooth: bool = False) -> Callable:
     pad = (-size) % num_devices(plan.mesh)
     mesh, num_steps = plan.mesh, plan.num_steps
     # Without noise the rollout compiles without its noise path (about 20 % faster).
-    objective = objective_fitness(plan.task, smooth=smooth, noisy=plan.noisy,
-                                  backend=plan.backend)
+    if plan.constraints:
+        objective = constrained_fitness(plan.task.model, plan.constraints, noisy=plan.noisy,
+                                        backend=plan.backend)
+    else:
+        objective = objective_fitness(plan.task, smooth=smooth, noisy=plan.noisy,
+                                      backend=plan.backend)
     if plan.backend == "pallas" and mesh is not None:
         objective = per_shard(objective, mesh)
     # The optimiser searches the task's search box: log dimensions are mapped to natural
@@ -269,7 +277,7 @@ def _run_name(plan: Plan, batched: bool) -> tuple:
     return ("run", plan.kind, plan.algorithm, ident, plan.population_size,
             plan.num_generations, task.model, task.objective.name, task.objective.fitness,
             plan.noisy, plan.num_steps, _mesh_id(plan.mesh), batched, plan.backend,
-            task.scales)
+            task.scales, plan.constraints)
 
 
 def build_run(plan: Plan, batched: bool):

@@ -27,10 +27,12 @@ from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
 from ieho_jax.sim.kernel import DEFAULT_BACKEND
+from ieho_jax.sim.constraints import check_constraints
 from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine, reliability
+from ieho_jax.tuning import pareto as _pareto
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -84,6 +86,9 @@ class TuneResult:
     # ``reevaluations`` fresh noise keys at the tuning dt (reliability.reevaluate: "mean",
     # "ci95", "std", "n", "dt", "seed"); None for a noise-free one (its fitness is exact).
     reevaluation: dict | None = None
+    # With constraints= (metric bounds, docs/model.md#constraints): {"bounds", "rule":
+    # "feasibility", "violation", "feasible"} of the winner at eval_dt; None without.
+    constraints: dict | None = None
 
     @property
     def unbiased_fitness(self) -> float:
@@ -215,6 +220,9 @@ def tune(
     checkpoint_every: int | None = None,
     backend: str = DEFAULT_BACKEND,
     imports: Sequence[str] | None = None,
+    objectives: Sequence[str] | None = None,
+    constraints: Mapping[str, float] | None = None,
+    reference_point: Sequence[float] | None = None,
     **options,
 ) -> TuneResult:
     """Tune a controller's parameters with one optimiser run (docs/model.md#optimisers).
@@ -263,6 +271,16 @@ def tune(
       imports: names of modules to import first (they register user controllers, scenarios,
         objectives or optimisers; :mod:`ieho_jax.util.plugins`); recorded in ``config``, so
         ``tune(**result.config)`` imports them again.
+      objectives: with algorithm "nsga2", two or three metric names (``ise`` = ISE_x +
+        ISE_y, or any metric: ``effort``, ``max_torque``, ``peak_error``, ...): the run is
+        multi-objective and returns a :class:`~ieho_jax.tuning.pareto.ParetoResult`, the
+        Pareto set (docs/model.md#nsga2).
+      constraints: hard metric bounds ``{metric: bound}``, e.g. ``{"max_torque": 20.0}``,
+        feasible when every metric <= its bound: constraint-domination in NSGA-II, Deb's
+        feasibility rule for every single-objective optimiser (docs/model.md#constraints;
+        single-rollout objectives, not gradient algorithms).
+      reference_point: the hypervolume's reference point of a multi-objective run (M
+        numbers; default 1.1 x the front's nadir).
       **options: every setting of :class:`~ieho_jax.Task` (``controller``, ``tuned``, ``T``,
         ``tau_max``, ``noise``, ``rho``, ... and the objective's own settings, e.g. the robust
         objective's ``ensemble``; see the Task's table) — and hyper-parameters of the
@@ -287,6 +305,19 @@ def tune(
         raise ParameterError(f"tune runs one seed; the {{budget}} holds {len(budget.seeds)} "
                              "(compare and sweep run several)", "budget")
     seed = budget.seed
+    multi = objectives is not None
+    if (multi or reference_point is not None) and (
+            not isinstance(algorithm, str) or algorithm.lower() not in _pareto.MULTI_OBJECTIVE):
+        raise ParameterError(f"{{objectives}} and {{reference_point}} apply to "
+                             f"{', '.join(_pareto.MULTI_OBJECTIVE)}, not {algorithm!r}",
+                             "objectives", "algorithm")
+    names, cons = (_pareto.check_multi_task(the_task, objectives, constraints) if multi else
+                   ((), check_constraints(constraints, the_task.T)))
+    if cons and not multi and (_grad.is_gradient_algorithm(algorithm) or
+                               the_task.objective.fitness is not single_rollout_fitness):
+        raise ParameterError(f"{{constraints}} apply to the metaheuristics on a single-rollout "
+                             f"objective (paper, realistic, hardware), not {algorithm!r} on "
+                             f"{the_task.objective.name!r}", "constraints")
     backend = engine.task_backend(backend, the_task,
                                   needs_gradients=_grad.is_gradient_algorithm(algorithm))
     if _grad.is_gradient_algorithm(algorithm):
@@ -297,6 +328,13 @@ def tune(
                               budget.num_generations, seed, hp, progress, t0, imports)
     plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
                                 budget.num_generations, hp, devices, backend)
+    if multi:
+        if checkpoint is not None:
+            raise ParameterError("{checkpoint} is not supported with {objectives}",
+                                 "checkpoint", "objectives")
+        return _pareto.tune_pareto(plan, names, cons, seed, reference_point, t0, progress,
+                                   config_fn=lambda p, s, **x: tune_config(p, s, imports, **x))
+    plan = plan._replace(constraints=cons)
     engine.guard_run(plan)
     guard_report(the_task)
     saver = _ckpt.for_tune(checkpoint, checkpoint_every, plan, seed)
@@ -309,7 +347,8 @@ def tune(
     best = engine.natural(plan, state.best_solution)
     return _result(plan, seed, best, float(state.best_fitness), history, compile_s, run_s, t0,
                    plan.population_size * plan.num_generations, num_devices(plan.mesh),
-                   tune_config(plan, seed, imports))
+                   tune_config(plan, seed, imports,
+                               **({"constraints": dict(cons)} if cons else {})))
 
 
 def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evaluations,
@@ -319,7 +358,8 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
     disc = None
     if task.eval_dt != task.dt:
         # A noise-free single-rollout task: the tuning fitness is the winner's fitness at dt.
-        exact = not plan.noisy and task.objective.fitness is single_rollout_fitness
+        exact = (not plan.noisy and task.objective.fitness is single_rollout_fitness
+                 and not plan.constraints)
         disc = engine.discretisation_check(best, task, metrics,
                                            best_fitness if exact else None, plan.backend)
         eval_compile_s += disc.pop("compile_time_s")
@@ -349,6 +389,8 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         discretisation=disc,
         on_bound=reliability.bound_report(best, task),
         reevaluation=reevaluation,
+        constraints=(_pareto.constraint_report(metrics, plan.constraints)
+                     if plan.constraints else None),
     )
 
 
