@@ -48,7 +48,40 @@ def add(sub) -> None:
                    "file to resume (bitwise equal to an uninterrupted run)")
     p.add_argument("--checkpoint-every", type=int, default=None, metavar="K",
                    help="save every K generations (default: every chunk)")
+    p.add_argument("--objectives", default=None, metavar="NAMES",
+                   help="with --algorithm nsga2: two or three metric names, comma-separated "
+                   "(e.g. ise,effort; ise = ISE_x + ISE_y); writes pareto.json and pareto.png")
+    p.add_argument("--constraint", action="append", default=None, metavar="METRIC=BOUND",
+                   help="a hard bound metric <= BOUND (repeatable), e.g. max_torque=20: "
+                   "constraint-domination in nsga2, the feasibility rule in the others")
+    p.add_argument("--reference-point", default=None, metavar="V,V[,V]",
+                   help="the hypervolume's reference point of --objectives (default 1.1 x "
+                   "the front's nadir)")
     p.set_defaults(func=run)
+
+
+def _constraints(items) -> dict | None:
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        name, sep, bound = item.partition("=")
+        try:
+            out[name.strip()] = float(bound)
+        except ValueError:
+            raise CLIError(f"--constraint takes METRIC=BOUND, got {item!r}") from None
+        if not sep:
+            raise CLIError(f"--constraint takes METRIC=BOUND, got {item!r}")
+    return out
+
+
+def _numbers(text, flag: str):
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise CLIError(f"{flag} takes comma-separated numbers, got {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,11 +97,17 @@ def run(args: argparse.Namespace) -> int:
 
     options = task_kwargs(args)
     make_task(**options)  # every task flag checked (one line) before the run
-    from ieho_jax.report.files import TUNE_OUTPUTS, write_tune_outputs
+    from ieho_jax.report.files import PARETO_OUTPUTS, TUNE_OUTPUTS, write_tune_outputs
     from ieho_jax.util.files import check_out_dir, json_text
 
+    multi = {}
+    if args.objectives is not None:
+        multi["objectives"] = args.objectives
+    if args.reference_point is not None:
+        multi["reference_point"] = _numbers(args.reference_point, "--reference-point")
+    constraints = _constraints(args.constraint)
     if args.out:  # checked now, created only once the run has a result to write
-        check_out_dir(args.out, TUNE_OUTPUTS)
+        check_out_dir(args.out, PARETO_OUTPUTS if multi else TUNE_OUTPUTS)
     from ieho_jax.tuning import simulate_config, tune
 
     # progress=True: tune() starts the bar after checking its input, so the "compiling ..."
@@ -78,8 +117,10 @@ def run(args: argparse.Namespace) -> int:
         num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
         progress=True if show_progress(args) else None, checkpoint=args.checkpoint,
         checkpoint_every=args.checkpoint_every, backend=args.backend,
-        imports=getattr(args, "imports", None), **options,
+        imports=getattr(args, "imports", None), constraints=constraints, **multi, **options,
     )
+    if multi:
+        return _pareto_report(args, result)
     out = result.to_dict()
     task_config = result.config["task"]
     if args.out:
@@ -90,6 +131,38 @@ def run(args: argparse.Namespace) -> int:
         print(json_text(out, indent=None))
         return 0
     print_report(result, out.get("files", []))
+    return 0
+
+
+def _pareto_report(args, result) -> int:
+    from ieho_jax.report.files import write_pareto_outputs
+    from ieho_jax.report.terminal import console, sig
+    from ieho_jax.util.files import json_text
+
+    out = result.to_dict()
+    if args.out:
+        out["files"] = write_pareto_outputs(args.out, out)
+    if args.json:
+        print(json_text(out, indent=None))
+        return 0
+    con = console()
+    cons = ", ".join(f"{k} <= {v:g}" for k, v in result.constraints.items()) or "none"
+    con.print(f"Pareto set of {', '.join(result.objectives)} ({result.controller} controller "
+              f"on {result.scenario}, {result.objective} objective options; constraints: "
+              f"{cons}): {result.size} points, {result.num_feasible} of "
+              f"{result.config['population_size']} final candidates feasible")
+    ref = ("none" if result.reference_point is None else
+           ", ".join(sig(v) for v in result.reference_point))
+    con.print(f"  hypervolume {sig(result.hypervolume)} (reference point {ref}: "
+              f"{result.reference_rule})")
+    for values, metrics in zip(result.values, result.metrics):
+        con.print("  " + ", ".join(f"{n}={sig(v)}" for n, v in zip(result.tuned, values))
+                  + "  ->  " + ", ".join(f"{n}={sig(v)}" for n, v in
+                                          zip(result.objectives, metrics)))
+    con.print(f"wall time {result.wall_time_s:.2f} s (compiling {result.compile_time_s:.2f} s, "
+              f"generations {result.run_time_s:.2f} s)")
+    for path in out.get("files", []):
+        con.print(f"wrote {path}")
     return 0
 
 
@@ -131,6 +204,13 @@ def print_report(result, files) -> None:
     con.print()
     con.print(metrics_table(result.metrics, title=f"metrics at dt = {task['eval_dt']:g} s",
                             rho=task.get("rho"), horizon=task["T"]))
+    if result.constraints:
+        c = result.constraints
+        bounds = ", ".join(f"{k} <= {v:g}" for k, v in c["bounds"].items())
+        state = ("feasible" if c["feasible"] else
+                 f"violated, total {sig(c['violation'] or float('inf'))}")
+        con.print(f"constraints {bounds} ({c['rule']} rule): {state} at eval_dt",
+                  soft_wrap=True)
     warning = result.discretisation_warning
     if warning:
         con.print(f"warning: {warning}", soft_wrap=True)

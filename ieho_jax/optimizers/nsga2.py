@@ -388,6 +388,7 @@ def make_mo_run(fitness_fn: Callable, population_size: int, num_dims: int,
         return _split_fitness(fitness_fn(*args), p, m)
 
     def run(key, lower, upper, params, data=None):
+        lower, upper = check_bounds(lower, upper, d)
         k_init, key = jax.random.split(key)
         state = init_state(k_init, lower, upper, p, m)
 
@@ -419,8 +420,9 @@ def check_params(num_dims: int, hyperparams) -> NSGA2Params:
     params = default_params(num_dims)
     unknown = sorted(set(hyperparams) - set(params._fields))
     if unknown:
-        raise ParameterError(f"nsga2 has no hyper-parameter {', '.join('{' + k + '}' for k in unknown)}"
-                             f"; its hyper-parameters are {list(params._fields)}", *unknown)
+        names = ", ".join("{" + k + "}" for k in unknown)
+        raise ParameterError(f"nsga2 has no hyper-parameter {names}; its hyper-parameters "
+                             f"are {list(params._fields)}", *unknown)
     return replace_params(params, dict(hyperparams), NSGA2_RANGES)
 
 
@@ -511,6 +513,6 @@ def hypervolume(points, reference) -> float:
     return float(_hv(pts, ref))
 
 
-__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "dominance", "make_mo_run",
-           "hypervolume", "make_nsga2", "minimize_multi", "non_dominated_rank", "polynomial_mutation", "sbx",
-           "select", "survivor_order", "tournament"]
+__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "default_params", "dominance",
+           "hypervolume", "make_mo_run", "make_nsga2", "minimize_multi", "non_dominated_rank",
+           "polynomial_mutation", "sanitize", "sbx", "select", "survivor_order", "tournament"]

@@ -366,3 +366,59 @@ def pareto_figure(points: Mapping[str, tuple], title: str, log: bool | None = No
     ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               borderaxespad=0.0, title="line: Pareto front", title_fontsize=8)
     return fig
+
+
+#: Axis labels of the metric objectives (docs/model.md#metrics).
+METRIC_LABELS = {
+    "ise": "ISE_x + ISE_y (m² s)",
+    "ise_x": "ISE_x (m² s)",
+    "ise_y": "ISE_y (m² s)",
+    "iae_x": "IAE_x (m s)",
+    "iae_y": "IAE_y (m s)",
+    "fitness": "fitness",
+    "peak_error": "peak error for t ≥ 15 s (m)",
+    "effort": "effort ∫(τR² + τL²) dt (N² m² s)",
+    "max_torque": "max |τ| (N m)",
+    "final_error": "final error (m)",
+}
+
+
+def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: str,
+                 hypervolumes: Mapping[str, float] | None = None) -> Figure:
+    """Pareto fronts of a multi-objective run side by side (docs/model.md#nsga2).
+
+    fronts: {label: objective metrics (n, M)} with M = len(names), 2 or 3 (e.g. one front per
+    controller); hypervolumes: {label: value} written in the legend. Two objectives: one
+    panel, each front its markers joined in order of the first objective; three: the three
+    pairwise projections. Axes follow the rule of :func:`pareto_figure` (a log axis only
+    for a quantity spanning more than ``LOG_RATIO``).
+    """
+    names = list(names)
+    m = len(names)
+    if m not in (2, 3):
+        raise ValueError(f"front_figure draws 2 or 3 objectives, got {m}")
+    pairs = [(0, 1)] if m == 2 else [(0, 1), (0, 2), (1, 2)]
+    fig, axes = _figure(len(pairs), width=6.0 if m == 2 else 4.8, height=4.5)
+    data = {k: np.asarray(v, float).reshape(-1, m) for k, v in fronts.items()}
+    every = np.concatenate(list(data.values())) if data else np.zeros((0, m))
+    for ax, (i, j) in zip(axes, pairs):
+        for c, (label, f) in enumerate(data.items()):
+            f = f[np.argsort(f[:, i], kind="stable")]
+            hv = (hypervolumes or {}).get(label)
+            text = f"{label}: {len(f)} points" + ("" if hv is None else f", HV {hv:.4g}")
+            ax.plot(f[:, i], f[:, j], color=f"C{c}", linewidth=1.0, alpha=0.8,
+                    marker=MARKERS[c % len(MARKERS)], markerfacecolor="none",
+                    markersize=5, label=text)
+        for k, axis, set_scale in ((i, ax.xaxis, ax.set_xscale), (j, ax.yaxis, ax.set_yscale)):
+            if _wide(every[:, k]):
+                set_scale("log")
+                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            else:
+                _plain_ticks(axis)
+        ax.set_xlabel(METRIC_LABELS.get(names[i], names[i]))
+        ax.set_ylabel(METRIC_LABELS.get(names[j], names[j]))
+        ax.grid(True, which="both", alpha=0.3)
+        ax.margins(0.06)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return fig

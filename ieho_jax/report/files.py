@@ -138,6 +138,8 @@ def scenario_figure_file(scenario: str) -> str:
 
 
 TUNE_OUTPUTS = ("result.json", "convergence.png", "trajectory.png")
+#: The files of a multi-objective tune run (``tune --objectives``).
+PARETO_OUTPUTS = ("pareto.json", "pareto.png")
 
 
 # One schema per file kind: the finished record of one (algorithm, seed) of a comparison.
@@ -372,6 +374,31 @@ def write_tune_outputs(out: str, result: Mapping, trajectory) -> list[str]:
     else:
         fig = figures.tracking_figure(trajectory, [label], result["scenario"], disturbance)
     path = os.path.join(out, "trajectory.png")
+    save_figure(fig, path)
+    paths.append(path)
+    return paths
+
+
+def write_pareto_outputs(out: str, result: Mapping) -> list[str]:
+    """pareto.json (the :class:`~ieho_jax.tuning.pareto.ParetoResult` as a dict) and
+    pareto.png (its front, :func:`~ieho_jax.report.figures.front_figure`) of a
+    multi-objective tune run."""
+    from ieho_jax.report import figures
+
+    ensure_out_dir(out)
+    path = os.path.join(out, "pareto.json")
+    atomic_write_json(path, result)
+    paths = [path]
+    names = result["objectives"]
+    label = f"{display_name(result['algorithm'])} {result['controller']}"
+    cons = ", ".join(f"{k} <= {v:g}" for k, v in (result.get("constraints") or {}).items())
+    fig = figures.front_figure(
+        {label: result["metrics"]}, names,
+        f"Pareto set on {result['scenario']} ({result['objective']} objective options"
+        f"{', ' + cons if cons else ''}; P = {result['config']['population_size']}, "
+        f"G = {result['config']['num_generations']}, seed {result['seed']})",
+        {label: result["hypervolume"]})
+    path = os.path.join(out, "pareto.png")
     save_figure(fig, path)
     paths.append(path)
     return paths

@@ -26,8 +26,8 @@ from ieho_jax.optimizers.registry import check_algorithm_identity
 from ieho_jax.sharding import num_devices
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.api import evaluate_ensemble
-from ieho_jax.sim.kernel import DEFAULT_BACKEND
 from ieho_jax.sim.constraints import check_constraints
+from ieho_jax.sim.kernel import DEFAULT_BACKEND
 from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
