@@ -35,8 +35,12 @@ controller: tuning fitness (the best of noisy evaluations: optimistic), re-evalu
 torques (noisy and noise-free) and peak error, and the runs whose winner ends on a bound
 per gain), ``paired_table.md`` (the best controller against each other one, paired over the
 same held-out realisations: mean difference with 95 % interval, wins, Wilcoxon p),
-``fig_pareto_<objective>_<box>.png`` (ISE against effort over ρ on scenario 1, where a part
-has several ρ) and ``controller_study.json`` with every number. Quantities a part's study
+``fig_pareto_<objective>_<box>.png`` (the ISE-effort Pareto fronts of every controller found
+by NSGA-II on scenario 1 under the objective's conditions and the box, one figure per
+(objective, box) except robust; ``--pareto-population-size``, ``--pareto-generations``,
+``--pareto-seed``; the fronts in ``pareto/<objective>/<box>/<controller>.json``; this
+replaced the earlier figure of the winners over ρ) and ``controller_study.json`` with every
+number. Quantities a part's study
 summary does not have (written by an earlier version) show as "–".
 """
 
@@ -338,23 +342,65 @@ def cascade_table(gains_only: dict, cascade: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pareto(out: str, objective: str, box: str, fronts: dict, args) -> dict:
-    """ISE against effort on scenario 1 of every ρ's winners, per controller."""
-    points = {}
+def box_bounds(box: str, controller: str, args) -> dict | None:
+    """The ``bounds`` of ``tune`` for one controller in a box (None: the objective's default
+    box), the same boxes as the parts' ``--bounds`` flags."""
+    if box == "contract":
+        return {g.name: (float(g.lower), float(g.upper)) for g in get_controller(controller).gains}
+    if box == "wide":
+        out = {}
+        for item in wide_bounds(args.wide_bounds, [controller]):
+            name, _, pair = item.partition("=")
+            owner, _, gain = name.rpartition(".")
+            if owner in ("", controller):
+                lo, hi = (float(v) for v in pair.split(","))
+                out[gain] = (lo, hi)
+        return out or None
+    return None
+
+
+PARETO_OBJECTIVES = ("ise", "effort")
+#: The tuning objectives whose fronts are drawn (single-rollout ones; not robust).
+PARETO_TASK_OBJECTIVES = ("paper", "realistic", "hardware")
+
+
+def pareto(out: str, objective: str, box: str, args) -> dict:
+    """The ISE-effort Pareto fronts of every controller by NSGA-II on scenario 1
+    (``tune("nsga2", objectives=("ise", "effort"))``, docs/model.md#nsga2), in one figure;
+    each front's hypervolume with one reference point shared by the controllers (1.1 x the
+    nadir of their union) and with its own (1.1 x its own nadir)."""
+    from ieho_jax.tuning.tune import tune
+
+    results = {}
     for controller in args.controllers:
-        effort, ise, notes = [], [], []
-        for rho, directory in fronts.items():
-            for algorithm in args.pareto_algorithms:
-                for r in _records(directory, controller, algorithm):
-                    effort.append(r["study"]["scenario1"]["effort"])
-                    ise.append(r["study"]["scenario1"]["ise"])
-                    notes.append(f"ρ={rho:g}")
-        points[controller] = (np.asarray(effort), np.asarray(ise), notes)
-    fig = figures.pareto_figure(points, f"{objective}, {box} box: ISE against effort on "
-                                "scenario 1 over ρ")
+        print(f"+ nsga2 {controller} {objective}/{box}: P = {args.pareto_population_size}, "
+              f"G = {args.pareto_generations}", file=sys.stderr, flush=True)
+        results[controller] = tune(
+            "nsga2", objectives=PARETO_OBJECTIVES, controller=controller, objective=objective,
+            scenario="scenario1", bounds=box_bounds(box, controller, args), T=args.T,
+            population_size=args.pareto_population_size,
+            num_generations=args.pareto_generations, seed=args.pareto_seed)
+    fronts = {c: r.front() for c, r in results.items() if r.size}
+    union = np.concatenate(list(fronts.values())) if fronts else np.zeros((0, 2))
+    ref = (np.max(union, axis=0) * 1.1).tolist() if len(union) else None
+    shared = {c: (r.hypervolume_at(ref) if ref is not None and r.size else 0.0)
+              for c, r in results.items()}
+    fig = figures.front_figure(
+        fronts, PARETO_OBJECTIVES,
+        f"{objective}, {box} box: NSGA-II ISE-effort fronts on scenario 1 (P = "
+        f"{args.pareto_population_size}, G = {args.pareto_generations}, seed "
+        f"{args.pareto_seed})", shared)
     save_figure(fig, os.path.join(out, f"fig_pareto_{objective}_{box}.png"))
-    return {c: {"effort": p[0].tolist(), "ise": p[1].tolist(), "rho": p[2]}
-            for c, p in points.items()}
+    folder = os.path.join(out, "pareto", objective, box)
+    os.makedirs(folder, exist_ok=True)
+    for c, r in results.items():
+        atomic_write_json(os.path.join(folder, f"{c}.json"), r.to_dict())
+    return {"reference_point": ref, "objectives": list(PARETO_OBJECTIVES),
+            **{c: {"ise": r.front()[:, 0].tolist(), "effort": r.front()[:, 1].tolist(),
+                   "values": [list(v) for v in r.values], "tuned": list(r.tuned),
+                   "hypervolume": shared[c], "own_hypervolume": r.hypervolume,
+                   "own_reference_point": r.reference_point,
+                   "wall_time_s": r.wall_time_s} for c, r in results.items()}}
 
 
 # ----------------------------------------------------------------------------------------
@@ -408,16 +454,20 @@ def parse(argv=None):
     p.add_argument("--num-generations", type=int, default=60)
     p.add_argument("--ensemble", type=int, default=8, help="robust: realisations per generation")
     p.add_argument("--T", type=float, default=63.0)
-    p.add_argument("--pareto-algorithms", default=None,
-                   help="algorithms whose winners the ISE-effort figures show (default: the "
-                   "first of --algorithms)")
+    p.add_argument("--pareto-algorithms", default=None, help=argparse.SUPPRESS)  # earlier
+    p.add_argument("--pareto-population-size", type=int, default=100,
+                   help="NSGA-II population of the ISE-effort fronts (default 100)")
+    p.add_argument("--pareto-generations", type=int, default=100,
+                   help="NSGA-II generations of the ISE-effort fronts (default 100)")
+    p.add_argument("--pareto-seed", type=int, default=0, help="NSGA-II seed (default 0)")
     p.add_argument("--cascade", action="store_true",
                    help="also tune each controller's gains plus k_x, k_y (realistic, default "
                    "box) into <out>/cascade")
     p.add_argument("--cascade-algorithms", default=None,
                    help="algorithms of the cascade (default: --algorithms)")
     p.add_argument("--no-cascade", action="store_true", help=argparse.SUPPRESS)  # the default
-    p.add_argument("--no-pareto", action="store_true", help="write no ISE-effort figures")
+    p.add_argument("--no-pareto", action="store_true",
+                   help="write no ISE-effort fronts (NSGA-II) or figures")
     p.add_argument("--objective-algorithms", action="append", default=[], metavar="OBJ=ALGS",
                    help="the algorithms of one objective's own-ρ parts (repeatable), e.g. "
                    "hardware=ieho,cmaes to fit a budget (default: --algorithms)")
@@ -426,11 +476,12 @@ def parse(argv=None):
                    "(default: --boxes)")
     p.add_argument("--tiny", action="store_true",
                    help="smoke run: P = 8, G = 2, 2 seeds, T = 3 s, ieho and pso, ρ 1e-3 and "
-                   "1e-2")
+                   "1e-2; NSGA-II fronts P = 8, G = 3")
     args = p.parse_args(argv)
     if args.tiny:
         args.population_size, args.num_generations, args.seeds, args.T = 8, 2, 2, 3.0
         args.ensemble = 2
+        args.pareto_population_size, args.pareto_generations = 8, 3
         if args.algorithms == ",".join(ALGORITHMS):
             args.algorithms = "ieho,pso"
         if args.rhos == RHOS:
@@ -487,12 +538,10 @@ def main(argv=None) -> int:
     if not args.no_pareto:
         result["pareto"] = {}
         for objective in args.objectives:
-            for box in args.boxes:
-                fronts = {p["rho"]: p["dir"] for p in results.values()
-                          if p["objective"] == objective and p["box"] == box}
-                if len(fronts) > 1:
-                    result["pareto"][f"{objective}/{box}"] = pareto(
-                        args.out, objective, box, dict(sorted(fronts.items())), args)
+            if objective not in PARETO_TASK_OBJECTIVES:  # NSGA-II reads one rollout's metrics
+                continue
+            for box in args.objective_boxes.get(objective, args.boxes):
+                result["pareto"][f"{objective}/{box}"] = pareto(args.out, objective, box, args)
     result["total_wall_time_s"] = time.perf_counter() - t0
     atomic_write_json(os.path.join(args.out, "controller_study.json"), result)
     for name in ("main_table.md", "paired_table.md"):

@@ -69,8 +69,17 @@ def ref_crowding(f, rank):
     dist = np.zeros(n)
     for r in np.unique(rank):
         members = [i for i in range(n) if rank[i] == r]
+        unique, seen = [], []
+        for i in members:  # the first of equal points is kept; its repeats get 0
+            if any(np.array_equal(f[i], f[k]) for k in seen):
+                continue
+            seen.append(i)
+            unique.append(i)
+        if len(members) <= 2:
+            dist[unique] = np.inf
+            continue
         for j in range(m):
-            order = sorted(members, key=lambda i: (f[i, j], i))
+            order = sorted(unique, key=lambda i: (f[i, j], i))
             v = [f[i, j] for i in order]
             with np.errstate(invalid="ignore"):
                 span = v[-1] - v[0]
@@ -115,6 +124,7 @@ def test_rank_is_jittable_and_duplicates_share_a_front():
     np.testing.assert_array_equal(np.asarray(rank), [0, 0, 0, 1, 2])
     crowd = np.asarray(CROWDING(f, rank))
     assert np.all(np.isinf(crowd[3:]))  # fronts of one point
+    assert crowd[1] == 0.0 and np.all(np.isinf(crowd[[0, 2]]))  # a repeat gets 0
 
 
 def test_constraint_domination_hand_cases():

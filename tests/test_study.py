@@ -258,7 +258,7 @@ def test_total_variation_hand_case():
 def test_controller_study_script_tiny(tmp_path):
     """The benchmark's smoke run: two parts (the contract box at the objective's own ρ,
     and ρ = 1e-2) in <out>/<objective>/<box>/rho<ρ>/, the main and paired tables, the
-    Pareto figure over ρ and the JSON of every number."""
+    NSGA-II ISE-effort fronts and the JSON of every number."""
     out = tmp_path / "cs"
     cmd = [sys.executable, str(ROOT / "benchmarks" / "controller_study.py"), "--tiny",
            "--objectives", "realistic", "--boxes", "contract", "--controllers", "stsm,pid",
@@ -282,9 +282,14 @@ def test_controller_study_script_tiny(tmp_path):
     assert set(result["parts"]) == {"realistic/contract/rho0.001", "realistic/contract/rho0.01"}
     counts = result["parts"]["realistic/contract/rho0.001"]["on_bound_counts"]["pso"]
     assert set(counts["stsm"]) == {"k1", "lam", "k2"} and counts["pid"]["Kd"]["runs"] == 2
-    # the Pareto view pools both ρ: two winners per seed
+    # the ISE-effort fronts: NSGA-II per controller, one figure, one shared reference point
     pareto = result["pareto"]["realistic/contract"]
-    assert {len(pareto[c]["ise"]) for c in ("stsm", "pid")} == {4}
+    for c in ("stsm", "pid"):
+        assert len(pareto[c]["ise"]) == len(pareto[c]["effort"]) == len(pareto[c]["values"]) >= 1
+        saved = json.loads((out / "pareto" / "realistic" / "contract" / f"{c}.json").read_text())
+        assert saved["kind"] == "pareto" and saved["config"]["population_size"] == 8
+        assert all(e <= r for e, r in zip(pareto[c]["effort"],
+                                          [pareto["reference_point"][1]] * 99))
     assert (out / "fig_pareto_realistic_contract.png").stat().st_size > 0
 
 

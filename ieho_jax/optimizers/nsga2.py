@@ -28,6 +28,8 @@ rank.
 front by objective m (ties by index, stable), the first and last get +inf, every other gets
 ``(f_m[next] - f_m[prev]) / (max_m - min_m)`` over its front (0 where the front's range is 0 or
 the difference is not a number, e.g. inf - inf); fronts of one or two points are all +inf.
+A point that repeats the objectives of a lower-index point of its front gets 0 and is left out
+of the others' distances (pymoo's rule), so copies are the first to go when a front is cut.
 Survival and the tournament order by (rank ascending, crowding descending, index ascending).
 
 Budget: generation 0 evaluates the initial uniform population, every later one evaluates P
@@ -162,20 +164,34 @@ def non_dominated_rank(objectives, violation=None):
     return rank
 
 
+def duplicates(objectives, rank):
+    """(N,) bool: the candidate repeats the objectives of a lower-index one of its front."""
+    f = jnp.asarray(objectives)
+    n = f.shape[0]
+    same = jnp.all(f[:, None, :] == f[None, :, :], axis=-1) & (rank[:, None] == rank[None, :])
+    earlier = jnp.arange(n)[None, :] < jnp.arange(n)[:, None]  # [i, j]: j < i
+    return jnp.any(same & earlier, axis=1)
+
+
 def crowding_distance(objectives, rank):
     """Crowding distance per candidate within its front (module docstring), ``(N, M), (N,)
-    -> (N,)``; objectives are sanitised first (non-finite: +inf)."""
+    -> (N,)``; objectives are sanitised first (non-finite: +inf). A repeat of a point of its
+    front (:func:`duplicates`) gets 0 and is left out of its neighbours' distances (pymoo's
+    rule: copies go first when a front is cut)."""
     f, _ = sanitize(objectives)
     n, m = f.shape
     idx = jnp.arange(n)
+    dup = duplicates(f, rank)
+    size = jax.ops.segment_sum(jnp.ones(n, jnp.int32), rank, num_segments=n)[rank]
+    seg = jnp.where(dup, n, rank)  # the repeats sort after every front, in a segment of theirs
     dist = jnp.zeros(n, f.dtype)
     for j in range(m):
-        order = jnp.lexsort((idx, f[:, j], rank))
-        r, v = rank[order], f[order, j]
+        order = jnp.lexsort((idx, f[:, j], seg))
+        r, v = seg[order], f[order, j]
         prev_same = jnp.concatenate([jnp.zeros(1, bool), r[1:] == r[:-1]])
         next_same = jnp.concatenate([r[:-1] == r[1:], jnp.zeros(1, bool)])
-        lo = jax.ops.segment_min(v, r, num_segments=n)[r]
-        hi = jax.ops.segment_max(v, r, num_segments=n)[r]
+        lo = jax.ops.segment_min(v, r, num_segments=n + 1)[r]
+        hi = jax.ops.segment_max(v, r, num_segments=n + 1)[r]
         zero = jnp.zeros(1, f.dtype)
         gap = jnp.concatenate([zero, v[2:] - v[:-2], zero])  # v[i + 1] - v[i - 1]
         span = hi - lo
@@ -183,7 +199,8 @@ def crowding_distance(objectives, rank):
         c = jnp.where(jnp.isnan(c), 0.0, c)
         c = jnp.where(prev_same & next_same, c, jnp.inf)
         dist = dist.at[order].add(c)
-    return dist
+    # fronts of one or two points (repeats counted) are all boundary points
+    return jnp.where(dup, 0.0, jnp.where(size <= 2, jnp.inf, dist))
 
 
 def survivor_order(rank, crowding):
@@ -513,6 +530,6 @@ def hypervolume(points, reference) -> float:
     return float(_hv(pts, ref))
 
 
-__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "default_params", "dominance",
+__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "default_params", "dominance", "duplicates",
            "hypervolume", "make_mo_run", "make_nsga2", "minimize_multi", "non_dominated_rank",
            "polynomial_mutation", "sanitize", "sbx", "select", "survivor_order", "tournament"]
