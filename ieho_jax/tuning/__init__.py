@@ -12,6 +12,7 @@ from ieho_jax.tuning.compare import (
     run_compare,
     simulate_config,
 )
+from ieho_jax.tuning.pareto import ParetoResult
 from ieho_jax.tuning.stats import representative_seed, summarize
 from ieho_jax.tuning.sweep import prepare_sweep, read_records, run_sweep, sweep
 from ieho_jax.tuning.tune import TuneResult, tune
@@ -19,6 +20,7 @@ from ieho_jax.tuning.tune import TuneResult, tune
 __all__ = [
     "Budget",
     "CompareSetup",
+    "ParetoResult",
     "TuneResult",
     "compare",
     "prepare_compare",
