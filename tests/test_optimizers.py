@@ -25,7 +25,7 @@ from ieho_jax.problems import PROBLEMS, box, shifted, shifted_optimum, switch_fi
 NAMES = sorted(OPTIMIZERS)
 P, D, G = 20, 3, 12
 STATIC = {"ieho": {"num_clans": 5}, "eho": {"num_clans": 5}, "pso": {}, "gwo": {},
-          "random": {}, "de": {}, "cmaes": {}}
+          "random": {}, "de": {}, "cmaes": {}, "nsga2": {}}
 NO_PARAMS = ("gwo", "random")  # no numeric hyper-parameters
 LOWER = np.array([-5.0, -2.0, 0.0], np.float32)
 UPPER = np.array([5.0, 8.0, 3.0], np.float32)

@@ -287,7 +287,8 @@ def tune(
         algorithm (any other name).
 
     Returns:
-      TuneResult. All input is checked before anything compiles. Noise (if any) is drawn
+      TuneResult (a :class:`~ieho_jax.tuning.pareto.ParetoResult` with ``objectives``). All
+      input is checked before anything compiles. Noise (if any) is drawn
       afresh each generation while tuning; the final metrics use one fixed noise sequence
       (key ``engine.EVAL_NOISE_SEED``), the same for every call.
     """
