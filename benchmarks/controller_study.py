@@ -387,9 +387,10 @@ def pareto(out: str, objective: str, box: str, args) -> dict:
               for c, r in results.items()}
     fig = figures.front_figure(
         fronts, PARETO_OBJECTIVES,
-        f"{objective}, {box} box: NSGA-II ISE-effort fronts on scenario 1 (P = "
+        f"{objective}, {box} box: NSGA-II ISE-effort fronts on scenario 1\n(P = "
         f"{args.pareto_population_size}, G = {args.pareto_generations}, seed "
-        f"{args.pareto_seed})", shared)
+        f"{args.pareto_seed}; HV: one reference point, 1.1 x the nadir of all fronts)",
+        shared)
     save_figure(fig, os.path.join(out, f"fig_pareto_{objective}_{box}.png"))
     folder = os.path.join(out, "pareto", objective, box)
     os.makedirs(folder, exist_ok=True)

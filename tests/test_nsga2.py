@@ -243,3 +243,18 @@ def test_registered_single_objective_nsga2_minimises_a_sphere():
                    "nsga2", population_size=20, num_generations=30, seed=0)
     assert float(res.best_fitness) < 1e-3
     assert np.all(np.diff(np.asarray(res.history)) <= 0)
+
+
+def test_front_figure_draws_every_front():
+    from ieho_jax.report import figures
+
+    fronts = {"stsm": np.asarray([[0.5, 3.0], [0.6, 1.0]]), "pid": np.asarray([[0.55, 2.0]])}
+    fig = figures.front_figure(fronts, ["ise", "effort"], "t", {"stsm": 1.0, "pid": 0.5})
+    (ax,) = fig.axes[:1]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["stsm: 2 points, HV 1", "pid: 1 points, HV 0.5"]
+    assert ax.get_xlabel().startswith("ISE_x + ISE_y")
+    assert len(figures.front_figure({"a": np.random.rand(4, 3)}, ["ise", "effort", "max_torque"],
+                                    "t").axes) == 3
+    with pytest.raises(ValueError, match="2 or 3"):
+        figures.front_figure(fronts, ["ise"], "t")

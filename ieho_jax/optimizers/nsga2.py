@@ -530,6 +530,7 @@ def hypervolume(points, reference) -> float:
     return float(_hv(pts, ref))
 
 
-__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "default_params", "dominance", "duplicates",
-           "hypervolume", "make_mo_run", "make_nsga2", "minimize_multi", "non_dominated_rank",
-           "polynomial_mutation", "sanitize", "sbx", "select", "survivor_order", "tournament"]
+__all__ = ["MultiResult", "NSGA2Params", "crowding_distance", "default_params", "dominance",
+           "duplicates", "hypervolume", "make_mo_run", "make_nsga2", "minimize_multi",
+           "non_dominated_rank", "polynomial_mutation", "sanitize", "sbx", "select",
+           "survivor_order", "tournament"]

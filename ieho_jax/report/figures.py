@@ -276,7 +276,7 @@ def boxplot_figure(groups: Mapping[str, Mapping[str, Sequence[float]]], title: s
         axes[0].set_yscale("log")
     else:
         _plain_ticks(axes[0].yaxis)
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=10)
     return fig
 
 
@@ -389,8 +389,8 @@ def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: 
 
     fronts: {label: objective metrics (n, M)} with M = len(names), 2 or 3 (e.g. one front per
     controller); hypervolumes: {label: value} written in the legend. Two objectives: one
-    panel, each front its markers joined in order of the first objective; three: the three
-    pairwise projections. Axes follow the rule of :func:`pareto_figure` (a log axis only
+    panel, each front its markers joined in order of the first objective; three: the
+    three pairwise projections, markers alone. Axes follow the rule of :func:`pareto_figure` (a log axis only
     for a quantity spanning more than ``LOG_RATIO``).
     """
     names = list(names)
@@ -398,7 +398,7 @@ def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: 
     if m not in (2, 3):
         raise ValueError(f"front_figure draws 2 or 3 objectives, got {m}")
     pairs = [(0, 1)] if m == 2 else [(0, 1), (0, 2), (1, 2)]
-    fig, axes = _figure(len(pairs), width=6.0 if m == 2 else 4.8, height=4.5)
+    fig, axes = _figure(len(pairs), width=7.5 if m == 2 else 4.8, height=5.0)
     data = {k: np.asarray(v, float).reshape(-1, m) for k, v in fronts.items()}
     every = np.concatenate(list(data.values())) if data else np.zeros((0, m))
     for ax, (i, j) in zip(axes, pairs):
@@ -406,7 +406,9 @@ def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: 
             f = f[np.argsort(f[:, i], kind="stable")]
             hv = (hypervolumes or {}).get(label)
             text = f"{label}: {len(f)} points" + ("" if hv is None else f", HV {hv:.4g}")
-            ax.plot(f[:, i], f[:, j], color=f"C{c}", linewidth=1.0, alpha=0.8,
+            # a projection of a 3-objective front is no curve: markers alone
+            ax.plot(f[:, i], f[:, j], color=f"C{c}", linewidth=1.0 if m == 2 else 0.0,
+                    alpha=0.8,
                     marker=MARKERS[c % len(MARKERS)], markerfacecolor="none",
                     markersize=5, label=text)
         for k, axis, set_scale in ((i, ax.xaxis, ax.set_xscale), (j, ax.yaxis, ax.set_yscale)):
@@ -420,5 +422,5 @@ def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: 
         ax.grid(True, which="both", alpha=0.3)
         ax.margins(0.06)
     axes[0].legend(fontsize=8)
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=10)
     return fig

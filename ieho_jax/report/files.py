@@ -394,7 +394,7 @@ def write_pareto_outputs(out: str, result: Mapping) -> list[str]:
     cons = ", ".join(f"{k} <= {v:g}" for k, v in (result.get("constraints") or {}).items())
     fig = figures.front_figure(
         {label: result["metrics"]}, names,
-        f"Pareto set on {result['scenario']} ({result['objective']} objective options"
+        f"Pareto set on {result['scenario']}\n({result['objective']} objective options"
         f"{', ' + cons if cons else ''}; P = {result['config']['population_size']}, "
         f"G = {result['config']['num_generations']}, seed {result['seed']})",
         {label: result["hypervolume"]})
