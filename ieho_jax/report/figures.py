@@ -390,8 +390,8 @@ def front_figure(fronts: Mapping[str, np.ndarray], names: Sequence[str], title: 
     fronts: {label: objective metrics (n, M)} with M = len(names), 2 or 3 (e.g. one front per
     controller); hypervolumes: {label: value} written in the legend. Two objectives: one
     panel, each front its markers joined in order of the first objective; three: the
-    three pairwise projections, markers alone. Axes follow the rule of :func:`pareto_figure` (a log axis only
-    for a quantity spanning more than ``LOG_RATIO``).
+    three pairwise projections, markers alone. Axes follow the rule of
+    :func:`pareto_figure` (a log axis only for a quantity spanning more than ``LOG_RATIO``).
     """
     names = list(names)
     m = len(names)
