@@ -38,7 +38,7 @@ same held-out realisations: mean difference with 95 % interval, wins, Wilcoxon p
 ``fig_pareto_<objective>_<box>.png`` (the ISE-effort Pareto fronts of every controller found
 by NSGA-II on scenario 1 under the objective's conditions and the box, one figure per
 (objective, box) except robust; ``--pareto-population-size``, ``--pareto-generations``,
-``--pareto-seed``; the fronts in ``pareto/<objective>/<box>/<controller>.json``; this
+``--pareto-seed``, the bound ``--pareto-max-ise`` (1 m² s); the fronts in ``pareto/<objective>/<box>/<controller>.json``; this
 replaced the earlier figure of the winners over ρ) and ``controller_study.json`` with every
 number. Quantities a part's study
 summary does not have (written by an earlier version) show as "–".
@@ -379,7 +379,8 @@ def pareto(out: str, objective: str, box: str, args) -> dict:
             "nsga2", objectives=PARETO_OBJECTIVES, controller=controller, objective=objective,
             scenario="scenario1", bounds=box_bounds(box, controller, args), T=args.T,
             population_size=args.pareto_population_size,
-            num_generations=args.pareto_generations, seed=args.pareto_seed)
+            num_generations=args.pareto_generations, seed=args.pareto_seed,
+            constraints={"ise": args.pareto_max_ise} if args.pareto_max_ise else None)
     fronts = {c: r.front() for c, r in results.items() if r.size}
     union = np.concatenate(list(fronts.values())) if fronts else np.zeros((0, 2))
     ref = (np.max(union, axis=0) * 1.1).tolist() if len(union) else None
@@ -389,7 +390,8 @@ def pareto(out: str, objective: str, box: str, args) -> dict:
         fronts, PARETO_OBJECTIVES,
         f"{objective}, {box} box: NSGA-II ISE-effort fronts on scenario 1\n(P = "
         f"{args.pareto_population_size}, G = {args.pareto_generations}, seed "
-        f"{args.pareto_seed}; HV: one reference point, 1.1 x the nadir of all fronts)",
+        f"{args.pareto_seed}; ISE <= {args.pareto_max_ise:g}; HV: one reference point, "
+        "1.1 x the nadir of all fronts)",
         shared)
     save_figure(fig, os.path.join(out, f"fig_pareto_{objective}_{box}.png"))
     folder = os.path.join(out, "pareto", objective, box)
@@ -461,6 +463,10 @@ def parse(argv=None):
     p.add_argument("--pareto-generations", type=int, default=100,
                    help="NSGA-II generations of the ISE-effort fronts (default 100)")
     p.add_argument("--pareto-seed", type=int, default=0, help="NSGA-II seed (default 0)")
+    p.add_argument("--pareto-max-ise", type=float, default=1.0,
+                   help="the fronts' hard bound ISE <= this (m² s; default 1, twice the "
+                   "winners' ISE: it leaves out the trivial end where gains near zero track "
+                   "nothing at no effort; 0: no bound)")
     p.add_argument("--cascade", action="store_true",
                    help="also tune each controller's gains plus k_x, k_y (realistic, default "
                    "box) into <out>/cascade")
