@@ -38,9 +38,9 @@ same held-out realisations: mean difference with 95 % interval, wins, Wilcoxon p
 ``fig_pareto_<objective>_<box>.png`` (the ISE-effort Pareto fronts of every controller found
 by NSGA-II on scenario 1 under the objective's conditions and the box, one figure per
 (objective, box) except robust; ``--pareto-population-size``, ``--pareto-generations``,
-``--pareto-seed``, the bound ``--pareto-max-ise`` (1 m² s); the fronts in ``pareto/<objective>/<box>/<controller>.json``; this
-replaced the earlier figure of the winners over ρ) and ``controller_study.json`` with every
-number. Quantities a part's study
+``--pareto-seed``, the bound ``--pareto-max-ise`` (1 m² s); the fronts in
+``pareto/<objective>/<box>/<controller>.json``; this replaced the earlier figure of the
+winners over ρ) and ``controller_study.json`` with every number. Quantities a part's study
 summary does not have (written by an earlier version) show as "–".
 """
 
