@@ -37,6 +37,7 @@ SMALL = dict(population_size=12, num_generations=5, T=2.0, seed=0)
     (dict(algorithm="nsga2", objectives="ise,effort", reference_point=(1.0,)),
      "reference_point"),
     (dict(algorithm="nsga2", objectives="ise,effort", objective="robust"), "single-rollout"),
+    (dict(algorithm="nsga2", objectives="ise,effort", devices=2), "one device"),
 ])
 def test_bad_objectives_and_constraints_fail_before_compiling(kwargs, match, monkeypatch):
     def refuse(*a, **k):  # nothing may compile

@@ -178,8 +178,8 @@ def tune_pareto(plan: engine.Plan, names, cons, seed: int, reference_point, t0: 
     m = len(names)
     ref = check_reference(reference_point, m)
     if plan.mesh is not None and engine.num_devices(plan.mesh) > 1:
-        raise ParameterError("{objectives}: multi-objective runs use one device; pass "
-                             "devices=1", "devices")
+        raise ParameterError("{objectives}: multi-objective runs use one device (plan it "
+                             "with devices=1)", "devices")
     engine.guard_run(plan)
     engine.guard_reports(task, plan.population_size)
     p, d, g = plan.population_size, task.num_dims, plan.num_generations

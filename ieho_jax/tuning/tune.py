@@ -327,8 +327,11 @@ def tune(
         guard_report(the_task)
         return _tune_gradient(algorithm, the_task, budget.population_size,
                               budget.num_generations, seed, hp, progress, t0, imports)
+    if multi and devices not in (None, 1):
+        raise ParameterError("{objectives}: multi-objective runs use one device; leave "
+                             "{devices} unset", "objectives", "devices")
     plan = engine.plan_strategy(algorithm, the_task, budget.population_size,
-                                budget.num_generations, hp, devices, backend)
+                                budget.num_generations, hp, 1 if multi else devices, backend)
     if multi:
         if checkpoint is not None:
             raise ParameterError("{checkpoint} is not supported with {objectives}",
