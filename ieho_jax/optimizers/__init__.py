@@ -1,5 +1,6 @@
 """Population optimisers (IEHO, EHO, PSO, GWO and the reference optimisers random search, DE,
-CMA-ES) with an evosax-style ``init / ask / tell``, the one wrapper that applies the rules
+CMA-ES) with an evosax-style ``init / ask / tell`` (and any evosax strategy itself through
+:func:`~ieho_jax.optimizers.evosax_adapter.from_evosax`), the one wrapper that applies the rules
 every strategy obeys (:func:`~ieho_jax.optimizers.base.with_invariants`), the run protocol
 shared with the optax gradient runner, the ieho+adam composition, and ``minimize``."""
 
@@ -15,6 +16,7 @@ from .base import (
 from .cmaes import CMAESParams, make_cmaes
 from .de import DEParams, make_de
 from .eho import EHOParams, make_eho
+from .evosax_adapter import from_evosax
 from .gwo import GWOParams, make_gwo
 from .ieho import IEHOParams, make_ieho
 from .minimize import minimize
@@ -39,6 +41,7 @@ __all__ = [
     "Strategy",
     "TellFn",
     "first_population",
+    "from_evosax",
     "get_optimizer",
     "make_cmaes",
     "make_de",

@@ -279,7 +279,8 @@ def _build(strategy_name: str, cls, population_size, num_dims, num_generations,
 
 
 def from_evosax(strategy: str, /, *, bounds: str = "clip", **kwargs):
-    """An optimiser factory running the evosax 0.3 strategy ``strategy`` (docs/model.md#evosax_adapter).
+    """An optimiser factory running the evosax 0.3 strategy ``strategy``
+    (docs/model.md#evosax_adapter).
 
     Args:
       strategy: the name of an evosax strategy (``evosax.algorithms``: "CMA_ES", "SNES",
