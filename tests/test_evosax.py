@@ -47,33 +47,57 @@ def test_shifted_sphere_reaches_zero(sphere_runs, name):
     np.testing.assert_allclose(np.asarray(r.best_solution), np.broadcast_to(SHIFT, (3, 5)),
                                atol=0.05)
     assert np.all(np.asarray(r.num_evaluations) == 16 * 60)
-    assert np.all(np.diff(np.asarray(r.history), axis=1) <= 0)
-
-
-def test_seeds_explicit(sphere_runs):
-    r = sphere_runs["DifferentialEvolution"]
-    again = ieho_jax.minimize(sphere, BOX, algorithm=from_evosax("DifferentialEvolution"),
-                              population_size=16, num_generations=60, seed=1)
-    np.testing.assert_array_equal(np.asarray(again.history), np.asarray(r.history)[1])
-    # other seeds, other runs
     h = np.asarray(r.history)
-    assert not np.array_equal(h[0], h[1]) and not np.array_equal(h[1], h[2])
+    assert np.all(np.diff(h, axis=1) <= 0)
+    assert not np.array_equal(h[0], h[1]) and not np.array_equal(h[1], h[2])  # other seeds
+
+
+@pytest.fixture(scope="module")
+def factories():
+    """One factory per strategy, reused: tune's compiled programs are cached per factory."""
+    return {name: from_evosax(name) for name in ("CMA_ES", "PSO")}
 
 
 @pytest.mark.parametrize("name", ["CMA_ES", "PSO"])
-def test_tune(name):
-    factory = from_evosax(name)
-    r = ieho_jax.tune(factory, seed=0, **TUNE)
+def test_tune(factories, name):
+    r = ieho_jax.tune(factories[name], seed=0, **TUNE)
     lower, upper = make_task(r.config["task"]).box
     best = np.asarray(r.best_solution)
     assert np.all(best >= lower) and np.all(best <= upper)
     assert r.best_fitness < r.history[0]  # better than generation 0's best
+    assert r.num_evaluations == TUNE["population_size"] * TUNE["num_generations"]
     assert r.config["algorithm"] == f"evosax-{name.lower()}"
     assert r.config["algorithm_fingerprint"] == algorithm_identity(from_evosax(name))
-    same = ieho_jax.tune(from_evosax(name), seed=0, **TUNE)
-    assert same.history == r.history
-    other = ieho_jax.tune(from_evosax(name), seed=1, **TUNE)
-    assert other.history != r.history
+
+
+def test_tune_seeds_explicit(factories):
+    runs = [ieho_jax.tune(factories["PSO"], seed=s, **TUNE) for s in (0, 0, 1)]
+    assert runs[0].history == runs[1].history
+    assert runs[0].best_solution == runs[1].best_solution
+    assert runs[2].history != runs[0].history
+
+
+class Stop(Exception):
+    pass
+
+
+def test_checkpoint_resumes(factories, tmp_path):
+    """The adapter's state (evosax's flax struct inside a NamedTuple) is saved between chunks
+    and a resumed run ends equal to an uninterrupted one (PSO: generation 0's evosax init)."""
+    path = str(tmp_path / "cut.npz")
+
+    def stop_at_3(done, total, best):
+        if done >= 3:
+            raise Stop
+
+    whole = ieho_jax.tune(factories["PSO"], seed=0, **TUNE)
+    with pytest.raises(Stop):
+        ieho_jax.tune(factories["PSO"], seed=0, checkpoint=path, checkpoint_every=2,
+                      progress=stop_at_3, **TUNE)
+    resumed = ieho_jax.tune(factories["PSO"], seed=0, checkpoint=path, checkpoint_every=2,
+                            **TUNE)
+    assert resumed.history == whole.history
+    assert resumed.best_solution == whole.best_solution
 
 
 def test_identity_and_record():

@@ -195,6 +195,22 @@ def _evosax(fn, *args):
         return fn(*args)
 
 
+_PARAMS_TYPES: dict[tuple, type] = {}
+
+
+def _params_type(strategy_name: str, fields: tuple[str, ...]) -> type:
+    """The NamedTuple of a strategy's numeric hyper-parameters, one type per (strategy,
+    fields) in a process: every factory built with the same arguments gives params of the
+    same type, so a compiled run (cached per factory and options) accepts them."""
+    key = (strategy_name, fields)
+    if key not in _PARAMS_TYPES:
+        params_type = NamedTuple(f"Evosax{strategy_name}Params", [(k, jax.Array) for k in fields])
+        params_type.__doc__ = (f"The numeric hyper-parameters of evosax's {strategy_name} (its "
+                               "scalar params fields).")
+        _PARAMS_TYPES[key] = params_type
+    return _PARAMS_TYPES[key]
+
+
 def _build(strategy_name: str, cls, population_size, num_dims, num_generations,
            bounds: str, kwargs: dict) -> Strategy:
     """The Strategy running evosax's ``cls`` (see the module docstring)."""
@@ -214,9 +230,7 @@ def _build(strategy_name: str, cls, population_size, num_dims, num_generations,
     fields = _numeric_fields(es_defaults)
     if "std_init" in fields:
         fields["std_init"] = STD_INIT
-    params_type = NamedTuple(f"Evosax{strategy_name}Params", [(k, jax.Array) for k in fields])
-    params_type.__doc__ = (f"The numeric hyper-parameters of evosax's {strategy_name} (its "
-                           "scalar params fields).")
+    params_type = _params_type(strategy_name, tuple(fields))
     default_params = params_type(**{k: jnp.asarray(v, dtype) for k, v in fields.items()})
     ranges = {"std_init": Range(0.0, lo_open=True, why="a standard deviation in box widths")}
     ranges = {k: v for k, v in ranges.items() if k in fields}
