@@ -311,9 +311,9 @@ def from_evosax(strategy: str, /, *, bounds: str = "clip", **kwargs):
       fingerprint. Its numeric hyper-parameters are the scalar fields of the strategy's
       evosax ``default_params`` (``std_init`` defaults to 0.3 box widths).
 
-    Raises:
-      ImportError: evosax is not installed. ParameterError: an unknown strategy (the message
-      lists the available ones), an unknown constructor argument or a bad ``bounds``.
+    An ImportError when evosax is not installed; a ParameterError, before anything compiles,
+    for an unknown strategy (the message lists the available ones), an unknown constructor
+    argument or a bad ``bounds``.
     """
     strategy_name, cls = _resolve(strategy)
     if not isinstance(bounds, str) or bounds not in BOUND_MODES:
