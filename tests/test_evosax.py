@@ -58,7 +58,7 @@ def factories():
     return {name: from_evosax(name) for name in ("CMA_ES", "PSO")}
 
 
-@pytest.mark.parametrize("name", ["CMA_ES", "PSO"])
+@pytest.mark.parametrize("name", [pytest.param("CMA_ES", marks=pytest.mark.slow), "PSO"])
 def test_tune(factories, name):
     r = ieho_jax.tune(factories[name], seed=0, **TUNE)
     lower, upper = make_task(r.config["task"]).box
@@ -121,11 +121,12 @@ def test_identity_and_record():
 
 def test_state_is_a_pytree_of_arrays():
     strategy = build_strategy(from_evosax("PSO"), 8, 3, 5)[1]
-    state = strategy.init(jax.random.key(0), jnp.zeros(3), jnp.ones(3),
-                          strategy.default_params)
+    state = jax.eval_shape(strategy.init, jax.random.key(0), jnp.zeros(3), jnp.ones(3),
+                           strategy.default_params)
     assert isinstance(state, EvosaxState)
-    leaves = jax.tree.leaves(state)
-    assert leaves and all(hasattr(x, "dtype") and hasattr(x, "shape") for x in leaves)
+    leaves = jax.tree.leaves(state)  # evosax's struct flattens to arrays, no Python objects
+    assert len(leaves) > 8 and all(isinstance(x, jax.ShapeDtypeStruct) for x in leaves)
+    assert state.es_state.population.shape == (8, 3)
 
 
 def test_bad_arguments():
