@@ -1,6 +1,8 @@
 """The evosax adapter (ieho_jax.optimizers.evosax_adapter.from_evosax): evosax strategies run
 through the run protocol on the shifted sphere and on the tuning task."""
 
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -145,3 +147,9 @@ def test_repair():
     y = jnp.array([-0.25, 0.3, 1.25, 2.5, -1.5, jnp.nan, jnp.inf, -jnp.inf])
     np.testing.assert_allclose(repair(y, "clip"), [0, 0.3, 1, 1, 0, 0.5, 1, 0])
     np.testing.assert_allclose(repair(y, "reflect"), [0.25, 0.3, 0.75, 0.5, 0.5, 0.5, 1, 0])
+
+
+def test_missing_evosax_is_a_clear_import_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "evosax.algorithms", None)  # as if not installed
+    with pytest.raises(ImportError, match=r"pip install 'ieho_jax\[evosax\]'"):
+        from_evosax("CMA_ES")
