@@ -63,6 +63,37 @@ def _part_arg(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected I/N (e.g. 0/4), got {text!r}") from None
 
 
+def _executor(args: argparse.Namespace):
+    """(executor or None, close) of --workers / --scheduler; a CLIError before any work."""
+    if args.workers is None and args.scheduler is None:
+        return None, lambda: None
+    if args.workers is not None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: JAX's threads do not survive a fork
+        pool = ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"))
+        return pool, lambda: pool.shutdown(wait=True, cancel_futures=True)
+    address = args.scheduler.strip()
+    if not address:
+        raise CLIError("--scheduler needs an address, e.g. tcp://HOST:8786")
+    try:
+        from distributed import Client
+    except ImportError:
+        raise CLIError("--scheduler needs dask.distributed: pip install 'ieho-jax[cluster]' "
+                       "(or pip install 'dask[distributed]')") from None
+    try:
+        client = Client(address)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise CLIError(f"--scheduler {address}: cannot connect to the Dask scheduler "
+                       f"({type(exc).__name__}: {exc})") from None
+
+    def close():
+        client.close()
+
+    return client.get_executor(), close
+
+
 def add(sub) -> None:
     p = sub.add_parser(
         "sweep",
@@ -90,6 +121,14 @@ def add(sub) -> None:
     p.add_argument("--part", type=_part_arg, default=None, metavar="I/N",
                    help="run only the I-th of N disjoint shares of the sweep (0 <= I < N), "
                    "e.g. one per host, each with its own --out")
+    engine = p.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="run the batches in N local worker processes (spawned); this "
+                        "process alone writes --out")
+    engine.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run the batches on a Dask cluster, e.g. tcp://HOST:8786 (needs "
+                        "pip install 'ieho-jax[cluster]'; the workers need ieho_jax and every "
+                        "--import module); this process alone writes --out")
     add_budget_flags(p)
     p.add_argument("--num-clans", type=int, default=None,
                    help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "
@@ -108,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if args.seeds < 1:
         raise CLIError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
     numeric, options = hyperparameter_flags()
     grid: dict = {}
     for name, texts in args.grid:
@@ -130,6 +171,7 @@ def run(args: argparse.Namespace) -> int:
     )
     log = sys.stderr if args.json else sys.stdout
     ran = []
+    executor, close = _executor(args)
 
     def on_batch(label, records):
         ran.extend(r["run_id"] for r in records)
@@ -137,8 +179,16 @@ def run(args: argparse.Namespace) -> int:
               f"{records[0]['batch_compile_time_s']:.2f} s compiling) -> {args.out}",
               file=log, flush=True)
 
-    records = run_sweep(setup, progress=True if show_progress(args) else None,
-                        on_batch=on_batch)
+    from ieho_jax.tuning.sweep import SweepError
+
+    try:
+        records = run_sweep(setup, progress=True if show_progress(args) else None,
+                            on_batch=on_batch, executor=executor)
+    except SweepError as exc:
+        print(f"ieho-jax sweep: error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    finally:
+        close()
     wall = time.perf_counter() - t0
     if not records:
         raise CLIError("this part of the sweep holds no runs (more parts than batches)")

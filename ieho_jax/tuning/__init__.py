@@ -13,12 +13,13 @@ from ieho_jax.tuning.compare import (
     simulate_config,
 )
 from ieho_jax.tuning.stats import representative_seed, summarize
-from ieho_jax.tuning.sweep import prepare_sweep, read_records, run_sweep, sweep
+from ieho_jax.tuning.sweep import SweepError, prepare_sweep, read_records, run_sweep, sweep
 from ieho_jax.tuning.tune import TuneResult, tune
 
 __all__ = [
     "Budget",
     "CompareSetup",
+    "SweepError",
     "TuneResult",
     "compare",
     "prepare_compare",

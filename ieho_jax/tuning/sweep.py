@@ -12,13 +12,24 @@ Records are appended to the file as each batch finishes; a rerun with the same f
 the runs already there, and concurrent sweeps of one file on one machine take turns batch by
 batch under the file's lock. The file format, its repair and its guarantees are those of the
 record store, :mod:`ieho_jax.tuning.records`.
+
+``executor=`` (any :class:`concurrent.futures.Executor`: a ``ProcessPoolExecutor`` with the
+spawn start method, Dask's ``Client.get_executor()``, ...) runs each missing batch as one
+task, :func:`run_batch_remote`, which rebuilds the batch from its JSON config in the worker
+and returns its records; the calling process alone appends them to the file, under the same
+lock, as the tasks finish. A task that fails (a killed worker) is reported by
+:class:`SweepError` once every other task has finished and been written; rerunning the same
+sweep runs only the missing runs.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import itertools
 import json
 import os
+import pickle
+import sys
 import time
 from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
@@ -107,6 +118,8 @@ class SweepSetup(NamedTuple):
     seeds: tuple
     task: Any  # the common Task (each batch's plan holds its own scenario)
     config: dict  # the sweep's common settings (JSON)
+    devices: Any = None  # the devices= given (None: all local devices)
+    imports: tuple = ()  # the user modules imported for the sweep (workers import them too)
 
     @property
     def tasks(self) -> tuple:
@@ -213,11 +226,69 @@ def prepare_sweep(
                        "part": None if part is None else [index, count],
                        "task": the_task.to_config()})
     common = with_imports(common, imports)
-    return SweepSetup(out, tuple(batches), seeds, the_task, common)
+    return SweepSetup(out, tuple(batches), seeds, the_task, common, devices, imports)
 
 
 # ----------------------------------------------------------------------------------------
 # Running
+
+
+class SweepError(RuntimeError):
+    """Batches of a sweep run on an executor failed (a worker died, a task raised).
+
+    Raised once every other batch has finished and its records are in the file (whole
+    lines: the file stays a valid record store); rerunning the same sweep runs only the
+    missing runs. ``failures`` holds ``(label, exception)`` per failed batch.
+    """
+
+    def __init__(self, message: str, failures: list):
+        super().__init__(message)
+        self.failures = failures
+
+
+class _Store:
+    """The records file of one sweep run, open for appending, and the runs known in it."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self.fd = open_append(path)
+        self.existing: dict = {}
+        self.first, self.offset = True, 0
+
+    def refresh(self) -> None:
+        """Read what every writer has appended since the last call (call under the lock)."""
+        fd = self.fd
+        size = os.fstat(fd).st_size
+        if self.first or size < self.offset:  # the whole file (again, if it was cut)
+            found = read_records(self.path, repair=True, warn=self.first, _locked_fd=fd)
+            self.offset = os.fstat(fd).st_size
+        elif size > self.offset:  # only what the other writers appended since
+            found, self.offset = read_appended(self.path, fd, self.offset, size)
+        else:
+            found = []
+        for r in found:
+            for rid in record_ids(r):
+                self.existing.setdefault(rid, r)
+        self.first = False
+
+    def missing(self, batch: SweepBatch, seeds) -> list:
+        return [s for s in seeds if batch.ids[s] not in self.existing]
+
+    def append(self, records: list) -> list:
+        """Append the records not in the file yet (call under the lock, after refresh);
+        returns the records of the file for these runs."""
+        out = []
+        for record in records:
+            rid = record["run_id"]
+            if rid not in self.existing:  # another writer may have finished it meanwhile
+                append_record(self.fd, record)
+                self.existing[rid] = record
+            out.append(self.existing[rid])
+        self.offset = os.fstat(self.fd).st_size  # our own lines: already known
+        return out
+
+    def close(self) -> None:
+        os.close(self.fd)
 
 
 def run_sweep(
@@ -225,6 +296,7 @@ def run_sweep(
     *,
     progress: bool | Callable | None = None,
     on_batch: Callable[[str, list], None] | None = None,
+    executor: concurrent.futures.Executor | None = None,
 ) -> list[dict]:
     """Run a prepared sweep, appending one record per run to ``setup.out``.
 
@@ -234,45 +306,42 @@ def run_sweep(
     is called after each (algorithm, grid point, scenario) batch has been written;
     ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
     best)`` between chunks. Returns the sweep's records in batch then seed order.
+
+    ``executor``: a :class:`concurrent.futures.Executor` (e.g. ``ProcessPoolExecutor(
+    mp_context=multiprocessing.get_context("spawn"))`` or dask.distributed's
+    ``Client.get_executor()``); None runs the batches here, one after the other. With an
+    executor, every batch missing from the file is submitted at once as one task
+    (:func:`run_batch_remote`); this process appends each task's records under the file's
+    lock as it completes (a run another writer appended meanwhile is not written twice) and
+    ``on_batch`` is called then; ``progress`` is then called (True: a bar) per finished
+    batch, ``progress(label, batches_done, batches, best)``. A failed task raises
+    :class:`SweepError` after all the others have been written. The executor is not shut
+    down.
     """
-    existing: dict = {}
-    fd = open_append(setup.out)
-    first, offset = True, 0
+    if executor is not None:
+        return _run_on_executor(setup, executor, progress, on_batch)
+    store = _Store(setup.out)
     try:
         for batch in setup.batches:
             # Under the file's lock: read what every writer has appended so far, skip those
             # runs, run the rest and append them. A concurrent sweep of the same file waits
             # here and then finds this batch done: each run is written once.
-            with locked(fd):
-                size = os.fstat(fd).st_size
-                if first or size < offset:  # the whole file (again, if it was cut)
-                    found = read_records(setup.out, repair=True, warn=first, _locked_fd=fd)
-                    offset = os.fstat(fd).st_size
-                elif size > offset:  # only what the other writers appended since
-                    found, offset = read_appended(setup.out, fd, offset, size)
-                else:
-                    found = []
-                for r in found:
-                    for rid in record_ids(r):
-                        existing.setdefault(rid, r)
-                first = False
-                missing = [s for s in setup.seeds if batch.ids[s] not in existing]
+            with locked(store.fd):
+                store.refresh()
+                missing = store.missing(batch, setup.seeds)
                 if not missing:
                     continue
-                label, records = _run_batch(batch, missing, progress, fd)
-                offset = os.fstat(fd).st_size  # our own lines: already known
-            for record in records:
-                existing[record["run_id"]] = record
+                label = _label(batch, len(missing))
+                records = store.append(_batch_records(batch, missing, progress, label))
             if on_batch is not None:
                 on_batch(label, records)
     finally:
-        os.close(fd)
-    return [existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
+        store.close()
+    return [store.existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
 
 
-def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str, list]:
-    """Run the missing seeds of one batch (one compiled call); append their records."""
-    label = _label(batch, len(missing))
+def _batch_records(batch: SweepBatch, missing: list, progress, label: str) -> list[dict]:
+    """Run the missing seeds of one batch (one compiled call); their records."""
     if callable(progress):
         def callback(d, n, b, lab=label):
             progress(lab, d, n, b)
@@ -294,7 +363,7 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
     compile_s += c
     records = []
     for i, s in enumerate(missing):
-        record = {
+        records.append({
             "run_id": batch.ids[s],
             "algorithm": batch.algorithm,
             "scenario": batch.scenario,
@@ -317,10 +386,174 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
             "backend": batch.plan.backend,
             "finished_at": time.time(),
             "config": batch.configs[s],
-        }
-        append_record(fd, record)
-        records.append(record)
-    return label, records
+        })
+    return records
+
+
+# ----------------------------------------------------------------------------------------
+# Running on an executor: one task per batch, the records appended here
+
+
+def batch_spec(setup: SweepSetup, batch: SweepBatch, seeds: Sequence[int]) -> dict:
+    """What :func:`run_batch_remote` needs to run ``seeds`` of ``batch`` in another process:
+    the runs' JSON configs and ids, the rollout backend, ``devices`` (None or a count: the
+    worker's own devices), the user modules to import and the optimiser (its registered
+    name, or the factory itself when it is not registered: it must then pickle)."""
+    factory = batch.plan.factory
+    try:
+        registered = get_factory(batch.plan.algorithm) is factory
+    except ValueError:
+        registered = False
+    return {
+        "algorithm": batch.plan.algorithm if registered else factory,
+        "point": batch.point,
+        "scenario": batch.scenario,
+        "seeds": [int(s) for s in seeds],
+        "configs": {int(s): batch.configs[s] for s in seeds},
+        "ids": {int(s): batch.ids[s] for s in seeds},
+        "backend": batch.plan.backend,
+        "devices": setup.devices,
+        "imports": list(setup.imports),
+    }
+
+
+def _rebuild(spec: Mapping) -> SweepBatch:
+    """The batch of a :func:`batch_spec`, rebuilt from its configs (nothing compiles); a
+    RuntimeError when the rebuilt runs are not the ones recorded (other run ids)."""
+    imports = import_modules(spec["imports"])
+    seeds = list(spec["seeds"])
+    config = spec["configs"][seeds[0]]
+    plan = engine.plan_strategy(spec["algorithm"], make_task(config["task"]),
+                                config["population_size"], config["num_generations"],
+                                config["hyperparams"], spec["devices"], spec["backend"])
+    for s in seeds:
+        if run_id(tune_config(plan, s, imports)) != spec["ids"][s]:
+            raise RuntimeError(
+                f"the sweep batch {spec['algorithm']!r} {spec['point']} on {spec['scenario']} "
+                "rebuilt from its config is another run in this process (another ieho_jax "
+                "version, or plug-in modules that register other values?)")
+    return SweepBatch(plan.algorithm, spec["point"], spec["scenario"], plan,
+                      dict(spec["configs"]), dict(spec["ids"]))
+
+
+def run_batch_remote(spec: Mapping) -> list[dict]:
+    """Run one sweep batch in this process (an executor's worker) and return its records.
+
+    ``spec`` is a :func:`batch_spec`: the worker imports its modules, rebuilds the batch's
+    task and optimiser from the recorded configs, checks that they are the same runs (same
+    run ids), runs all its seeds as one compiled call and returns one record per seed, as
+    a serial sweep writes them. It writes no file: the sweep's caller appends the records.
+    Compiled programs stay cached in the worker, so the grid points of one algorithm that a
+    worker runs compile once there.
+    """
+    batch = _rebuild(spec)
+    seeds = list(spec["seeds"])
+    return _batch_records(batch, seeds, None, _label(batch, len(seeds)))
+
+
+def _check_executor(executor, setup: SweepSetup) -> None:
+    if not isinstance(executor, concurrent.futures.Executor):
+        raise ParameterTypeError(
+            f"{{executor}} must be a concurrent.futures.Executor (e.g. ProcessPoolExecutor, "
+            f"or dask.distributed's Client.get_executor()), got {type(executor).__name__}",
+            "executor")
+    devices = setup.devices
+    if devices is not None and not (isinstance(devices, int) and not isinstance(devices, bool)):
+        raise ParameterError(f"with an {{executor}}, devices must be None or a count (each "
+                             f"worker uses its own devices), got {devices!r}", "executor")
+
+
+def _check_spec(spec: dict, label: str) -> None:
+    """A ParameterError, before anything is submitted, when a batch cannot be sent."""
+    if not isinstance(spec["algorithm"], str):
+        try:
+            pickle.dumps(spec["algorithm"])
+        except Exception as exc:
+            raise ParameterError(
+                f"{label}: the optimiser factory {spec['algorithm']!r} cannot be sent to an "
+                f"{{executor}}'s workers ({type(exc).__name__}: {exc}); register it in a "
+                "module and pass that module in imports=", "executor") from None
+    _rebuild(spec)
+
+
+def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[dict]:
+    _check_executor(executor, setup)
+    store = _Store(setup.out)
+    try:
+        with locked(store.fd):
+            store.refresh()
+        todo = []
+        for batch in setup.batches:
+            missing = store.missing(batch, setup.seeds)
+            if missing:
+                label = _label(batch, len(missing))
+                spec = batch_spec(setup, batch, missing)
+                _check_spec(spec, label)
+                todo.append((label, spec))
+        bar = _batch_bar(progress, len(todo))
+        futures = {}
+        try:
+            for label, spec in todo:
+                futures[executor.submit(run_batch_remote, spec)] = label
+            failures, done, best = [], 0, float("inf")
+            for future in concurrent.futures.as_completed(futures):
+                label = futures[future]
+                try:
+                    records = future.result()
+                except Exception as exc:  # a killed worker, a task that raised
+                    failures.append((label, exc))
+                    continue
+                with locked(store.fd):
+                    store.refresh()
+                    records = store.append(records)
+                done += 1
+                best = min([best] + [r["best_fitness"] for r in records])
+                if bar is not None:
+                    bar(label, done, len(todo), best)
+                if on_batch is not None:
+                    on_batch(label, records)
+        except BaseException:
+            for future in futures:  # interrupted: what has not started will not
+                future.cancel()
+            raise
+        finally:
+            if bar is not None and hasattr(bar, "close"):
+                bar.close()
+    finally:
+        store.close()
+    if failures:
+        shown = "; ".join(f"{label}: {type(exc).__name__}: {exc}" for label, exc in failures[:3])
+        more = f"; and {len(failures) - 3} more" if len(failures) > 3 else ""
+        raise SweepError(
+            f"{len(failures)} of {len(todo)} sweep batch{'es' if len(todo) != 1 else ''} failed "
+            f"on the executor ({shown}{more}); the records of the others are in {setup.out}: "
+            "run the same sweep again to run only the missing runs", failures)
+    return [store.existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
+
+
+class _BatchBar:
+    """A tqdm bar over finished batches (progress=True with an executor)."""
+
+    def __init__(self, total: int):
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total, desc="sweep", unit="batch", file=sys.stderr,
+                        dynamic_ncols=True)
+
+    def __call__(self, label, done, total, best) -> None:
+        self.bar.update(done - self.bar.n)
+        self.bar.set_postfix_str(f"best fitness {best:.6g}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _batch_bar(progress, total: int):
+    if callable(progress):
+        return progress
+    if progress and total:
+        return _BatchBar(total)
+    return None
 
 
 def _label(batch: SweepBatch, n: int) -> str:
@@ -337,6 +570,7 @@ def sweep(
     *,
     progress: bool | Callable | None = None,
     on_batch: Callable[[str, list], None] | None = None,
+    executor: concurrent.futures.Executor | None = None,
     **kwargs,
 ) -> list[dict]:
     """Tune every algorithm x grid point x scenario x seed; stream the records to ``out``.
@@ -351,6 +585,11 @@ def sweep(
         at ``eval_dt``.
       seeds: a count N (seeds 0..N-1) or a list of ints.
       progress, on_batch: see :func:`run_sweep`.
+      executor: None (run here) or a :class:`concurrent.futures.Executor`: each
+        (algorithm, grid point, scenario) batch runs as one task on it and this process
+        appends the records (see :func:`run_sweep`); e.g. ``ProcessPoolExecutor(2,
+        mp_context=multiprocessing.get_context("spawn"))`` or, with ``dask[distributed]``,
+        ``Client("tcp://host:8786").get_executor()``.
       **kwargs: population_size, num_generations (or budget=, a
         :class:`~ieho_jax.tuning.budget.Budget`), hyperparams ({algorithm: {name: value}}
         held fixed), devices, backend ("auto", "xla" or "pallas", as in
@@ -368,4 +607,4 @@ def sweep(
       input, and that ``out`` is writable, is checked before anything compiles.
     """
     setup = prepare_sweep(out, algorithms, grid, scenarios, seeds, **kwargs)
-    return run_sweep(setup, progress=progress, on_batch=on_batch)
+    return run_sweep(setup, progress=progress, on_batch=on_batch, executor=executor)
