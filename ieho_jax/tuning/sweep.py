@@ -478,6 +478,8 @@ def _check_spec(spec: dict, label: str) -> None:
 
 def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[dict]:
     _check_executor(executor, setup)
+    for batch in setup.batches:  # every batch can be sent: checked before the file is opened
+        _check_spec(batch_spec(setup, batch, setup.seeds), _label(batch, len(setup.seeds)))
     store = _Store(setup.out)
     try:
         with locked(store.fd):
@@ -486,10 +488,7 @@ def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[di
         for batch in setup.batches:
             missing = store.missing(batch, setup.seeds)
             if missing:
-                label = _label(batch, len(missing))
-                spec = batch_spec(setup, batch, missing)
-                _check_spec(spec, label)
-                todo.append((label, spec))
+                todo.append((_label(batch, len(missing)), batch_spec(setup, batch, missing)))
         bar = _batch_bar(progress, len(todo))
         futures = {}
         try:
