@@ -130,7 +130,8 @@ def test_bad_executor_input_fails_before_any_work(tmp_path, threads, monkeypatch
     assert run_cli(["sweep", "--out", out, "--algorithms", "pso", "--scheduler",
                     "tcp://127.0.0.1:1"] + CLI_SMALL) == 2
     err = capsys.readouterr().err.strip()
-    assert "pip install 'ieho-jax[cluster]'" in err and len(err.splitlines()) == 1, err
+    assert "needs dask.distributed: pip install 'dask[distributed]'" in err, err
+    assert len(err.splitlines()) == 1, err
     assert compiles() == before and not os.path.exists(out)
 
 

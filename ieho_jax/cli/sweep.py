@@ -80,8 +80,8 @@ def _executor(args: argparse.Namespace):
     try:
         from distributed import Client
     except ImportError:
-        raise CLIError("--scheduler needs dask.distributed: pip install 'ieho-jax[cluster]' "
-                       "(or pip install 'dask[distributed]')") from None
+        raise CLIError("--scheduler needs dask.distributed: pip install 'dask[distributed]' "
+                       "(the project's cluster extra: pip install -e '.[cluster]')") from None
     try:
         client = Client(address)
     except (OSError, TimeoutError, ValueError) as exc:
@@ -127,8 +127,8 @@ def add(sub) -> None:
                         "process alone writes --out")
     engine.add_argument("--scheduler", default=None, metavar="ADDRESS",
                         help="run the batches on a Dask cluster, e.g. tcp://HOST:8786 (needs "
-                        "pip install 'ieho-jax[cluster]'; the workers need ieho_jax and every "
-                        "--import module); this process alone writes --out")
+                        "dask[distributed], the cluster extra; the workers need ieho_jax and "
+                        "every --import module); this process alone writes --out")
     add_budget_flags(p)
     p.add_argument("--num-clans", type=int, default=None,
                    help="clans of IEHO and EHO (default: the optimiser's choice; Table 3: 50); "

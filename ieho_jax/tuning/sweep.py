@@ -521,13 +521,18 @@ def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[di
     finally:
         store.close()
     if failures:
-        shown = "; ".join(f"{label}: {type(exc).__name__}: {exc}" for label, exc in failures[:3])
+        shown = "; ".join(f"{label}: {_one_line(exc)}" for label, exc in failures[:3])
         more = f"; and {len(failures) - 3} more" if len(failures) > 3 else ""
         raise SweepError(
             f"{len(failures)} of {len(todo)} sweep batch{'es' if len(todo) != 1 else ''} failed "
             f"on the executor ({shown}{more}); the records of the others are in {setup.out}: "
             "run the same sweep again to run only the missing runs", failures)
     return [store.existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
+
+
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class _BatchBar:
