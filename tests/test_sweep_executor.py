@@ -171,6 +171,21 @@ def test_dask_cluster_sweep_equals_serial_and_survives_a_killed_worker(tmp_path,
         assert (summary["runs"], summary["ran"]) == (8, ran)
     assert _by_id(_strict(cli_out)) == _by_id(serial)
 
+    # a user's optimiser: the workers import its module (imports=) before they rebuild it
+    import ieho_jax
+
+    try:
+        twins = sweep(str(tmp_path / "u.jsonl"), ["pso_twin"], {"w": [0.5]}, ["scenario1"], 2,
+                      imports=["executor_plugin"], executor=client.get_executor(), **SMALL)
+    finally:
+        ieho_jax.OPTIMIZERS.pop("pso_twin", None)
+        sys.modules.pop("executor_plugin", None)
+    pso = [r for r in serial if r["algorithm"] == "pso" and r["grid"] == {"w": 0.5}]
+    assert [r["algorithm"] for r in twins] == ["pso_twin"] * 2
+    assert all(r["config"]["imports"] == ["executor_plugin"] for r in twins)
+    for key in ("best_gains", "history", "metrics"):  # PSO's runs under another name
+        assert [r[key] for r in twins] == [r[key] for r in pso]
+
     # the worker of the first task dies while the others run
     killed = str(tmp_path / "k.jsonl")
     executor = killing(client.get_executor(), str(tmp_path / "marker"))
