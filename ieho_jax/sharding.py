@@ -8,6 +8,13 @@ On a CPU, XLA exposes one device however many cores there are, and a rollout of 
 hundred candidates runs on one core. :func:`use_cpu_cores` asks XLA for one host device per
 core (``--xla_force_host_platform_device_count``); it must run before JAX initialises its
 backend, which is why the CLI calls it first thing and a notebook calls it in its first cell.
+
+Several processes (``jax.distributed.initialize`` called first in each, e.g. one per host):
+the mesh then holds the devices of every process (``jax.devices()``), so one population is
+split over all of them and every process runs the same SPMD program on its own slice. The
+optimiser's state, the fitness history and every result are kept replicated
+(:func:`replicated`), so each process holds them whole and they are the same on every
+process; the files are written by process 0 alone (:mod:`ieho_jax.util.processes`).
 """
 
 from __future__ import annotations
@@ -56,11 +63,23 @@ def requested_cpu_devices() -> int:
 PLATFORMS = ("cpu", "gpu", "tpu")
 DEVICES_RULE = ("None (all local devices), a positive int n (the first n), a platform name "
                 "('cpu', 'gpu', 'tpu': all its local devices), a jax Device or a list of them")
+MULTIPROCESS_RULE = ("None (the devices of every process), a platform name (its devices in "
+                     "every process), a list of devices holding some of every process, or "
+                     "a list of this process's own devices (a run of this process alone)")
+
+
+def _multiprocess() -> bool:
+    """Several processes under ``jax.distributed`` (then meshes span all of them)."""
+    return bool(jax.distributed.is_initialized()) and jax.process_count() > 1
 
 
 def resolve_devices(devices=None) -> list:
     """The devices a population runs on (see :data:`DEVICES_RULE`); a one-line
-    ValueError/TypeError for anything else."""
+    ValueError/TypeError for anything else. Under ``jax.distributed`` with several processes
+    (:data:`MULTIPROCESS_RULE`): the devices of every process, each process running its
+    share."""
+    if _multiprocess():
+        return _global_devices(devices)
     available = jax.local_devices()
     if devices is None:
         return list(available)
@@ -105,6 +124,33 @@ def resolve_devices(devices=None) -> list:
                     f"{devices!r}"[:200])
 
 
+def _global_devices(devices) -> list:
+    """:func:`resolve_devices` under ``jax.distributed``: every process must hold a share."""
+    if devices is None:
+        return list(jax.devices())
+    if isinstance(devices, str) and devices.lower() in PLATFORMS:
+        try:
+            chosen = list(jax.devices(devices.lower()))
+        except RuntimeError:
+            chosen = []
+    elif isinstance(devices, (Sequence, np.ndarray)) and not isinstance(devices, str):
+        chosen = list(np.asarray(devices, dtype=object).ravel())
+        if not all(isinstance(d, jax.Device) for d in chosen) or len(
+                {d.id for d in chosen}) != len(chosen):
+            chosen = []
+    else:
+        chosen = []
+    if chosen and all(d.process_index == jax.process_index() for d in chosen):
+        return chosen  # this process's own devices: a run of its own
+    missing = sorted(set(range(jax.process_count())) - {d.process_index for d in chosen})
+    if not chosen or missing:
+        why = f"process(es) {missing} hold none of them" if chosen and missing else (
+            f"got {devices!r}"[:120])
+        raise ValueError(f"under jax.distributed ({jax.process_count()} processes) devices "
+                         f"must be {MULTIPROCESS_RULE}; {why}")
+    return chosen
+
+
 def population_mesh(devices=None) -> Mesh | None:
     """A 1-D mesh over `devices` (:func:`resolve_devices`: None, an int n, a platform name,
     a Device or a list of them). Returns None when it would hold only the default device (no
@@ -140,6 +186,36 @@ def per_device(fn, mesh: Mesh, population_arg: int, num_args: int):
     spec, whole = PartitionSpec(AXIS), PartitionSpec()
     in_specs = tuple(spec if i == population_arg else whole for i in range(num_args))
     return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=spec, check_vma=False)
+
+
+def spans_processes(mesh: Mesh | None) -> bool:
+    """Whether ``mesh`` holds devices of other processes (``jax.distributed``)."""
+    return mesh is not None and any(
+        d.process_index != jax.process_index() for d in mesh.devices.flat)
+
+
+def replicated(mesh: Mesh) -> NamedSharding:
+    """The sharding of an array held whole on every device of ``mesh``."""
+    return NamedSharding(mesh, PartitionSpec())
+
+
+def put(value, sharding: NamedSharding) -> jax.Array:
+    """The host array ``value`` placed with ``sharding`` (``jax.device_put``). A sharding
+    spanning several processes (``jax.distributed``) takes the same ``value`` on every
+    process, each putting the parts its own devices hold."""
+    if sharding.is_fully_addressable:
+        return jax.device_put(value, sharding)
+    value = np.asarray(value)
+    return jax.make_array_from_callback(value.shape, sharding, lambda index: value[index])
+
+
+def gather(tree, mesh: Mesh | None):
+    """``tree``'s arrays held whole by this process: under a mesh spanning several
+    processes, each array is replicated over it (an all-gather every process must run);
+    otherwise ``tree`` itself."""
+    if not spans_processes(mesh):
+        return tree
+    return jax.jit(lambda t: t, out_shardings=replicated(mesh))(tree)
 
 
 def constrain_population(x, mesh: Mesh | None):

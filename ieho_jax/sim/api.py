@@ -14,7 +14,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ieho_jax.sharding import pad_population, per_device, population_mesh, population_sharding
+from ieho_jax.sharding import (
+    gather,
+    pad_population,
+    per_device,
+    population_mesh,
+    population_sharding,
+    put,
+)
 from ieho_jax.sim import ensemble as _ens
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, pallas_rollout, resolve_backend
 from ieho_jax.sim.limits import guard_rollout
@@ -76,7 +83,8 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
         key, same noise (one sequence shared by the whole population,
         docs/model.md#realistic_objective).
       devices: where the population runs: None (all local devices, the population split over
-        them), an int n (the first n) or a list of devices.
+        them; under ``jax.distributed`` the devices of every process), an int n (the first
+        n) or a list of devices.
       backend: "xla" (the ``lax.scan`` over time steps), "pallas" (the whole time loop in one
         Pallas kernel, :mod:`ieho_jax.sim.kernel`; off a GPU it runs in interpret mode: slow,
         for checking) or "auto" (default: pallas on a GPU, xla elsewhere). Both give the same
@@ -108,9 +116,10 @@ def evaluate(values=None, scenario=None, dt=None, *, task=None, key=None, device
         batch = jnp.asarray(batch, float_dtype())
     else:
         batch = pad_population(batch, mesh.size)
-        batch = jax.device_put(batch.astype(float_dtype()), population_sharding(mesh, 2))
+        batch = put(batch.astype(float_dtype()), population_sharding(mesh, 2))
     m = evaluate_jit(batch, p, noise_key, model=t.model, num_steps=t.num_steps(), noisy=t.noisy,
                      backend=backend, mesh=mesh if backend == "pallas" else None)
+    m = gather(m, mesh)  # several processes: every one holds the whole population's metrics
     if arr.ndim == 1:
         return jax.tree.map(lambda a: a[0], m)
     if batch.shape[0] != size:

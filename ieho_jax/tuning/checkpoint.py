@@ -14,6 +14,10 @@ Loading checks the fingerprint, the tree structure, shapes and dtypes against a 
 of the same run and puts every leaf back with that fresh leaf's sharding, so the resumed
 chunks run the same compiled program on the same values: the resumed run ends bitwise
 identical to an uninterrupted one (same key, same devices).
+
+Under ``jax.distributed`` every process reads the checkpoint (it must be on a file system
+every process sees) and only process 0 writes it (:mod:`ieho_jax.util.processes`); the
+processes check that they resume from the same generation before running on.
 """
 
 from __future__ import annotations
@@ -28,11 +32,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ieho_jax.sharding import put
 from ieho_jax.tuning import compat
 from ieho_jax.util import schema
 from ieho_jax.util.checks import differences_text
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import atomic_write_bytes, check_out_file, json_text, make_parent_dirs
+from ieho_jax.util.processes import check_same
 from ieho_jax.util.schema import shortest_float32
 
 FORMAT = "ieho_jax.checkpoint/1"
@@ -205,12 +211,25 @@ def load(path: str, like: Any, fingerprint: Mapping,
                 )
             leaf = value
         sharding = getattr(template, "sharding", None)
-        if sharding is not None and len(sharding.device_set) > 1:
+        if sharding is not None and not sharding.is_fully_addressable:
+            leaf = _global(leaf, sharding)  # several processes: each puts its own share
+        elif sharding is not None and len(sharding.device_set) > 1:
             leaf = jax.device_put(leaf, sharding)  # as the run left it: split or replicated
         else:
             leaf = jnp.asarray(leaf)  # uncommitted, like a fresh init's output
         restored.append(leaf)
     return jax.tree.unflatten(treedef, restored), history, int(meta["done"])
+
+
+def _global(leaf, sharding):
+    """``leaf`` (the same value on every process: read from the same file) as an array of
+    ``sharding``, which spans several processes (``jax.distributed``): each process puts the
+    parts its own devices hold."""
+    if _is_key(leaf):
+        impl = jax.random.key_impl(leaf)
+        data = np.asarray(jax.random.key_data(leaf))
+        return jax.random.wrap_key_data(put(data, sharding), impl=impl)
+    return put(leaf, sharding)
 
 
 class RunCheckpoint:
@@ -238,6 +257,8 @@ class RunCheckpoint:
 
     def restore(self, like):
         out = load(self.path, like, self.fingerprint, self.legacy)
+        check_same(0 if out is None else out[2],
+                   f"the generations done of checkpoint {self.path!r}")
         if out is not None:
             self.last = self.resumed_from = out[2]
         return out

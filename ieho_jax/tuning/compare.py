@@ -27,6 +27,7 @@ from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.plugins import import_modules, with_imports
+from ieho_jax.util.processes import process_index, writer_choice
 from ieho_jax.util.progress import progress_callback
 
 FORMAT = "ieho_jax.compare/2"
@@ -207,7 +208,9 @@ def run_compare(
     """
     finished = {(r["algorithm"], int(r["seed"])): dict(r) for r in done}
     for algorithm, plan in setup.plans.items():
-        missing = [s for s in setup.seeds if (algorithm, s) not in finished]
+        # under jax.distributed: the seeds process 0 found missing, on every process
+        missing = writer_choice(setup.seeds, [(algorithm, s) not in finished
+                                              for s in setup.seeds])
         if not missing:
             continue
         if callable(progress):
@@ -252,6 +255,11 @@ def run_compare(
             finished[(algorithm, seed)] = record
         if on_batch is not None:
             on_batch(algorithm, batch)
+    unseen = [(a, s) for a in setup.plans for s in setup.seeds if (a, s) not in finished]
+    if unseen:  # under jax.distributed: process 0 resumed records this process cannot read
+        raise ValueError(f"process {process_index()} lacks the finished records process 0 "
+                         f"resumed ({unseen[0][0]} seed {unseen[0][1]}): put the output "
+                         "directory on a file system every process reads")
     return [finished[(a, s)] for a in setup.plans for s in setup.seeds]
 
 

@@ -27,7 +27,10 @@ Devices: the population axis is split over the local devices (``population_mesh`
 ``constrain_population`` inside the fitness. A population that the device count does not
 divide is padded inside the fitness by repeating its last candidate; the padded rows'
 fitness is dropped before the optimiser sees it, so P and the results do not depend on the
-device count (up to float rounding).
+device count (up to float rounding). Under ``jax.distributed`` the mesh holds the devices of
+every process (:func:`~ieho_jax.sharding.resolve_devices`) and every process runs the same
+chunks; the programs' outputs (the carry: the optimiser's state, and the history) are then
+replicated over the mesh, so every process holds them whole and identical.
 
 Backends: a plan's ``backend`` ("xla": the scan of :func:`~ieho_jax.sim.rollout.rollout`;
 "pallas": the kernel of :mod:`ieho_jax.sim.kernel`) goes to the objective's fitness as
@@ -55,7 +58,14 @@ from ieho_jax.optimizers import gradient as _grad
 from ieho_jax.optimizers.base import sanitize_fitness
 from ieho_jax.optimizers.registry import algorithm_identity, build_strategy, get_factory
 from ieho_jax.optimizers.run import make_run
-from ieho_jax.sharding import constrain_population, num_devices, per_device, population_mesh
+from ieho_jax.sharding import (
+    constrain_population,
+    num_devices,
+    per_device,
+    population_mesh,
+    replicated,
+    spans_processes,
+)
 from ieho_jax.sim.kernel import check_resolved, resolve_for, rollout_metrics
 from ieho_jax.sim.limits import check_memory, guard_rollout
 from ieho_jax.sim.rollout import METRIC_NAMES
@@ -190,19 +200,23 @@ def _signature(args) -> tuple:
     return (str(tree),) + tuple((jnp.shape(a), str(jnp.result_type(a))) for a in leaves)
 
 
-def compiled(name: tuple, fn: Callable, *args):
+def compiled(name: tuple, fn: Callable, *args, mesh=None):
     """``jit(fn)`` compiled for ``args``, cached under ``name`` + their shapes/dtypes.
 
     ``name`` must identify everything ``fn`` closes over (it holds the objects themselves).
+    ``mesh``: a mesh spanning several processes (``jax.distributed``) replicates the outputs
+    over it (every process holds them whole); otherwise ignored.
     Returns (compiled, seconds spent compiling; 0.0 on a cache hit).
     """
-    key = (name, _signature(args), bool(jax.config.jax_enable_x64))
+    out = replicated(mesh) if spans_processes(mesh) else None
+    key = (name, _signature(args), bool(jax.config.jax_enable_x64), out is not None)
     hit = _COMPILED.get(key)
     if hit is not None:
         _COMPILED.move_to_end(key)
         return hit, 0.0
     start = time.perf_counter()
-    program = jax.jit(fn).lower(*args).compile()
+    jitted = jax.jit(fn) if out is None else jax.jit(fn, out_shardings=out)
+    program = jitted.lower(*args).compile()
     seconds = time.perf_counter() - start
     _COMPILED[key] = program
     while len(_COMPILED) > CACHE_SIZE:
@@ -314,12 +328,13 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
     lower, upper = (jnp.asarray(b, dtype) for b in plan.task.search_box)
     run = build_run(plan, batched)
     if starts is None:
-        init, compile_s = compiled(name + ("init",), run.init, keys, lower, upper, plan.hyper)
+        init, compile_s = compiled(name + ("init",), run.init, keys, lower, upper, plan.hyper,
+                                   mesh=plan.mesh)
         carry = init(keys, lower, upper, plan.hyper)
     else:
         starts = jnp.asarray(starts, dtype)
         init, compile_s = compiled(name + ("init", "starts"), run.init, keys, lower, upper,
-                                   plan.hyper, starts)
+                                   plan.hyper, starts, mesh=plan.mesh)
         carry = init(keys, lower, upper, plan.hyper, starts)
     history, done, run_s = [], 0, 0.0
     total = plan.num_generations
@@ -338,7 +353,7 @@ def run_generations(plan: Plan, keys, progress: Callable | None = None, checkpoi
         chunk, c = compiled(
             name + ("chunk", n),
             lambda carry, hyper, data, n=n: run.run_chunk(carry, hyper, n, data),
-            carry, plan.hyper, plan.params,
+            carry, plan.hyper, plan.params, mesh=plan.mesh,
         )
         compile_s += c
         start = time.perf_counter()

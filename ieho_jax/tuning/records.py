@@ -19,6 +19,10 @@ and run under an exclusive ``fcntl.flock`` of the file (a kernel lock, released 
 process ends), so concurrent sweeps take turns batch by batch and write every run once.
 Locks are not reliable on network file systems (NFS, SMB, ...): there, and to run shares of a
 sweep in parallel, give each process its own file (``part=``, one ``--out`` per process).
+
+Under ``jax.distributed`` only the writer (process 0, :mod:`ieho_jax.util.processes`)
+creates, repairs and appends; the other processes of the run read the file (it must be on a
+file system they see) and write nothing.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from ieho_jax.util.files import (
     unlock,
     warn_file,
 )
+from ieho_jax.util.processes import is_writer
 from ieho_jax.util.schema import shortest_float32
 
 
@@ -128,7 +133,7 @@ def read_records(path: str, repair: bool = True, *, warn: bool = True,
     if tail and not _is_record_line(tail) and not data[:keep].strip():
         raise ValueError(f"{path!r} is not a sweep records file (it holds no JSON lines): "
                          "use another --out or delete it")
-    if tail and repair:
+    if tail and repair and is_writer():
         _cut_partial_line(path, len(data), keep, _locked_fd)
     records, bad, seen, dupes = [], [], set(), 0
     for record in _parse_lines(data[:keep], bad):
@@ -186,7 +191,7 @@ def read_appended(path: str, fd: int, offset: int, size: int) -> tuple[list[dict
     except OSError as exc:
         raise ValueError(f"cannot read sweep file {path!r}: {exc.strerror or exc}") from None
     keep = data.rfind(b"\n") + 1
-    if keep < len(data):
+    if keep < len(data) and is_writer():
         os.ftruncate(fd, offset + keep)
         warn_file(f"{path}: dropped a partial last line (an interrupted append); its run is "
                   "redone")
@@ -221,8 +226,17 @@ def _cut_partial_line(path: str, size: int, keep: int, locked_fd: int | None) ->
 
 
 def open_append(path: str) -> int:
-    """Open (create) ``path`` for atomic appends; a file descriptor. ValueError if unwritable."""
+    """Open (create) ``path`` for atomic appends; a file descriptor. ValueError if unwritable.
+
+    On a process other than the writer: ``path`` opened for reading (created by nobody; an
+    empty ``os.devnull`` while it does not exist), as :func:`append_record` writes nothing
+    there."""
     make_parent_dirs(check_out_file(path, "sweep output", "sweep.jsonl"))
+    if not is_writer():
+        try:
+            return os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            return os.open(os.devnull, os.O_RDONLY)
     try:
         return os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
     except OSError as exc:
@@ -230,7 +244,10 @@ def open_append(path: str) -> int:
 
 
 def append_record(fd: int, record: Mapping) -> None:
-    """Append ``record`` as one line: one os.write of the whole line, then fsync."""
+    """Append ``record`` as one line: one os.write of the whole line, then fsync (nothing on
+    a process other than the writer)."""
+    if not is_writer():
+        return
     data = (json_text(record, compact=True) + "\n").encode("utf-8")
     written = os.write(fd, data)
     while written < len(data):  # regular files write everything at once; be safe anyway

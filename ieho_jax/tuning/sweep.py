@@ -46,6 +46,7 @@ from ieho_jax.util.checks import jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import check_out_file, locked
 from ieho_jax.util.plugins import import_modules, with_imports
+from ieho_jax.util.processes import alone, process_count, process_index, writer_choice
 from ieho_jax.util.progress import progress_callback
 
 # ----------------------------------------------------------------------------------------
@@ -140,7 +141,9 @@ def prepare_sweep(
 
     ``part=(i, n)`` keeps every n-th (algorithm, grid point, scenario) batch starting at the
     i-th: n processes (hosts) given parts 0..n-1 run disjoint shares of one sweep, each to
-    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``). ``imports``:
+    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``); under
+    ``jax.distributed`` each then runs alone on its own devices
+    (:func:`ieho_jax.util.processes.alone`) and writes its own file. ``imports``:
     modules imported first (they register user values); recorded in every run's config.
     """
     imports = import_modules(imports)  # before any name is looked up in a registry
@@ -163,6 +166,8 @@ def prepare_sweep(
         if not 0 <= index < count:
             raise ParameterError(f"{{part}} must satisfy 0 <= index < count, got {part!r}",
                                  "part")
+        if devices is None and process_count() > 1:
+            devices = jax.local_devices()  # each process its own share, on its own devices
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for sweep; task "
@@ -235,6 +240,12 @@ def run_sweep(
     ``progress``: None/False, True (a tqdm bar per batch) or ``progress(label, done, total,
     best)`` between chunks. Returns the sweep's records in batch then seed order.
     """
+    # a part under jax.distributed: this process's own share, run and written by itself
+    with alone(setup.config.get("part") is not None):
+        return _run_sweep(setup, progress, on_batch)
+
+
+def _run_sweep(setup: SweepSetup, progress, on_batch) -> list[dict]:
     existing: dict = {}
     fd = open_append(setup.out)
     first, offset = True, 0
@@ -256,7 +267,8 @@ def run_sweep(
                     for rid in record_ids(r):
                         existing.setdefault(rid, r)
                 first = False
-                missing = [s for s in setup.seeds if batch.ids[s] not in existing]
+                missing = writer_choice(setup.seeds, [batch.ids[s] not in existing
+                                                      for s in setup.seeds])
                 if not missing:
                     continue
                 label, records = _run_batch(batch, missing, progress, fd)
@@ -267,6 +279,12 @@ def run_sweep(
                 on_batch(label, records)
     finally:
         os.close(fd)
+    unseen = [batch.ids[s] for batch in setup.batches for s in setup.seeds
+              if batch.ids[s] not in existing]
+    if unseen:  # another process ran them: this one cannot read the file process 0 resumed
+        raise ValueError(f"process {process_index()} cannot read the finished runs of "
+                         f"{setup.out!r} that process 0 found there (run {unseen[0]}): put the "
+                         "sweep file on a file system every process reads")
     return [existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
 
 

@@ -19,6 +19,11 @@ its result to an unwritable path at the end.
 that write the same file take turns. ``flock`` is a kernel lock: it is released when the
 process ends, however it ends (kill -9 included), and leaves no lock file behind. On network
 file systems locks may not be honoured: give each process its own file there.
+
+Under ``jax.distributed`` only the writer (process 0, :func:`ieho_jax.util.processes.is_writer`)
+writes: on every other process the writes, directory creations, temporary-file clean-ups and
+locks here do nothing (the checks of paths, and the reads, still run), so the processes of
+one run compute alike and one of them writes.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from ieho_jax.util.checks import unavailable_as_none
+from ieho_jax.util.processes import is_writer
 
 try:  # POSIX; elsewhere files are not locked (one file per process is then required)
     import fcntl
@@ -56,7 +62,10 @@ def _umask() -> int:
 
 
 def atomic_write_bytes(path: str, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same directory and os.replace."""
+    """Write ``data`` to ``path`` via a temporary file in the same directory and os.replace
+    (nothing on a process other than the writer)."""
+    if not is_writer():
+        return
     directory = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
     try:
@@ -200,7 +209,10 @@ def check_out_file(path, what: str = "output file", example: str = "out.json") -
 
 
 def make_parent_dirs(path: str) -> str:
-    """Create the directories above the file ``path`` (checked by :func:`check_out_file`)."""
+    """Create the directories above the file ``path`` (checked by :func:`check_out_file`;
+    nothing on a process other than the writer)."""
+    if not is_writer():
+        return path
     directory = os.path.dirname(os.path.abspath(path))
     try:
         os.makedirs(directory, exist_ok=True)
@@ -211,8 +223,9 @@ def make_parent_dirs(path: str) -> str:
 
 @contextlib.contextmanager
 def locked(fd: int) -> Iterator[None]:
-    """Hold an exclusive flock on the open file ``fd`` for the block (waits for it)."""
-    if fcntl is None:  # pragma: no cover - no locks on this platform
+    """Hold an exclusive flock on the open file ``fd`` for the block (waits for it; no lock
+    on a process other than the writer, which holds it for them all)."""
+    if fcntl is None or not is_writer():  # no locks on this platform, or not the writer
         yield
         return
     fcntl.flock(fd, fcntl.LOCK_EX)
@@ -223,8 +236,9 @@ def locked(fd: int) -> Iterator[None]:
 
 
 def try_lock(fd: int) -> bool:
-    """Take an exclusive flock on ``fd`` if no other process holds one (True if taken)."""
-    if fcntl is None:  # pragma: no cover
+    """Take an exclusive flock on ``fd`` if no other process holds one (True if taken;
+    True without a lock on a process other than the writer)."""
+    if fcntl is None or not is_writer():
         return True
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -234,7 +248,7 @@ def try_lock(fd: int) -> bool:
 
 
 def unlock(fd: int) -> None:
-    if fcntl is not None:
+    if fcntl is not None and is_writer():
         fcntl.flock(fd, fcntl.LOCK_UN)
 
 
@@ -244,7 +258,11 @@ def locked_dir(path: str, on_wait=None) -> Iterator[None]:
     block: runs writing one output directory (a comparison, a study) on one machine take
     turns, so a second identical run waits and then resumes what the first finished instead
     of redoing it. ``on_wait()`` is called once if another process holds the lock. The lock
-    is on the directory itself: no lock file is left behind."""
+    is on the directory itself: no lock file is left behind. On a process other than the
+    writer: no directory, no lock."""
+    if not is_writer():
+        yield
+        return
     ensure_out_dir(path)
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -263,7 +281,10 @@ def locked_dir(path: str, on_wait=None) -> Iterator[None]:
 
 
 def ensure_out_dir(path: str) -> str:
-    """Create ``path`` if needed and check that files can be written there (ValueError if not)."""
+    """Create ``path`` if needed and check that files can be written there (ValueError if
+    not; nothing on a process other than the writer)."""
+    if not is_writer():
+        return path
     try:
         os.makedirs(path, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
@@ -274,8 +295,9 @@ def ensure_out_dir(path: str) -> str:
 
 
 def clean_temporaries(directory: str) -> None:
-    """Remove temporary files an interrupted atomic write left behind."""
-    if not os.path.isdir(directory):
+    """Remove temporary files an interrupted atomic write left behind (the writer's only:
+    elsewhere they may be the writer's writes in progress)."""
+    if not is_writer() or not os.path.isdir(directory):
         return
     for name in os.listdir(directory):
         if name.startswith(".") and name.endswith(".tmp"):

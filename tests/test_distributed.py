@@ -1,0 +1,152 @@
+"""One population over several processes (jax.distributed on CPU, gloo collectives).
+
+Each test starts 2 or 4 local processes of tests/distributed_worker.py, each with one CPU
+device, on a localhost coordinator port chosen free here. They run the same call SPMD (the
+population split over the devices of every process) and each writes its result to its own
+JSON. Compared with the same call run here in one process on one device:
+
+* bitwise equal. The fitness of a candidate is computed from that candidate alone
+  (elementwise over the population; no reduction over it inside the rollout), so splitting
+  the population over devices changes no rounding; the optimiser's state is replicated and
+  updated by the same program everywhere. If a platform ever rounds differently per shard
+  size this is where it shows: then compare against one process holding as many devices
+  (XLA_FLAGS=--xla_force_host_platform_device_count).
+* only process 0 writes files: paths holding ``{process}`` are per process, and the
+  others' paths are never created.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import ieho_jax
+from ieho_jax.tuning import checkpoint as ckpt
+
+pytestmark = pytest.mark.slow
+
+WORKER = os.path.join(os.path.dirname(__file__), "distributed_worker.py")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SMALL = dict(population_size=8, num_generations=4, T=1.0, dt=0.02, eval_dt=0.02, num_clans=2,
+             objective="realistic")
+TIMEOUT = 240  # seconds a whole launch may take (JAX imports and compiles in every process)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def launch(n, call, kwargs, result_dir, **spec):
+    """Run ``call(**kwargs)`` in ``n`` processes; [(returncode, output)], one per process."""
+    os.makedirs(result_dir, exist_ok=True)
+    port = _free_port()
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=ROOT, PYTHONUNBUFFERED="1")
+    env.pop("XLA_FLAGS", None)  # one CPU device per process
+    procs = []
+    for i in range(n):
+        arg = json.dumps(dict(process_id=i, num_processes=n, port=port, call=call,
+                              kwargs=kwargs, result_dir=str(result_dir), **spec))
+        procs.append(subprocess.Popen([sys.executable, WORKER, arg], env=env,
+                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                      text=True))
+    out = []
+    try:
+        for p in procs:
+            text, _ = p.communicate(timeout=TIMEOUT)  # a hang fails the test here
+            out.append((p.returncode, text))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return out
+
+
+def results(result_dir, n):
+    out = []
+    for i in range(n):
+        with open(os.path.join(result_dir, f"process{i}.json")) as f:
+            out.append(json.load(f))
+    return out
+
+
+def _bits(values):
+    return [float(v).hex() for v in np.ravel(np.asarray(values, float))]
+
+
+def _ok(runs):
+    for i, (rc, text) in enumerate(runs):
+        assert rc == 0, f"process {i} exited {rc}:\n{text[-3000:]}"
+
+
+def test_two_processes_checkpoint_resume_equal_one_process(tmp_path):
+    alone = ieho_jax.tune("ieho", seed=3, **SMALL)
+    # Interrupted after 2 of 4 generations; the checkpoint path is per process: only
+    # process 0's is written.
+    cut = dict(algorithm="ieho", seed=3, **SMALL,
+               checkpoint=str(tmp_path / "p{process}" / "run.npz"))
+    runs = launch(2, "tune", cut, tmp_path / "a", stop_after=2)
+    assert [rc for rc, _ in runs] == [3, 3], runs[0][1][-2000:] + runs[1][1][-2000:]
+    assert os.path.exists(tmp_path / "p0" / "run.npz")
+    assert not os.path.exists(tmp_path / "p1")  # process 1 wrote (created) nothing
+    meta, history, _ = ckpt.read(str(tmp_path / "p0" / "run.npz"))
+    assert meta["done"] == 2 and history.shape == (2,)
+
+    # Both processes resume from process 0's checkpoint and end as one uninterrupted process.
+    resume = dict(cut, checkpoint=str(tmp_path / "p0" / "run.npz"))
+    runs = launch(2, "tune", resume, tmp_path / "b")
+    _ok(runs)
+    first, second = results(tmp_path / "b", 2)
+    assert first["num_devices"] == second["num_devices"] == 2
+    assert [first["process"], second["process"]] == [0, 1]
+    for r in (first, second):
+        assert r["best"] == _bits(alone.best_solution)
+        assert r["fitness"] == _bits([alone.best_fitness])
+        assert r["history"] == _bits(alone.history)
+        assert r["metrics"] == json.loads(json.dumps(alone.metrics))
+    assert ckpt.read(str(tmp_path / "p0" / "run.npz"))[0]["done"] == 4
+
+    # Processes that see different checkpoints (process 1 has none) refuse, all of them,
+    # with a message, instead of running different programs and waiting on each other.
+    runs = launch(2, "tune", cut, tmp_path / "c")
+    for rc, text in runs:
+        assert rc != 0
+        assert "the processes disagree on the generations done of checkpoint" in text
+
+
+def test_a_dead_process_fails_the_others(tmp_path):
+    # Process 1 exits after its first generation: process 0 waits on it in a collective
+    # until JAX's heartbeat (5 s in the worker) declares it dead and ends process 0 with a
+    # message; launch fails the test if that takes longer than TIMEOUT.
+    runs = launch(2, "tune", dict(algorithm="ieho", seed=1, **SMALL), tmp_path, die=[1, 1])
+    (rc0, text0), (rc1, _) = runs
+    assert rc1 == 7
+    assert rc0 != 0
+    assert "another task died" in text0 and "stopped sending heartbeats" in text0
+
+
+def test_four_processes_sweep_equals_one_process(tmp_path):
+    sizes = {k: v for k, v in SMALL.items() if k != "num_clans"}
+    kwargs = dict(algorithms=["ieho"], seeds=2, hyperparams={"ieho": {"num_clans": 2}}, **sizes)
+    alone = ieho_jax.sweep(str(tmp_path / "alone.jsonl"), **kwargs)
+    # evaluate too: 5 candidates (padded to 8) over the 4 processes' devices
+    values = [r["best_gains"] for r in alone] + [[5.0, 2.0, 0.1], [1.0, 1.0, 0.5], [20.0, 9.0, 0.3]]
+    task = dict(T=1.0, dt=0.02, scenario="scenario2", noise=[0.01, 0.02])
+    expected_fitness = _bits(ieho_jax.evaluate(np.asarray(values), key=5, **task).fitness)
+    runs = launch(4, "sweep", dict(kwargs, out=str(tmp_path / "sweep.{process}.jsonl")),
+                  tmp_path / "r", evaluate=dict(values=values, key=5, **task))
+    _ok(runs)
+    expected = [[r["run_id"], _bits(r["best_gains"]), _bits(r["history"])] for r in alone]
+    for r in results(tmp_path / "r", 4):
+        assert r["runs"] == expected and r["num_devices"] == 4
+        assert r["evaluate"] == expected_fitness
+    assert os.path.exists(tmp_path / "sweep.0.jsonl")
+    assert not any(os.path.exists(tmp_path / f"sweep.{i}.jsonl") for i in (1, 2, 3))
+    written = [json.loads(line) for line in open(tmp_path / "sweep.0.jsonl")]
+    assert [r["run_id"] for r in written] == [r["run_id"] for r in alone]
