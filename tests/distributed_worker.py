@@ -25,7 +25,7 @@ if COUNT > 1:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=f"127.0.0.1:{SPEC['port']}",
                                num_processes=COUNT, process_id=PID,
-                               initialization_timeout=60, heartbeat_timeout_seconds=5,
+                               initialization_timeout=120, heartbeat_timeout_seconds=10,
                                shutdown_timeout_seconds=10)
 DIES = SPEC.get("die") and SPEC["die"][0] == PID
 if DIES and SPEC["die"][1] == 0:

@@ -33,7 +33,10 @@ WORKER = os.path.join(os.path.dirname(__file__), "distributed_worker.py")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = dict(population_size=8, num_generations=4, T=1.0, dt=0.02, eval_dt=0.02, num_clans=2,
              objective="realistic")
-TIMEOUT = 240  # seconds a whole launch may take (JAX imports and compiles in every process)
+TIMEOUT = 600  # seconds a launch may take (JAX imports and compiles in every process; a
+# loaded machine is slow): a hang fails the test after it
+AFTER_DEATH = 120  # seconds the other processes may take to end after one died (JAX's
+# heartbeat timeout, 10 s in the worker, then its termination)
 
 
 def _free_port() -> int:
@@ -55,17 +58,22 @@ def launch(n, call, kwargs, result_dir, **spec):
         procs.append(subprocess.Popen([sys.executable, WORKER, arg], env=env,
                                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                       text=True))
-    out = []
+    out = {}
+    dies = spec.get("die", [None])[0]
+    order = ([dies] if dies is not None else []) + [i for i in range(n) if i != dies]
     try:
-        for p in procs:
-            text, _ = p.communicate(timeout=TIMEOUT)  # a hang fails the test here
-            out.append((p.returncode, text))
+        for i in order:
+            # a hang fails the test here; after a process died, the others have
+            # AFTER_DEATH seconds to end
+            wait = AFTER_DEATH if dies is not None and i != dies else TIMEOUT
+            text, _ = procs[i].communicate(timeout=wait)
+            out[i] = (procs[i].returncode, text)
     finally:
         for p in procs:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    return out
+    return [out[i] for i in range(n)]
 
 
 def results(result_dir, n):
@@ -122,8 +130,8 @@ def test_two_processes_checkpoint_resume_equal_one_process(tmp_path):
 
 def test_a_dead_process_fails_the_others(tmp_path):
     # Process 1 exits after its first generation: process 0 waits on it in a collective
-    # until JAX's heartbeat (5 s in the worker) declares it dead and ends process 0 with a
-    # message; launch fails the test if that takes longer than TIMEOUT.
+    # until JAX's heartbeat (10 s in the worker) declares it dead and ends process 0 with a
+    # message; launch fails the test if that takes longer than AFTER_DEATH.
     runs = launch(2, "tune", dict(algorithm="ieho", seed=1, **SMALL), tmp_path, die=[1, 1])
     (rc0, text0), (rc1, _) = runs
     assert rc1 == 7
