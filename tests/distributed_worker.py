@@ -3,7 +3,7 @@
     python tests/distributed_worker.py SPEC_JSON
 
 SPEC_JSON: {"process_id", "num_processes", "port", "out" (this run's directory),
-"call": "tune" | "sweep", "kwargs", "die": [process, generations] (that process
+"call": "tune" | "sweep" | "compare", "kwargs", "die": [process, generations] (that process
 exits at once, os._exit(7), after that many generations of its tune; 0: right after
 jax.distributed.initialize), "stop_after": generations (tune: interrupt the run after them,
 exit code 3), "evaluate": {evaluate's keywords, "values"} (also run after the call,
@@ -70,6 +70,11 @@ def main():
         result = {"best": _bits(r.best_solution), "fitness": _bits([r.best_fitness]),
                   "history": _bits(r.history), "metrics": r.metrics,
                   "num_devices": r.num_devices}
+    elif call == "compare":
+        records = ieho_jax.compare(**kwargs)
+        result = {"runs": [[r["algorithm"], r["seed"], _bits(r["best_gains"]),
+                            _bits(r["history"]), r["metrics"]] for r in records],
+                  "num_devices": records[0]["num_devices"]}
     elif call == "sweep":
         records = ieho_jax.sweep(**kwargs)
         result = {"runs": [[r["run_id"], _bits(r["best_gains"]), _bits(r["history"])]

@@ -26,8 +26,8 @@ import pytest
 
 import ieho_jax
 from ieho_jax.tuning import checkpoint as ckpt
-
-pytestmark = pytest.mark.slow
+from ieho_jax.tuning import records
+from ieho_jax.util import files, processes
 
 WORKER = os.path.join(os.path.dirname(__file__), "distributed_worker.py")
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -93,6 +93,7 @@ def _ok(runs):
         assert rc == 0, f"process {i} exited {rc}:\n{text[-3000:]}"
 
 
+@pytest.mark.slow
 def test_two_processes_checkpoint_resume_equal_one_process(tmp_path):
     alone = ieho_jax.tune("ieho", seed=3, **SMALL)
     # Interrupted after 2 of 4 generations; the checkpoint path is per process: only
@@ -128,6 +129,7 @@ def test_two_processes_checkpoint_resume_equal_one_process(tmp_path):
         assert "the processes disagree on the generations done of checkpoint" in text
 
 
+@pytest.mark.slow
 def test_a_dead_process_fails_the_others(tmp_path):
     # Process 1 exits after its first generation: process 0 waits on it in a collective
     # until JAX's heartbeat (10 s in the worker) declares it dead and ends process 0 with a
@@ -139,6 +141,7 @@ def test_a_dead_process_fails_the_others(tmp_path):
     assert "another task died" in text0 and "stopped sending heartbeats" in text0
 
 
+@pytest.mark.slow
 def test_four_processes_sweep_equals_one_process(tmp_path):
     sizes = {k: v for k, v in SMALL.items() if k != "num_clans"}
     kwargs = dict(algorithms=["ieho"], seeds=2, hyperparams={"ieho": {"num_clans": 2}}, **sizes)
@@ -158,3 +161,44 @@ def test_four_processes_sweep_equals_one_process(tmp_path):
     assert not any(os.path.exists(tmp_path / f"sweep.{i}.jsonl") for i in (1, 2, 3))
     written = [json.loads(line) for line in open(tmp_path / "sweep.0.jsonl")]
     assert [r["run_id"] for r in written] == [r["run_id"] for r in alone]
+
+
+@pytest.mark.slow
+def test_two_processes_compare_equals_one_process(tmp_path):
+    kwargs = dict(algorithms=["ieho", "pso"], scenarios=["scenario1"], seeds=2,
+                  hyperparams={"ieho": {"num_clans": 2}},
+                  **{k: v for k, v in SMALL.items() if k != "num_clans"})
+    alone = ieho_jax.compare(**kwargs)
+    runs = launch(2, "compare", kwargs, tmp_path)
+    _ok(runs)
+    expected = json.loads(json.dumps([[r["algorithm"], r["seed"], _bits(r["best_gains"]),
+                                       _bits(r["history"]), r["metrics"]] for r in alone]))
+    for r in results(tmp_path, 2):
+        assert r["runs"] == expected and r["num_devices"] == 2
+
+
+def test_only_the_writer_writes(tmp_path, monkeypatch):
+    """The gate of every write, without launching processes: this process posing as
+    process 1 writes, creates and locks nothing; inside ``alone`` it writes its own files."""
+    assert processes.is_writer() and not processes.is_multiprocess()
+    assert processes.writer_choice([4, 5, 6], [True, False, True]) == [4, 6]
+    processes.check_same(3, "a value")  # one process: nothing to disagree with
+    monkeypatch.setattr(processes, "process_index", lambda: 1)
+    assert not processes.is_writer()
+    out = tmp_path / "out"
+    files.ensure_out_dir(str(out))
+    files.atomic_write_json(str(tmp_path / "a.json"), {"x": 1})
+    files.make_parent_dirs(str(out / "deeper" / "b.json"))
+    with files.locked_dir(str(out)):
+        pass
+    fd = records.open_append(str(tmp_path / "sweep.jsonl"))
+    try:
+        records.append_record(fd, {"run_id": "x"})
+    finally:
+        os.close(fd)
+    assert sorted(os.listdir(tmp_path)) == []
+    with processes.alone():
+        assert processes.is_writer()
+        files.atomic_write_json(str(tmp_path / "a.json"), {"x": 1})
+    assert not processes.is_writer()
+    assert json.loads((tmp_path / "a.json").read_text()) == {"x": 1}
