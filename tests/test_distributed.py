@@ -166,6 +166,7 @@ def test_four_processes_sweep_equals_one_process(tmp_path):
 @pytest.mark.slow
 def test_two_processes_compare_equals_one_process(tmp_path):
     kwargs = dict(algorithms=["ieho", "pso"], scenarios=["scenario1"], seeds=2,
+                  tuning_scenario="scenario1",
                   hyperparams={"ieho": {"num_clans": 2}},
                   **{k: v for k, v in SMALL.items() if k != "num_clans"})
     alone = ieho_jax.compare(**kwargs)
