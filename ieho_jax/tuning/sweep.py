@@ -57,6 +57,7 @@ from ieho_jax.util.checks import jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import check_out_file, locked
 from ieho_jax.util.plugins import import_modules, with_imports
+from ieho_jax.util.processes import alone, process_count, process_index, writer_choice
 from ieho_jax.util.progress import progress_callback
 
 # ----------------------------------------------------------------------------------------
@@ -153,7 +154,9 @@ def prepare_sweep(
 
     ``part=(i, n)`` keeps every n-th (algorithm, grid point, scenario) batch starting at the
     i-th: n processes (hosts) given parts 0..n-1 run disjoint shares of one sweep, each to
-    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``). ``imports``:
+    its own file (e.g. ``part=(jax.process_index(), jax.process_count())``); under
+    ``jax.distributed`` each then runs alone on its own devices
+    (:func:`ieho_jax.util.processes.alone`) and writes its own file. ``imports``:
     modules imported first (they register user values); recorded in every run's config.
     """
     imports = import_modules(imports)  # before any name is looked up in a registry
@@ -176,6 +179,8 @@ def prepare_sweep(
         if not 0 <= index < count:
             raise ParameterError(f"{{part}} must satisfy 0 <= index < count, got {part!r}",
                                  "part")
+        if devices is None and process_count() > 1:
+            devices = jax.local_devices()  # each process its own share, on its own devices
     opts, unknown = task_options(task_opts)
     if unknown:
         raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))} for sweep; task "
@@ -272,7 +277,9 @@ class _Store:
         self.first = False
 
     def missing(self, batch: SweepBatch, seeds) -> list:
-        return [s for s in seeds if batch.ids[s] not in self.existing]
+        """The seeds of ``batch`` not in the file (under jax.distributed: process 0's view,
+        the same on every process)."""
+        return writer_choice(seeds, [batch.ids[s] not in self.existing for s in seeds])
 
     def append(self, records: list) -> list:
         """Append the records not in the file yet (call under the lock, after refresh);
@@ -320,6 +327,12 @@ def run_sweep(
     """
     if executor is not None:
         return _run_on_executor(setup, executor, progress, on_batch)
+    # a part under jax.distributed: this process's own share, run and written by itself
+    with alone(setup.config.get("part") is not None):
+        return _run_sweep(setup, progress, on_batch)
+
+
+def _run_sweep(setup: SweepSetup, progress, on_batch) -> list[dict]:
     store = _Store(setup.out)
     try:
         for batch in setup.batches:
@@ -337,6 +350,12 @@ def run_sweep(
                 on_batch(label, records)
     finally:
         store.close()
+    unseen = [batch.ids[s] for batch in setup.batches for s in setup.seeds
+              if batch.ids[s] not in store.existing]
+    if unseen:  # another process ran them: this one cannot read the file process 0 resumed
+        raise ValueError(f"process {process_index()} cannot read the finished runs of "
+                         f"{setup.out!r} that process 0 found there (run {unseen[0]}): put the "
+                         "sweep file on a file system every process reads")
     return [store.existing[batch.ids[s]] for batch in setup.batches for s in setup.seeds]
 
 
