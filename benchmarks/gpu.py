@@ -8,7 +8,11 @@ measures, every time compile apart from run (ahead-of-time ``lower().compile()``
 median of ``--reps`` calls each ended by ``block_until_ready``):
 
 1. **one generation**: a rollout of P candidates over the paper's 63 s at dt = 5 ms (12,600
-   steps) for P = 400, 4,096 and 65,536 on both backends: compile s, run s, robot-steps/s;
+   steps) for P = 400, 4,096, 40,960, 65,536 and 409,600 on both backends: compile s, run s,
+   robot-steps/s (= trajectory-steps/s: one trajectory per candidate), printed beside the
+   published anchor of fused GPU ODE ensembles (:data:`ANCHOR`, a reference number, not
+   measured here); the robust objective's P x K batches (:data:`ROBUST`); and the latency
+   floor, one candidate over 1,000 steps;
 2. **XLA settings on the GPU** (each in a fresh process, the flags being global):
    ``XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE`` with and without
    ``--xla_gpu_command_buffer_unroll_loops=true``, and ``lax.scan(..., unroll=k)``;
@@ -20,9 +24,13 @@ median of ``--reps`` calls each ended by ``block_until_ready``):
    subprocess with ``JAX_PLATFORMS=cpu`` on the same machine, and the ratios GPU / CPU.
 
 Off a GPU the pallas backend runs in interpret mode; the script then measures the XLA backend
-only (``--interpret`` adds the interpreted kernel, for a smoke test). ``--budget-s`` skips the
-remaining items (and says so in the table) once the script has run that long. Writes
-``gpu.md`` and ``gpu.json`` to ``--out`` (default ``benchmarks/out/gpu``).
+only (``--interpret`` adds the interpreted kernel, for a smoke test). ``--budget-s`` keeps
+one prepared call inside its time: before each size the cost is estimated from the
+measured ns per robot-step and compile time of the last smaller size, and a size whose
+estimate would not fit in the time left is skipped (the table says so, with the estimate);
+every other item is skipped once the script has run that long. The device's name
+(``jax.devices()[0].device_kind``) is recorded in both files. Writes ``gpu.md`` and
+``gpu.json`` to ``--out`` (default ``benchmarks/out/gpu``).
 """
 
 from __future__ import annotations
@@ -36,7 +44,14 @@ import subprocess
 import sys
 import time
 
-SIZES = (400, 4096, 65536)
+SIZES = (400, 4096, 40_960, 65_536, 409_600)
+#: The robust objective's batches (P, K): P candidates x K realisations in one call.
+ROBUST = ((400, 8), (400, 32), (4096, 32))
+#: The published anchor of fused GPU ODE ensembles, printed beside our numbers (a reference,
+#: not measured by this script): DiffEqGPU's EnsembleGPUKernel, Lorenz with Tsit5 on a V100.
+ANCHOR = {"what": "DiffEqGPU EnsembleGPUKernel, Lorenz, Tsit5, V100 (published)",
+          "trajectory_steps_per_s": 5.8e10, "latency_s_1000_steps": 0.23e-3}
+LATENCY_STEPS = 1000
 XLA_FLAG_SETS = {
     "default": "",
     "command buffer +WHILE": "--xla_gpu_enable_command_buffer=+WHILE",
@@ -68,16 +83,13 @@ def _generation(size: int, backend: str, T: float, reps: int, *, unroll: int = 1
                 block=None, kernel_unroll: int = 1) -> dict:
     """One generation: the fitness of P random candidates of the paper's task."""
     import jax
-    import jax.numpy as jnp
 
     from ieho_jax.sim.kernel import pallas_rollout
     from ieho_jax.sim.rollout import rollout
     from ieho_jax.sim.task import make_task
 
     task = make_task(T=T)
-    lower, upper = task.box
-    u = jax.random.uniform(jax.random.key(0), (size, task.num_dims), jnp.float32)
-    values = jnp.asarray(lower, jnp.float32) + jnp.asarray(upper - lower, jnp.float32) * u
+    values = _values(task, size)
     model, steps = task.model, task.num_steps()
     if backend == "xla":
         def fn(v, p, k):
@@ -90,6 +102,47 @@ def _generation(size: int, backend: str, T: float, reps: int, *, unroll: int = 1
     return {"population": size, "backend": backend, "steps": steps, "compile_s": compile_s,
             "run_s": run_s, "robot_steps_per_s": size * steps / run_s, "scan_unroll": unroll,
             "block": block, "kernel_unroll": kernel_unroll}
+
+
+def _robust_generation(size: int, num: int, backend: str, T: float, reps: int) -> dict:
+    """The robust objective's fitness of P candidates over K realisations (P x K rollouts)."""
+    import jax
+
+    from ieho_jax.sim.ensemble import ensemble_fitness, realisations_per_block
+    from ieho_jax.sim.task import make_task
+
+    task = make_task(T=T, objective="robust")
+    values = _values(task, size)
+    model, steps = task.model, task.num_steps()
+    ranges = task.objective.ensemble.ranges
+
+    def fn(v, p, k):
+        return ensemble_fitness(k, v, p, model, steps, num=num, ranges=ranges, risk="mean",
+                                cvar_alpha=0.2, backend=backend)
+
+    compile_s, run_s = _timed(fn, (values, task.params(), jax.random.key(1)), reps)
+    return {"population": size, "K": num, "backend": backend, "steps": steps,
+            "block": realisations_per_block(num, size, backend), "compile_s": compile_s,
+            "run_s": run_s, "robot_steps_per_s": size * num * steps / run_s}
+
+
+def _values(task, size: int):
+    import jax
+    import jax.numpy as jnp
+
+    lower, upper = task.box
+    u = jax.random.uniform(jax.random.key(0), (size, task.num_dims), jnp.float32)
+    return jnp.asarray(lower, jnp.float32) + jnp.asarray(upper - lower, jnp.float32) * u
+
+
+def estimate_s(last: dict | None, size: int, reps: int, realisations: int = 1) -> float:
+    """Seconds that a size would take (compile + warm-up + ``reps`` calls), estimated from
+    the ``last`` measured row (its run s per robot-step and its compile time); 0 without one.
+    """
+    if not last:
+        return 0.0
+    per_step = last["run_s"] / (last["population"] * last.get("K", 1) * last["steps"])
+    return last["compile_s"] + (reps + 1) * per_step * size * realisations * last["steps"]
 
 
 def _paper_run(backend: str, T: float, generations: int) -> dict:
@@ -153,14 +206,38 @@ def measure(args) -> dict:
         out["scan"] = [_generation(args.sizes[0], "xla", args.T, args.reps, unroll=k)
                        for k in SCAN_UNROLLS]
         return out
+    def fits(what: str, last: dict | None, size: int, realisations: int = 1) -> bool:
+        """Whether ``what`` is expected to end inside the budget (else skipped, saying so)."""
+        if not left():
+            out["skipped"].append(what)
+            return False
+        est = estimate_s(last, size, args.reps, realisations)
+        if time.perf_counter() - t0 + est > args.budget_s:
+            out["skipped"].append(f"{what} (estimated {est:.0f} s, over the budget)")
+            return False
+        return True
+
     out["generation"] = []
-    for size in args.sizes:
-        for b in backends:
-            if not left():
-                out["skipped"].append(f"generation P={size} {b}")
-                continue
-            out["generation"].append(_generation(size, b, args.T, args.reps))
-            print(f"  P={size} {b}: {out['generation'][-1]['run_s']:.4f} s", file=sys.stderr)
+    for b in backends:
+        last = None
+        for size in args.sizes:
+            if fits(f"generation P={size} {b}", last, size):
+                last = _generation(size, b, args.T, args.reps)
+                out["generation"].append(last)
+                print(f"  P={size} {b}: {last['run_s']:.4f} s", file=sys.stderr)
+    out["generation"].sort(key=lambda g: (g["population"], backends.index(g["backend"])))
+    out["latency"] = []
+    for b in backends:
+        if left():
+            out["latency"].append(_generation(1, b, LATENCY_STEPS * 5e-3, args.reps))
+    out["robust"] = []
+    for b in backends:
+        last = next((g for g in out["generation"] if g["backend"] == b), None)
+        for size, num in args.robust:
+            if fits(f"robust P={size} x K={num} {b}", last, size, num):
+                last = _robust_generation(size, num, b, args.T, args.reps)
+                out["robust"].append(last)
+                print(f"  robust P={size} K={num} {b}: {last['run_s']:.4f} s", file=sys.stderr)
     if gpu and not args.quick:
         out["kernel_settings"] = []
         for size in (args.sizes[-1], 4096):
@@ -200,21 +277,44 @@ def _row(cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
+def _of_anchor(g: dict) -> str:
+    """Trajectory-steps/s of a row as a fraction of the published anchor's."""
+    return f"{g['robot_steps_per_s'] / ANCHOR['trajectory_steps_per_s']:.2g}"
+
+
 def markdown(res: dict, cpu: dict | None) -> str:
     lines = [f"# GPU benchmark: {res['device']} ({res['platform']}), jax {res['jax']}", "",
-             f"Rollouts of T = {res['T']} s at dt = 5 ms; run time = median of calls ended by "
-             "block_until_ready, compile time apart.", ""]
+             f"Device: {res['device']}. Rollouts of T = {res['T']} s at dt = 5 ms; run time = "
+             "median of calls ended by block_until_ready, compile time apart. A robot-step is "
+             "one trajectory-step (one candidate, one time step).", "",
+             f"Reference (published, not measured here): {ANCHOR['what']}: "
+             f"{ANCHOR['trajectory_steps_per_s']:.2g} trajectory-steps/s; latency floor "
+             f"{ANCHOR['latency_s_1000_steps'] * 1e3:.2f} ms for {LATENCY_STEPS:,} steps.", ""]
     cpu_gen = {(g["population"], g["backend"]): g for g in (cpu or {}).get("generation", [])}
     lines += ["## One generation", "",
               _row(["P", "backend", "compile s", "run s", "robot-steps/s", "CPU run s",
-                    "CPU / this"]),
-              _row(["---"] * 7)]
+                    "CPU / this", "/ anchor"]),
+              _row(["---"] * 8)]
     for g in res.get("generation", []):
         c = cpu_gen.get((g["population"], "xla"))
         lines.append(_row([g["population"], g["backend"], f"{g['compile_s']:.2f}",
                            f"{g['run_s']:.4g}", f"{g['robot_steps_per_s']:.3g}",
                            f"{c['run_s']:.4g}" if c else "-",
-                           f"{c['run_s'] / g['run_s']:.3g}" if c else "-"]))
+                           f"{c['run_s'] / g['run_s']:.3g}" if c else "-", _of_anchor(g)]))
+    if res.get("latency"):
+        lines += ["", f"## Latency floor (one candidate, {LATENCY_STEPS:,} steps)", "",
+                  _row(["backend", "compile s", "run s", "anchor s"]), _row(["---"] * 4)]
+        for g in res["latency"]:
+            lines.append(_row([g["backend"], f"{g['compile_s']:.2f}", f"{g['run_s']:.4g}",
+                               f"{ANCHOR['latency_s_1000_steps']:.2g}"]))
+    if res.get("robust"):
+        lines += ["", "## Robust batches (P candidates x K realisations in one call)", "",
+                  _row(["P", "K", "backend", "realisations per block", "compile s", "run s",
+                        "trajectory-steps/s", "/ anchor"]), _row(["---"] * 8)]
+        for g in res["robust"]:
+            lines.append(_row([g["population"], g["K"], g["backend"], g["block"],
+                               f"{g['compile_s']:.2f}", f"{g['run_s']:.4g}",
+                               f"{g['robot_steps_per_s']:.3g}", _of_anchor(g)]))
     if res.get("kernel_settings"):
         lines += ["", "## Kernel settings (block, steps per loop iteration)", "",
                   _row(["P", "block", "unroll", "run s", "robot-steps/s"]), _row(["---"] * 5)]
@@ -265,6 +365,10 @@ def parse(argv=None):
     p.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "out", "gpu"))
     p.add_argument("--sizes", type=lambda s: [int(v) for v in s.split(",")],
                    default=list(SIZES))
+    p.add_argument("--robust", type=lambda s: [tuple(int(x) for x in v.split("x"))
+                                               for v in s.split(",") if v],
+                   default=list(ROBUST), help="robust batches PxK, comma-separated "
+                   "(400x8,400x32,4096x32); empty: none")
     p.add_argument("--T", type=float, default=63.0, help="rollout horizon, s")
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--seeds", type=int, default=32, help="compare's seeds")
@@ -272,7 +376,8 @@ def parse(argv=None):
     p.add_argument("--budget-s", type=float, default=420.0,
                    help="skip what is left after this many seconds")
     p.add_argument("--quick", action="store_true",
-                   help="smoke run: P = 64, 256; T = 2 s; 2 generations; 2 seeds")
+                   help="smoke run: P = 64, 256; robust 64 x 2; T = 2 s; 2 generations; "
+                   "2 seeds")
     p.add_argument("--interpret", action="store_true",
                    help="off a GPU, also time the kernel in interpret mode")
     p.add_argument("--no-cpu", action="store_true", help="skip the CPU reference")
@@ -283,6 +388,7 @@ def parse(argv=None):
     args = p.parse_args(argv)
     if args.quick:
         args.sizes, args.T, args.generations, args.seeds = [64, 256], 2.0, 2, 2
+        args.robust = [(64, 2)]
     return args
 
 
@@ -295,6 +401,7 @@ def main(argv=None) -> int:
     cpu = None
     if res["platform"] != "cpu" and not args.no_cpu:
         child = ["--child", "--sizes", ",".join(map(str, args.sizes)), "--T", str(args.T),
+                 "--robust", ",".join(f"{p}x{k}" for p, k in args.robust),
                  "--reps", str(args.reps), "--generations", str(args.generations),
                  "--seeds", str(args.seeds), "--budget-s", str(max(60.0, args.budget_s / 2))]
         if args.cpu_compare:

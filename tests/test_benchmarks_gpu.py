@@ -24,8 +24,30 @@ def test_gpu_benchmark_quick_run(tmp_path):
         assert g["steps"] == 400 and g["run_s"] > 0 and g["compile_s"] > 0
         assert abs(g["robot_steps_per_s"] - g["population"] * 400 / g["run_s"]) < 1e-6 * \
             g["robot_steps_per_s"]
+    robust = {(g["population"], g["K"], g["backend"]): g for g in res["robust"]}
+    assert set(robust) == {(64, 2, "xla"), (64, 2, "pallas")}
+    for g in robust.values():
+        assert abs(g["robot_steps_per_s"] - 64 * 2 * 400 / g["run_s"]) < 1e-6 * \
+            g["robot_steps_per_s"]
+    assert robust[(64, 2, "xla")]["block"] == 2  # a small population: one block of both
+    assert [g["steps"] for g in res["latency"]] == [gpu.LATENCY_STEPS] * 2
+    assert all(g["population"] == 1 for g in res["latency"])
     text = (out / "gpu.md").read_text()
-    assert "| 256 | pallas |" in text and res["device"] in text
+    assert "| 256 | pallas |" in text and res["device"] in text and res["device"]
+    assert "5.8e+10 trajectory-steps/s" in text and "published, not measured here" in text
+    assert "| 64 | 2 | xla | 2 |" in text
+
+
+def test_gpu_budget_estimate_and_skip():
+    last = {"population": 100, "steps": 10, "run_s": 1.0, "compile_s": 2.0}
+    # compile + (3 calls + warm-up) x 1 ms per 1,000 robot-steps x 1,000 x 10 robot-steps
+    assert gpu.estimate_s(last, 1000, 3) == 2.0 + 4 * 1e-3 * 1000 * 10
+    assert gpu.estimate_s(last, 100, 3, realisations=8) == 2.0 + 4 * 8.0
+    assert gpu.estimate_s(None, 10**6, 3) == 0.0
+    text = gpu.markdown({"device": "cpu", "platform": "cpu", "jax": "x", "T": 2.0,
+                         "skipped": ["generation P=409600 xla (estimated 900 s, over the "
+                                     "budget)"]}, None)
+    assert "Skipped (time budget): generation P=409600 xla (estimated 900 s" in text
 
 
 def test_gpu_table_ratios_against_the_cpu():

@@ -8,9 +8,11 @@ g2: only the plant's dynamics see the perturbed values (docs/model.md#model_unce
 uncertainty off the factor ranges are (1, 1): every factor is exactly 1.
 
 An ensemble of K realisations is a :class:`Realisations` whose leaves carry a leading (K,) axis;
-:func:`ensemble_rollout` maps :func:`ieho_jax.sim.rollout.rollout` (``jax.vmap``) over that axis, so
+:func:`ensemble_rollout` maps :func:`ieho_jax.sim.rollout.rollout` over that axis, so
 K realisations x P candidates run as one compiled call, every candidate seeing the same K
-realisations (common random numbers).
+realisations (common random numbers): ``jax.vmap`` over all K on a GPU, blocks of
+realisations one after another (``lax.map``) on a CPU, where a (K, P) state costs more per
+robot-step than K rollouts of P (:func:`realisations_per_block`).
 
 Keys:
 
@@ -40,8 +42,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.physics.disturbance import DisturbanceParams
-from ieho_jax.sim.kernel import rollout_metrics
-from ieho_jax.sim.rollout import METRIC_NAMES, Model, rollout
+from ieho_jax.sim.kernel import on_gpu, rollout_metrics
+from ieho_jax.sim.rollout import METRIC_NAMES, Model, rollout, value_columns
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.settings import (
     Flag,
@@ -398,12 +400,39 @@ def cvar(values, alpha: float):
     return jnp.sum(weights * desc, axis=0)
 
 
+#: Candidates per block of realisations on a CPU (:func:`realisations_per_block`): the
+#: realisations of a P >= 512 population run one after another, a smaller population's in
+#: blocks of about this many candidates (benchmarks/RESULTS.md, "Large batches").
+CPU_BLOCK_CANDIDATES = 512
+
+
+def realisations_per_block(num: int, population: int, backend: str = "xla",
+                           gpu: bool | None = None) -> int:
+    """How many of ``num`` realisations of a ``population`` run at once (one ``vmap``-ed
+    block): all of them on a GPU or with the Pallas kernel (their grid takes the axis);
+    on a CPU with the scan, ``max(1, CPU_BLOCK_CANDIDATES // P)`` (at most ``num``).
+
+    On a CPU a (K, P) state of K x P candidates is K times the memory traffic of one
+    rollout per step and leaves the caches (and ``vmap`` adds layout copies of the carry):
+    K realisations of P = 400 vmapped cost 1.2-1.7 x K single rollouts, run one after
+    another (``lax.map``) about K x one rollout. A small population keeps a block of
+    several realisations, so that the per-step overhead is shared."""
+    gpu = on_gpu() if gpu is None else gpu
+    if gpu or backend != "xla":
+        return num
+    return max(1, min(num, CPU_BLOCK_CANDIDATES // max(1, population)))
+
+
 def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int,
-                     real: Realisations, record: bool = False, backend: str = "xla"):
+                     real: Realisations, record: bool = False, backend: str = "xla",
+                     block: int | None = None):
     """Metrics of every (realisation, candidate): leaves (K, P); with ``chattering`` if record.
 
     Returns (Metrics, chattering (K, P) or None). backend: "xla" or "pallas" (metrics only:
-    the kernel, ``vmap``-ed over the realisations, records no trajectory).
+    the kernel, ``vmap``-ed over the realisations, records no trajectory). block:
+    realisations run at once (``vmap``), the blocks one after another (``lax.map``);
+    None: :func:`realisations_per_block`. The block changes only float rounding (the same
+    maths per realisation, fused differently: about 1 float32 ulp of the fitness).
     """
 
     def one(noise_key, dist, factors):
@@ -420,15 +449,23 @@ def ensemble_rollout(values, params: RolloutParams, model: Model, num_steps: int
         tv = jnp.sum(jnp.abs(tau[1:] - tau[:-1]), axis=(0, 1))
         return m, jnp.where(m.diverged, params.penalty, tv)
 
-    return jax.vmap(one)(real.noise_keys, real.disturbance, real.factors)
+    xs = (real.noise_keys, real.disturbance, real.factors)
+    num = real.factors.shape[0]
+    if block is None:
+        block = realisations_per_block(num, value_columns(values)[0].shape[0], backend)
+    if block >= num:
+        return jax.vmap(one)(*xs)
+    return jax.lax.map(lambda x: one(*x), xs, batch_size=block if block > 1 else None)
 
 
 def ensemble_fitness(key, values, params: RolloutParams, model: Model, num_steps: int, *,
                      num: int, ranges: tuple, risk: str, cvar_alpha: float,
-                     backend: str = "xla"):
-    """Robust fitness (P,): the ``risk`` aggregate of f over ``num`` realisations from key."""
+                     backend: str = "xla", block: int | None = None):
+    """Robust fitness (P,): the ``risk`` aggregate of f over ``num`` realisations from key
+    (``block``: realisations at once, see :func:`ensemble_rollout`)."""
     real = draw_realisations(key, num, params.disturbance, ranges)
-    m, _ = ensemble_rollout(values, params, model, num_steps, real, backend=backend)
+    m, _ = ensemble_rollout(values, params, model, num_steps, real, backend=backend,
+                            block=block)
     return aggregate(m.fitness, risk, cvar_alpha)
 
 
