@@ -414,9 +414,10 @@ def realisations_per_block(num: int, population: int, backend: str = "xla",
 
     On a CPU a (K, P) state of K x P candidates is K times the memory traffic of one
     rollout per step and leaves the caches (and ``vmap`` adds layout copies of the carry):
-    K realisations of P = 400 vmapped cost 1.2-1.7 x K single rollouts, run one after
-    another (``lax.map``) about K x one rollout. A small population keeps a block of
-    several realisations, so that the per-step overhead is shared."""
+    K = 8 and 32 realisations of P = 400 vmapped cost 1.17 and 1.09 x K single rollouts of
+    CPU time, run one after another (``lax.map``) 1.01 and 0.86 (benchmarks/RESULTS.md). A
+    small population keeps a block of several realisations, so that the per-step overhead
+    is shared."""
     gpu = on_gpu() if gpu is None else gpu
     if gpu or backend != "xla":
         return num
