@@ -3,7 +3,9 @@
 Each notebook is executed with nbclient in a new ``python3`` kernel (the interpreter running
 the tests: jupyter_client maps the kernelspec's ``python`` to ``sys.executable``), with the
 notebooks folder as working directory; any cell error fails the test. The notebooks keep
-their default (small) budgets, so each runs in well under two minutes on a laptop CPU.
+their default (small) budgets, so each runs in well under two minutes on a laptop CPU; the
+kernel gets ``IEHO_NOTEBOOK_TINY=1``, which a notebook may read to run the same cells on a
+shorter horizon (05_controllers: T = 10 s instead of 63 s), nothing else.
 """
 
 from __future__ import annotations
@@ -55,7 +57,8 @@ def test_notebook_saved_without_outputs(path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
-def test_notebook_runs(path, record_property):
+def test_notebook_runs(path, record_property, monkeypatch):
+    monkeypatch.setenv("IEHO_NOTEBOOK_TINY", "1")  # the kernel inherits the environment
     nb = nbformat.read(path, as_version=4)
     client = nbclient.NotebookClient(
         nb,
