@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH = os.path.join(ROOT, "benchmarks")
@@ -44,6 +45,7 @@ def test_full_run_smoke(tmp_path):
                                report["runs"][1]["rows"][0]["best_sequential"], rtol=1e-5)
 
 
+@pytest.mark.slow  # every peer library's solvers, each compiled
 def test_peers_smoke(tmp_path):
     out = tmp_path / "peers.json"
     stdout = _run("peers.py", "--seeds", "2", "--T", "0.5", "--stsm-population-size", "10",

@@ -51,6 +51,7 @@ def _records(out, controller):
     return json.loads((out / controller / "records" / "pso.json").read_text())
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_writes_tables_figures_and_records(tiny_study):
     out, _ = tiny_study
     for name in ("study_table.md", "study_table.csv", "study_gains.md", "study_ranksum.md",
@@ -86,6 +87,7 @@ def _strict_json(path):
     return json.loads(Path(path).read_text(), parse_constant=refuse)
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_figures_have_units_shared_ranges_and_steady_torque_limits(tiny_study):
     from ieho_jax.report import figures
 
@@ -111,6 +113,7 @@ def test_study_figures_have_units_shared_ranges_and_steady_torque_limits(tiny_st
         assert ("start transient clipped" in a.get_title(loc="right")) == clipped
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_files_are_standard_json_with_null_for_unavailable_metrics(tiny_study):
     """T = 2 s < 15 s: the peak error after 15 s is unavailable, written as null (it was
     NaN in records.json, study_summary.json and every controller's records)."""
@@ -176,6 +179,7 @@ def test_the_issues_robust_study_command_runs(tmp_path):
         _strict_json(path)
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_evaluation_recomputed_independently(tiny_study):
     """Chattering is the torques' total variation; the held-out ensemble uses the realistic
     conditions with model uncertainty (different from the same ensemble without it)."""
@@ -202,6 +206,7 @@ def test_study_evaluation_recomputed_independently(tiny_study):
     assert not np.allclose(nominal["fitness"], held["fitness"], rtol=1e-6)
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_rerun_resumes_without_running(tiny_study, capsys):
     out, argv = tiny_study
     before = {c: _records(out, c) for c in ("stsm", "pid")}
@@ -212,6 +217,7 @@ def test_study_rerun_resumes_without_running(tiny_study, capsys):
     assert {c: _records(out, c) for c in ("stsm", "pid")} == before
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_with_another_config_is_refused(tiny_study, capsys):
     out, argv = tiny_study
     argv = [a if a != "realistic" else "paper" for a in argv]
@@ -255,6 +261,7 @@ def test_total_variation_hand_case():
     np.testing.assert_allclose(study.total_variation(tau_r, tau_l), [2 + 1 + 1 + 2, 3.0])
 
 
+@pytest.mark.slow  # two parts of the benchmark script
 def test_controller_study_script_tiny(tmp_path):
     """The benchmark's smoke run: two parts (the contract box at the objective's own ρ,
     and ρ = 1e-2) in <out>/<objective>/<box>/rho<ρ>/, the main and paired tables, the
@@ -498,6 +505,7 @@ def test_old_study_records_are_evaluated_again_not_tuned_again(tiny_setups):
     assert redone == []
 
 
+@pytest.mark.slow  # the tiny_study fixture (a whole CLI study) runs first, on one worker
 def test_study_writes_the_paired_table_and_the_new_columns(tiny_study):
     out, _ = tiny_study
     summary = json.loads((out / "study_summary.json").read_text())
