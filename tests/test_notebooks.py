@@ -5,7 +5,8 @@ the tests: jupyter_client maps the kernelspec's ``python`` to ``sys.executable``
 notebooks folder as working directory; any cell error fails the test. The notebooks keep
 their default (small) budgets, so each runs in well under two minutes on a laptop CPU; the
 kernel gets ``IEHO_NOTEBOOK_TINY=1``, which a notebook may read to run the same cells on a
-shorter horizon (05_controllers: T = 10 s instead of 63 s), nothing else.
+shorter horizon (02 and 03: T = 5 s instead of 20 s for tuning, and 03's landscape; 05: T = 10 s
+instead of 63 s), nothing else: the same cells, calls and figures.
 """
 
 from __future__ import annotations
