@@ -11,7 +11,7 @@ import numpy as np
 
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
-from . import gradient
+from . import gradient, restart
 from .base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE, check_box
 from .registry import build_strategy, get_factory, static_option_names
 from .run import OptimizeResult, make_run, resolve_keys
@@ -71,12 +71,13 @@ def minimize(
     fitness_fn: Callable,
     bounds: Sequence,
     algorithm="ieho",
-    population_size: int = DEFAULT_POPULATION_SIZE,
-    num_generations: int = DEFAULT_NUM_GENERATIONS,
+    population_size: int | None = None,
+    num_generations: int | None = None,
     seed: int | Sequence[int] = 0,
     key: jax.Array | None = None,
     *,
     scale="linear",
+    max_evaluations: int | None = None,
     **hyperparams,
 ) -> OptimizeResult:
     """Minimise ``fitness_fn`` over a box with one jitted scan over generations.
@@ -92,8 +93,15 @@ def minimize(
         a DIFFERENTIABLE ``fitness_fn`` (see ``ieho_jax.gradient.minimize_gradient``:
         population_size = number of starts, num_generations = gradient steps,
         hyper-parameters learning_rate, space ("log"/"linear"), grad_cost).
-      population_size: P (Table 3: 400).
-      num_generations: G (Table 3: 60); the run evaluates exactly ``P * G`` candidates.
+      population_size: P (Table 3: 400; the default). For "ipop-cmaes" / "bipop-cmaes" the
+        first run's λ0 (default ``4 + ⌊3 ln D⌋``).
+      num_generations: G (Table 3: 60; the default); the run evaluates exactly ``P * G``
+        candidates. Not for the restart algorithms (they take ``max_evaluations``).
+      max_evaluations: the evaluation budget. Required by the restart CMA-ES variants
+        "ipop-cmaes" and "bipop-cmaes" (the total over all restarts; docs/model.md#restart_cma_es;
+        the result is a :class:`~ieho_jax.optimizers.restart.RestartResult` with the
+        per-evaluation history and the restart log). For a fixed-population algorithm it means
+        ``G = max_evaluations // P`` generations (give it or ``num_generations``, not both).
       seed: an int, or a sequence of ints to run one independent run per seed in the same
         compiled call (``vmap`` over keys; results get a leading axis ``S``).
       key: optional PRNG key(s) used instead of ``seed``: a typed key ``()`` / raw ``(2,)``
@@ -117,6 +125,10 @@ def minimize(
     """
     if not callable(fitness_fn):
         raise TypeError(f"fitness_fn must be callable, got {type(fitness_fn).__name__}")
+    population_size, num_generations = resolve_budget(
+        algorithm, population_size, num_generations, max_evaluations)
+    if restart.is_restart_algorithm(algorithm):
+        hyperparams = dict(hyperparams, max_evaluations=max_evaluations)
     lower, upper = check_box(bounds)
     mask = check_scale(scale, lower, upper)
     if any(mask):
@@ -136,8 +148,43 @@ def minimize(
                      seed, key, hyperparams)
 
 
+def resolve_budget(algorithm, population_size, num_generations, max_evaluations):
+    """(population_size, num_generations) of a ``minimize`` call, checked: a restart algorithm
+    takes ``max_evaluations`` (not ``num_generations``); a fixed-population one takes either,
+    ``max_evaluations`` meaning ``G = max_evaluations // P``."""
+    if restart.is_restart_algorithm(algorithm):
+        if num_generations is not None:
+            raise ParameterError(f"{algorithm!r} restarts with growing populations: give it "
+                                 "{max_evaluations} (the total evaluations over all restarts), "
+                                 "not {num_generations}", "num_generations", "max_evaluations")
+        if max_evaluations is None:
+            raise ParameterError(f"{algorithm!r} needs {{max_evaluations}} (the total "
+                                 "evaluations over all restarts)", "max_evaluations")
+        return population_size, None
+    if population_size is None:
+        population_size = DEFAULT_POPULATION_SIZE
+    if max_evaluations is None:
+        return population_size, (DEFAULT_NUM_GENERATIONS if num_generations is None
+                                 else num_generations)
+    if num_generations is not None:
+        raise ParameterError("give {max_evaluations} or {num_generations}, not both",
+                             "max_evaluations", "num_generations")
+    from ieho_jax.util.checks import check_int
+
+    max_evaluations = check_int("max_evaluations", max_evaluations, 1)
+    population_size = check_int("population_size", population_size, 2)
+    if max_evaluations < population_size:
+        raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
+                             f"generation of population_size {population_size}",
+                             "max_evaluations")
+    return population_size, max_evaluations // population_size
+
+
 def _minimize(fitness_fn, bounds, algorithm, population_size, num_generations, seed, key,
               hyperparams) -> OptimizeResult:
+    if restart.is_restart_algorithm(algorithm):
+        return restart.minimize_restart(fitness_fn, bounds, algorithm, population_size, seed,
+                                        key, hyperparams)
     if gradient.is_gradient_algorithm(algorithm):
         return gradient.minimize_gradient(fitness_fn, bounds, algorithm, population_size,
                                           num_generations, seed, key, **hyperparams)
