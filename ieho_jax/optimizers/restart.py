@@ -183,9 +183,11 @@ def init_carry(key, mean, c: RestartConsts, d: int) -> RestartCarry:
 
 
 def _window_median(values, start, stop):
-    """Median of ``values[start:stop]`` (traced bounds) ignoring NaN."""
+    """Median of ``values[start:stop]`` (traced bounds, ``stop > start``, no NaN inside)."""
     idx = jnp.arange(values.shape[0])
-    return jnp.nanmedian(jnp.where((idx >= start) & (idx < stop), values, jnp.nan))
+    ordered = jnp.sort(jnp.where((idx >= start) & (idx < stop), values, jnp.inf))
+    n = stop - start
+    return 0.5 * (ordered[(n - 1) // 2] + ordered[n // 2])
 
 
 def stop_flags(s: RestartCarry, c: RestartConsts, sorted_f, d: int):
@@ -254,7 +256,7 @@ def make_restart_chunk(fitness_fn: Callable, lam_pad: int, d: int) -> Callable:
         samples = s.mean[None] + s.sigma * steps
         width = c.upper - c.lower
         population = jnp.clip(c.lower[None] + jnp.clip(samples, 0.0, 1.0) * width[None],
-                              c.lower, c.upper)
+                              c.lower[None], c.upper[None])
         remaining = c.max_evaluations - s.evaluations
         n_active = jnp.minimum(c.lam, remaining)
         active = jnp.arange(lam_pad) < n_active
