@@ -241,13 +241,16 @@ def stop_flags(s: RestartCarry, c: RestartConsts, sorted_f, d: int):
     return jnp.stack(flags)
 
 
-def make_restart_chunk(fitness_fn: Callable, lam_pad: int, d: int) -> Callable:
+def make_restart_chunk(fitness_fn: Callable, lam_pad: int, d: int,
+                       fitness_takes_key: bool = False) -> Callable:
     """``chunk(carry, consts, fitness_args) -> (carry, (evaluations (CHUNK,), best (CHUNK,)))``,
-    jitted: up to ``CHUNK`` generations of one restart, frozen once a stopping rule fired."""
+    jitted: up to ``CHUNK`` generations of one restart, frozen once a stopping rule fired.
+    With ``fitness_takes_key`` the fitness is ``fitness_fn(key, population, *fitness_args)``
+    with a fresh key each generation."""
 
     def generation(s: RestartCarry, c: RestartConsts, args) -> RestartCarry:
         dtype = s.mean.dtype
-        key, k_ask = jax.random.split(s.key)
+        key, k_ask, k_fit = jax.random.split(s.key, 3)
         z = jax.random.normal(k_ask, (lam_pad, d), dtype)
         root = (s.eigvecs * jnp.sqrt(jnp.maximum(
             s.eigvals, jnp.maximum(jnp.max(s.eigvals) * jnp.finfo(dtype).eps,
@@ -260,7 +263,8 @@ def make_restart_chunk(fitness_fn: Callable, lam_pad: int, d: int) -> Callable:
         remaining = c.max_evaluations - s.evaluations
         n_active = jnp.minimum(c.lam, remaining)
         active = jnp.arange(lam_pad) < n_active
-        fitness = sanitize_fitness(fitness_fn(population, *args))
+        fitness = sanitize_fitness(fitness_fn(k_fit, population, *args) if fitness_takes_key
+                                   else fitness_fn(population, *args))
         fitness = jnp.where(active, fitness, jnp.inf)
         # best-so-far of this restart (active candidates only)
         i_best = jnp.argmin(fitness)
@@ -332,16 +336,16 @@ def make_restart_chunk(fitness_fn: Callable, lam_pad: int, d: int) -> Callable:
 
 
 @functools.lru_cache(maxsize=128)
-def _cached_chunk(fitness_fn, lam_pad, d):
-    return make_restart_chunk(fitness_fn, lam_pad, d)
+def _cached_chunk(fitness_fn, lam_pad, d, takes_key):
+    return make_restart_chunk(fitness_fn, lam_pad, d, takes_key)
 
 
-def chunk_fn(fitness_fn, lam_pad: int, d: int) -> Callable:
+def chunk_fn(fitness_fn, lam_pad: int, d: int, fitness_takes_key: bool = False) -> Callable:
     """The compiled chunk for (fitness, padded λ, D), cached when ``fitness_fn`` hashes."""
     try:
-        return _cached_chunk(fitness_fn, lam_pad, d)
+        return _cached_chunk(fitness_fn, lam_pad, d, fitness_takes_key)
     except TypeError:
-        return make_restart_chunk(fitness_fn, lam_pad, d)
+        return make_restart_chunk(fitness_fn, lam_pad, d, fitness_takes_key)
 
 
 class RestartResult(NamedTuple):
@@ -386,7 +390,9 @@ def restart_minimize(
     target_fitness: float = -math.inf,
     max_restarts: int = 9,
     fitness_args: tuple = (),
+    fitness_takes_key: bool = False,
     tolerances: dict | None = None,
+    progress: Callable | None = None,
 ) -> RestartResult:
     """Minimise ``fitness_fn`` over a box with IPOP- or BIPOP-CMA-ES.
 
@@ -403,6 +409,10 @@ def restart_minimize(
       max_restarts: restarts after the first run (pycma's ``restarts=9``; BIPOP counts only
         large-regime runs, as pycma).
       fitness_args: extra traced arguments of the fitness (new values never recompile).
+      fitness_takes_key: call ``fitness_fn(key, population, *fitness_args)`` with a fresh
+        key per generation (noisy fitness).
+      progress: None or ``progress(evaluations, max_evaluations, best_fitness)``, called
+        after every compiled chunk.
       tolerances: overrides of :data:`DEFAULT_TOLERANCES`.
 
     Returns:
@@ -455,7 +465,7 @@ def restart_minimize(
                              max_evaluations=max_evaluations - total, max_iterations=max_iter,
                              target=target_fitness, tolerances=tol, lower=lower, upper=upper,
                              dtype=dtype)
-        chunk = chunk_fn(fitness_fn, lam_pad, d)
+        chunk = chunk_fn(fitness_fn, lam_pad, d, fitness_takes_key)
         carry = init_carry(k_run, mean, consts, d)
         done = 0  # this restart's evaluations before the chunk
         while True:
@@ -466,6 +476,8 @@ def restart_minimize(
                 evals_hist.append(total + int(e))
                 best_hist.append(min(best_f, float(b)))
             done = int(ev[-1])
+            if progress is not None:
+                progress(total + done, max_evaluations, min(best_f, float(carry.best_fitness)))
             if int(carry.stop):
                 break
         used = int(carry.evaluations)

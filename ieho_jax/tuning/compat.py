@@ -34,7 +34,7 @@ LEGACY_KEYS = ("scenario", "objective", "dt", "eval_dt", "bounds", "T", "robot",
                "disturbance", "tau_max", "literal_k2_sign", "start", "penalty", "noise", "rho",
                "ensemble", "risk", "cvar_alpha", "ranges", "heldout")
 # Keys of tune configs written by earlier versions that tune accepts and ignores.
-INFORMATIONAL_KEYS = ("gradient",)
+INFORMATIONAL_KEYS = ("gradient", "restarts")  # "restarts": a restart run's log
 # The other keys of flat run and compare configs (read by their own readers, not the task's).
 FLAT_RUN_KEYS = ("algorithm", "algorithms", "population_size", "num_generations", "seed",
                  "seeds", "hyperparams", "scenarios", "tuning_scenario", "imports",

@@ -31,6 +31,7 @@ from ieho_jax.sim.objectives import single_rollout_fitness
 from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine, reliability
+from ieho_jax.tuning import restarts as _restarts
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -215,6 +216,7 @@ def tune(
     checkpoint_every: int | None = None,
     backend: str = DEFAULT_BACKEND,
     imports: Sequence[str] | None = None,
+    max_evaluations: int | None = None,
     **options,
 ) -> TuneResult:
     """Tune a controller's parameters with one optimiser run (docs/model.md#optimisers).
@@ -263,6 +265,9 @@ def tune(
       imports: names of modules to import first (they register user controllers, scenarios,
         objectives or optimisers; :mod:`ieho_jax.util.plugins`); recorded in ``config``, so
         ``tune(**result.config)`` imports them again.
+      max_evaluations: the evaluation budget: required by "ipop-cmaes" / "bipop-cmaes" (the
+        total over all restarts; population_size is the first run's λ0, default
+        ``4 + ⌊3 ln D⌋``; docs/model.md#restart_cma_es), else ``G = max_evaluations // P``.
       **options: every setting of :class:`~ieho_jax.Task` (``controller``, ``tuned``, ``T``,
         ``tau_max``, ``noise``, ``rho``, ... and the objective's own settings, e.g. the robust
         objective's ``ensemble``; see the Task's table) — and hyper-parameters of the
@@ -280,6 +285,19 @@ def tune(
     task_opts, hp = _split_options(options, hyperparams)
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
+    if _restarts.is_restart_algorithm(algorithm):
+        if checkpoint is not None:
+            raise ValueError("checkpoint is not supported for restart algorithms (a restart "
+                             "run is short: rerun it)")
+        n = _restarts.check_restart_budget(algorithm, num_generations, max_evaluations)
+        guard_report(the_task)
+        return _tune_restart(algorithm, the_task, population_size, n,
+                             (budget.seed if budget is not None else 0) if seed is None
+                             else seed, hp, progress, t0, imports, backend)
+    if max_evaluations is not None:
+        num_generations = _restarts.fixed_generations(
+            Budget.of(budget, population_size=population_size).population_size,
+            num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations,
                        seeds=None if seed is None else (seed,))
@@ -350,6 +368,24 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         on_bound=reliability.bound_report(best, task),
         reevaluation=reevaluation,
     )
+
+
+def _tune_restart(algorithm, task: Task, population_size, max_evaluations, seed, hp,
+                  progress, t0, imports, backend) -> TuneResult:
+    """ipop-cmaes / bipop-cmaes (:mod:`ieho_jax.tuning.restarts`); compile time is inside
+    ``run_time_s`` (each restart compiles its padded size on first use)."""
+    backend = engine.task_backend(backend, task)
+    callback, close = progress_callback(progress, f"{algorithm} {task.scenario.name}")
+    try:
+        out = _restarts.run_restart(algorithm, task, population_size, max_evaluations, seed,
+                                    hp, callback, backend)
+    finally:
+        close()
+    plan = out["plan"]
+    config = tune_config(plan._replace(num_generations=None), seed, imports,
+                         max_evaluations=max_evaluations, restarts=out["restarts"])
+    return _result(plan, seed, out["best"], out["best_fitness"], out["history"], 0.0,
+                   out["run_s"], t0, out["evaluations"], 1, config)
 
 
 def guard_report(task: Task) -> None:

@@ -1,0 +1,104 @@
+"""Restart CMA-ES (``ipop-cmaes``, ``bipop-cmaes``) in ``tune``, ``compare`` and ``sweep``.
+
+A restart run is not one scanned Strategy run: it is a host loop over restarts
+(:func:`ieho_jax.optimizers.restart.restart_minimize`), each a compiled program per padded
+population size, so it runs here through the task's fitness (the same
+:func:`~ieho_jax.tuning.engine.population_fitness` as every other run, on one device) and its
+budget is ``max_evaluations`` (the total over all restarts), not ``num_generations``. The
+config records ``max_evaluations`` and the restart log (``"restarts"``: λ, regime,
+evaluations, generations and the stopping rule of each restart; informational, ignored when
+the config is rerun). Checkpoints are refused (a restart run is short; rerun it).
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import numpy as np
+
+from ieho_jax.optimizers import restart as _restart
+from ieho_jax.util.checks import check_int
+from ieho_jax.util.errors import ParameterError
+
+from . import engine
+
+#: Hyper-parameters (numeric) and options of the restart algorithms.
+RESTART_HYPERPARAMETERS = ("sigma0", "bound_penalty", "max_restarts")
+#: The restart algorithms' names (``ieho_jax.optimizers.restart.RESTART_ALGORITHMS``).
+RESTART_ALGORITHMS = _restart.RESTART_ALGORITHMS
+is_restart_algorithm = _restart.is_restart_algorithm
+
+
+def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> int:
+    """``max_evaluations`` of a restart run, checked (``num_generations`` refused)."""
+    if num_generations is not None:
+        raise ParameterError(f"{algorithm!r} restarts with growing populations: give it "
+                             "{max_evaluations} (the total evaluations over all restarts), "
+                             "not {num_generations}", "num_generations", "max_evaluations")
+    if max_evaluations is None:
+        raise ParameterError(f"{algorithm!r} needs {{max_evaluations}} (the total evaluations "
+                             "over all restarts)", "max_evaluations")
+    return check_int("max_evaluations", max_evaluations, 1)
+
+
+def fixed_generations(population_size: int, num_generations, max_evaluations):
+    """``num_generations`` of a fixed-population run given ``max_evaluations`` instead:
+    ``G = max_evaluations // P`` (both given: a ParameterError)."""
+    if max_evaluations is None:
+        return num_generations
+    if num_generations is not None:
+        raise ParameterError("give {max_evaluations} or {num_generations}, not both",
+                             "max_evaluations", "num_generations")
+    max_evaluations = check_int("max_evaluations", max_evaluations, 1)
+    if max_evaluations < population_size:
+        raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
+                             f"generation of population_size {population_size}",
+                             "max_evaluations")
+    return max_evaluations // population_size
+
+
+def check_hyperparams(algorithm: str, hp: dict) -> dict:
+    unknown = sorted(set(hp) - set(RESTART_HYPERPARAMETERS))
+    if unknown:
+        raise ValueError(f"{algorithm} has no hyper-parameter {', '.join(unknown)}; its "
+                         f"hyper-parameters are {list(RESTART_HYPERPARAMETERS)}")
+    return dict(hp)
+
+
+def run_restart(algorithm: str, task, population_size, max_evaluations: int, seed: int,
+                hp: dict, progress=None, backend: str = "xla") -> dict:
+    """One restart run of ``algorithm`` on ``task``: a dict with the natural best values,
+    best fitness, per-generation history, evaluations, restart log, hyper-parameter record,
+    compile and run seconds (no compile/run split: both are in ``run_time_s``)."""
+    hp = check_hyperparams(algorithm, hp)
+    variant = "bipop" if algorithm.lower().startswith("bipop") else "ipop"
+    lam0 = (_restart.default_population_size(task.num_dims) if population_size is None
+            else check_int("population_size", population_size, 2))
+    # a Plan only to bind the task's fitness (one device; the population is sliced to its own
+    # size, so population_size here is an upper bound of every padded size)
+    plan = engine.plan_strategy("cmaes", task, 2, 1, {}, None, backend)
+    plan = plan._replace(population_size=1 << 30, mesh=None)
+    objective = engine.population_fitness(plan)
+
+    def fitness(key, population, params):
+        return objective(key, population, params)
+
+    lower, upper = task.search_box
+    start = time.perf_counter()
+    result = _restart.restart_minimize(
+        fitness, (np.asarray(lower), np.asarray(upper)), variant, max_evaluations, lam0,
+        key=jax.random.key(seed), fitness_args=(task.params(),), fitness_takes_key=True,
+        progress=progress, **hp)
+    run_s = time.perf_counter() - start
+    record = {"sigma0": float(hp.get("sigma0", 0.3)),
+              "bound_penalty": float(hp.get("bound_penalty", 1.0)),
+              "max_restarts": int(hp.get("max_restarts", 9))}
+    return dict(plan=plan._replace(algorithm=algorithm.lower(), population_size=lam0,
+                                   num_generations=len(result.history), hyper_record=record,
+                                   strategy=None, factory=None),
+                best=engine.natural(plan, result.best_solution),
+                best_fitness=float(result.best_fitness),
+                history=np.asarray(result.history, float),
+                evaluations=int(result.num_evaluations), restarts=result.restarts,
+                run_s=run_s)
