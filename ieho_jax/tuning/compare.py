@@ -23,6 +23,7 @@ from ieho_jax.sim.api import simulate
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import Task, make_task, option_names, task_options
 from ieho_jax.tuning import engine, reliability
+from ieho_jax.tuning import restarts as _restarts
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import float_dtype, jsonable
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -51,14 +52,17 @@ def check_algorithms(algorithms) -> tuple:
                                  "algorithms") from None
     if not algorithms:
         raise ParameterError("{algorithms} must name at least one algorithm", "algorithms")
-    valid = ", ".join(sorted(OPTIMIZERS))
+    valid = ", ".join(sorted(OPTIMIZERS) + list(_restarts.RESTART_ALGORITHMS))
     for a in algorithms:
+        if _restarts.is_restart_algorithm(a):
+            continue
         if isinstance(a, str) and a.lower() not in OPTIMIZERS or is_gradient_algorithm(a):
             why = (f"{a!r} is a gradient optimiser, which runs with tune only"
                    if is_gradient_algorithm(a) else f"unknown algorithm {a!r}")
             raise ValueError(f"{why}; the algorithms that can be compared: {valid}")
         get_factory(a)
-    names = [algorithm_name(a) for a in algorithms]
+    names = [a.lower() if _restarts.is_restart_algorithm(a) else algorithm_name(a)
+             for a in algorithms]
     if len(set(names)) != len(names):
         raise ParameterError(f"{{algorithms}} must not repeat, got {names}", "algorithms")
     return algorithms
@@ -114,6 +118,7 @@ def prepare_compare(
     task=None,
     backend: str = DEFAULT_BACKEND,
     imports: Sequence[str] | None = None,
+    max_evaluations: int | None = None,
     **task_opts,
 ) -> CompareSetup:
     """Check every input of :func:`compare` (nothing compiles) and return its setup.
@@ -126,6 +131,14 @@ def prepare_compare(
     imports = import_modules(imports)  # before any name is looked up in a registry
     algorithms = check_algorithms(algorithms)
     check_backend(backend)
+    if any(_restarts.is_restart_algorithm(a) for a in algorithms):
+        _restarts.check_restart_budget(
+            next(a for a in algorithms if _restarts.is_restart_algorithm(a)),
+            num_generations, max_evaluations)
+    if max_evaluations is not None:  # G = max_evaluations // P for the fixed-P algorithms
+        num_generations = _restarts.fixed_generations(
+            Budget.of(budget, population_size=population_size).population_size,
+            num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     opts, unknown = task_options(task_opts)
@@ -158,18 +171,25 @@ def prepare_compare(
     eval_scenarios = (FIXED_POINT,) + tuple(s for s in dict.fromkeys(scenarios)
                                             if s != FIXED_POINT)
     hyperparams = dict(hyperparams or {})
-    names = [algorithm_name(a) for a in algorithms]
+    names = [a.lower() if _restarts.is_restart_algorithm(a) else algorithm_name(a)
+             for a in algorithms]
     stray = sorted(set(hyperparams) - set(names))
     if stray:
         raise ValueError(f"hyper-parameters given for algorithm(s) not compared: {stray}")
     plans = {
-        name: engine.plan_strategy(a, the_task, budget.population_size, budget.num_generations,
-                                   hyperparams.get(name), devices, backend)
+        name: _restarts.plan_restart(a, the_task, max_evaluations, hyperparams.get(name),
+                                     backend)
+        if _restarts.is_restart_algorithm(a) else
+        engine.plan_strategy(a, the_task, budget.population_size, budget.num_generations,
+                             hyperparams.get(name), devices, backend)
         for a, name in zip(algorithms, names)
     }
     engine.guard_reports(the_task, len(budget.seeds))
     reliability.guard_reevaluation(the_task, len(budget.seeds))
-    first = next(iter(plans.values()))
+    first = next((p for p in plans.values() if p.kind != "restart"), None)
+    if first is None:  # restart algorithms only: the budget's P and G as given
+        first = engine.Plan("", "restart", None, None, (), {}, the_task,
+                            budget.population_size, budget.num_generations, 0, None, None, ())
     fingerprints = {a: p.identity for a, p in plans.items() if p.identity is not None}
     config = jsonable({
         "format": FORMAT,
@@ -183,6 +203,8 @@ def prepare_compare(
         # optimisers that are not the built-in of their name, by fingerprint (written only
         # for them: configs of built-in optimisers stay as earlier versions wrote them)
         **({"algorithm_fingerprints": fingerprints} if fingerprints else {}),
+        # written only when given: configs without it stay as earlier versions wrote them
+        **({"max_evaluations": max_evaluations} if max_evaluations is not None else {}),
     })
     config = with_imports(config, imports)
     if float_dtype() == np.float64:  # recorded only when x64: float32 configs are unchanged
@@ -214,13 +236,26 @@ def run_compare(
             callback, close = (lambda d, t, b, a=algorithm: progress(a, d, t, b)), (lambda: None)
         else:
             callback, close = progress_callback(progress, f"{algorithm} x{len(missing)} seeds")
-        keys = jnp.stack([jax.random.key(s) for s in missing])
-        try:
-            state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
-        finally:
-            close()
-        winners = engine.natural(plan, state.best_solution)
-        best_fitness = np.asarray(state.best_fitness, dtype=float)
+        extra: list = [{} for _ in missing]
+        if plan.kind == "restart":  # one host-looped restart run per seed
+            try:
+                runs = _restarts.run_restart_seeds(plan, missing, callback)
+            finally:
+                close()
+            winners = np.stack([r["best"] for r in runs])
+            best_fitness = np.asarray([r["best_fitness"] for r in runs], dtype=float)
+            history = [r["history"] for r in runs]
+            compile_s, run_s = 0.0, sum(r["run_s"] for r in runs)
+            extra = [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]}
+                     for r in runs]
+        else:
+            keys = jnp.stack([jax.random.key(s) for s in missing])
+            try:
+                state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
+            finally:
+                close()
+            winners = engine.natural(plan, state.best_solution)
+            best_fitness = np.asarray(state.best_fitness, dtype=float)
         per_scenario = {}
         for sc in setup.eval_scenarios:
             rows, c = engine.evaluate_values(winners, setup.task.replace(scenario=sc),
@@ -247,6 +282,7 @@ def run_compare(
                 "batch_seeds": list(missing),
                 "num_devices": num_devices(plan.mesh),
                 "backend": plan.backend,
+                **extra[i],
             }
             batch.append(record)
             finished[(algorithm, seed)] = record

@@ -44,13 +44,14 @@ def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> in
 
 def fixed_generations(population_size: int, num_generations, max_evaluations):
     """``num_generations`` of a fixed-population run given ``max_evaluations`` instead:
-    ``G = max_evaluations // P`` (both given: a ParameterError)."""
+    ``G = max_evaluations // P`` (both given: a ParameterError unless they agree)."""
     if max_evaluations is None:
         return num_generations
-    if num_generations is not None:
-        raise ParameterError("give {max_evaluations} or {num_generations}, not both",
-                             "max_evaluations", "num_generations")
     max_evaluations = check_int("max_evaluations", max_evaluations, 1)
+    if num_generations is not None and num_generations != max_evaluations // population_size:
+        raise ParameterError("give {max_evaluations} or {num_generations}, not both (or "
+                             "consistent ones, as a config holds them)", "max_evaluations",
+                             "num_generations")
     if max_evaluations < population_size:
         raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
                              f"generation of population_size {population_size}",
@@ -102,3 +103,32 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
                 history=np.asarray(result.history, float),
                 evaluations=int(result.num_evaluations), restarts=result.restarts,
                 run_s=run_s)
+
+
+def plan_restart(algorithm: str, task, max_evaluations: int, hyperparams=None,
+                 backend: str = "xla"):
+    """An :class:`~ieho_jax.tuning.engine.Plan` of kind ``"restart"`` for compare / sweep:
+    λ0 (``population_size`` among the hyper-parameters, default ``4 + ⌊3 ln D⌋``) as its
+    population_size, ``max_evaluations`` in ``chunks`` (the plan has no generation count)."""
+    hp = dict(hyperparams or {})
+    lam0 = hp.pop("population_size", None)
+    lam0 = (_restart.default_population_size(task.num_dims) if lam0 is None
+            else check_int("population_size", lam0, 2))
+    hp = check_hyperparams(algorithm, hp)
+    record = {"sigma0": float(hp.get("sigma0", 0.3)),
+              "bound_penalty": float(hp.get("bound_penalty", 1.0)),
+              "max_restarts": int(hp.get("max_restarts", 9)), "population_size": lam0}
+    return engine.Plan(algorithm.lower(), "restart", None, None, hp, record, task, lam0, None,
+                       task.num_steps(), task.params(), None, (max_evaluations,),
+                       backend=backend)
+
+
+def run_restart_seeds(plan, seeds, progress=None) -> list[dict]:
+    """One restart run per seed of a ``"restart"`` plan (one after the other)."""
+    out = []
+    for seed in seeds:
+        cb = None if progress is None else (
+            lambda d, t, b: progress(d, t, b))
+        out.append(run_restart(plan.algorithm, plan.task, plan.population_size,
+                               plan.chunks[0], seed, dict(plan.hyper), cb, plan.backend))
+    return out
