@@ -119,10 +119,15 @@ def add_budget_flags(parser: argparse.ArgumentParser) -> None:
     """--population-size and --num-generations, defaulting to the paper's budget (Table 3)."""
     from ieho_jax.optimizers.base import DEFAULT_NUM_GENERATIONS, DEFAULT_POPULATION_SIZE
 
-    parser.add_argument("--population-size", type=int, default=DEFAULT_POPULATION_SIZE,
-                        help=f"P (default {DEFAULT_POPULATION_SIZE})")
-    parser.add_argument("--num-generations", type=int, default=DEFAULT_NUM_GENERATIONS,
+    # None: the default (P = 400, G = 60; a restart algorithm's λ0 = 4 + ⌊3 ln D⌋)
+    parser.add_argument("--population-size", type=int, default=None,
+                        help=f"P (default {DEFAULT_POPULATION_SIZE}; ipop-cmaes / bipop-cmaes: "
+                        "the first run's population, default 4 + 3 ln D)")
+    parser.add_argument("--num-generations", type=int, default=None,
                         help=f"G (default {DEFAULT_NUM_GENERATIONS})")
+    parser.add_argument("--max-evaluations", type=int, default=None, metavar="N",
+                        help="evaluation budget: required by ipop-cmaes / bipop-cmaes (the "
+                        "total over all restarts); for the other algorithms G = N // P")
     add_backend_flag(parser)
 
 

@@ -90,11 +90,14 @@ def run(args: argparse.Namespace) -> int:
     if args.controllers is not None:
         if "controller" in options:
             raise CLIError("give either --controller or --controllers, not both")
+        if args.max_evaluations is not None:
+            raise CLIError("--max-evaluations is not supported with --controllers")
         return run_study_cli(args, algorithms, hyperparams, tuning_scenario, options, t0)
     setup = prepare_compare(
         algorithms, args.scenarios, args.seeds, tuning_scenario=tuning_scenario,
         population_size=args.population_size, num_generations=args.num_generations,
-        hyperparams=hyperparams, imports=getattr(args, "imports", None), **options,
+        max_evaluations=args.max_evaluations, hyperparams=hyperparams,
+        imports=getattr(args, "imports", None), **options,
     )
     config = setup.config
     check_out_dir(args.out, compare_outputs(config))  # before the directory is made

@@ -125,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     setup = prepare_sweep(
         args.out, algorithms, grid, args.scenarios or ["scenario1"], args.seeds,
         population_size=args.population_size, num_generations=args.num_generations,
-        hyperparams=hyperparams, part=args.part, backend=args.backend,
+        max_evaluations=args.max_evaluations, hyperparams=hyperparams, part=args.part,
+        backend=args.backend,
         imports=getattr(args, "imports", None), **task_options,
     )
     log = sys.stderr if args.json else sys.stdout

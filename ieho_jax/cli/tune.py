@@ -18,6 +18,7 @@ from ieho_jax.cli.common import (
 def add(sub) -> None:
     from ieho_jax.optimizers import OPTIMIZERS
     from ieho_jax.optimizers.gradient import CLI_CHOICES
+    from ieho_jax.optimizers.restart import RESTART_ALGORITHMS
 
     p = sub.add_parser(
         "tune",
@@ -28,8 +29,10 @@ def add(sub) -> None:
         "ISE_x + ISE_y. Without --tau-max the objective's torque limit applies (realistic: "
         "20 N·m).",
     )
-    p.add_argument("--algorithm", default="ieho", choices=list(OPTIMIZERS) + list(CLI_CHOICES),
-                   help="optimiser (default ieho); adam/sgd/adamw: gradient descent through the "
+    p.add_argument("--algorithm", default="ieho",
+                   choices=list(OPTIMIZERS) + list(RESTART_ALGORITHMS) + list(CLI_CHOICES),
+                   help="optimiser (default ieho); ipop-cmaes/bipop-cmaes: restart CMA-ES "
+                   "(needs --max-evaluations); adam/sgd/adamw: gradient descent through the "
                    "smooth surrogate (P starts, G steps); ieho+adam: IEHO then Adam refinement")
     p.add_argument("--learning-rate", type=float, default=None,
                    help="gradient algorithms only: optax learning rate in log-gain units (0.05)")
@@ -75,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     # status line on stderr appears only once the generation step really compiles.
     result = tune(
         args.algorithm, population_size=args.population_size,
-        num_generations=args.num_generations, seed=args.seed, hyperparams=hyperparams,
+        num_generations=args.num_generations, max_evaluations=args.max_evaluations,
+        seed=args.seed, hyperparams=hyperparams,
         progress=True if show_progress(args) else None, checkpoint=args.checkpoint,
         checkpoint_every=args.checkpoint_every, backend=args.backend,
         imports=getattr(args, "imports", None), **options,

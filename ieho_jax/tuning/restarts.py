@@ -72,6 +72,9 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
     """One restart run of ``algorithm`` on ``task``: a dict with the natural best values,
     best fitness, per-generation history, evaluations, restart log, hyper-parameter record,
     compile and run seconds (no compile/run split: both are in ``run_time_s``)."""
+    hp = dict(hp)
+    given = hp.pop("population_size", None)  # a compare / sweep record's λ0
+    population_size = given if population_size is None else population_size
     hp = check_hyperparams(algorithm, hp)
     variant = "bipop" if algorithm.lower().startswith("bipop") else "ipop"
     lam0 = (_restart.default_population_size(task.num_dims) if population_size is None
@@ -132,3 +135,14 @@ def run_restart_seeds(plan, seeds, progress=None) -> list[dict]:
         out.append(run_restart(plan.algorithm, plan.task, plan.population_size,
                                plan.chunks[0], seed, dict(plan.hyper), cb, plan.backend))
     return out
+
+
+def grid_names(algorithm: str) -> tuple[list[str], list[str]]:
+    """(numeric hyper-parameters, options) a sweep grid of a restart algorithm may vary."""
+    del algorithm
+    return ["sigma0", "bound_penalty"], ["max_restarts"]
+
+
+def name_of(algorithm) -> str | None:
+    """A restart algorithm's recorded name, else None."""
+    return algorithm.lower() if is_restart_algorithm(algorithm) else None

@@ -31,6 +31,7 @@ from ieho_jax.sharding import num_devices
 from ieho_jax.sim.kernel import DEFAULT_BACKEND, check_backend
 from ieho_jax.sim.task import make_task, option_names, task_options
 from ieho_jax.tuning import engine, reliability
+from ieho_jax.tuning import restarts as _restarts
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.tuning.compare import check_algorithms, check_scenarios
 from ieho_jax.tuning.records import (
@@ -54,6 +55,8 @@ from ieho_jax.util.progress import progress_callback
 
 def grid_names(algorithm) -> tuple[list[str], list[str]]:
     """(numeric hyper-parameters, static options) an algorithm's grid may vary."""
+    if _restarts.is_restart_algorithm(algorithm):
+        return _restarts.grid_names(algorithm)
     numeric = list(get_factory(algorithm)(400, 3).default_params._fields)  # names only
     options = [k for k in static_option_names(algorithm) if k != "num_generations"]
     return numeric, options
@@ -66,7 +69,8 @@ def grid_points(algorithms: Sequence[str], grid: Mapping[str, Sequence] | None) 
     none of the names gets one point, its defaults.
     """
     grid = dict(grid or {})
-    valid = {algorithm_name(a): sum(grid_names(a), []) for a in algorithms}
+    valid = {_restarts.name_of(a) or algorithm_name(a): sum(grid_names(a), [])
+             for a in algorithms}
     known = set().union(*valid.values()) if valid else set()
     for name, values in grid.items():
         if name not in known:
@@ -134,6 +138,7 @@ def prepare_sweep(
     task=None,
     backend: str = DEFAULT_BACKEND,
     imports: Sequence[str] | None = None,
+    max_evaluations: int | None = None,
     **task_opts,
 ) -> SweepSetup:
     """Check every input of :func:`sweep` and that ``out`` is writable; nothing compiles.
@@ -151,6 +156,13 @@ def prepare_sweep(
     check_backend(backend)
     # a scenario named twice is tuned on once (as compare evaluates it once)
     scenarios = tuple(dict.fromkeys(check_scenarios(scenarios)))
+    restart = [a for a in algorithms if _restarts.is_restart_algorithm(a)]
+    if restart:
+        _restarts.check_restart_budget(restart[0], num_generations, max_evaluations)
+    if max_evaluations is not None:  # G = max_evaluations // P for the fixed-P algorithms
+        num_generations = _restarts.fixed_generations(
+            Budget.of(budget, population_size=population_size).population_size,
+            num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     seeds = budget.seeds
@@ -171,7 +183,7 @@ def prepare_sweep(
         raise TypeError("sweep tunes on every scenario of scenarios=[...]; scenario= is not used")
     the_task = make_task(task, scenario=scenarios[0], **opts)
     backend = engine.task_backend(backend, the_task)
-    names = [algorithm_name(a) for a in algorithms]
+    names = [_restarts.name_of(a) or algorithm_name(a) for a in algorithms]
     fixed = dict(hyperparams or {})
     stray = sorted(set(fixed) - set(names))
     if stray:
@@ -185,12 +197,18 @@ def prepare_sweep(
                 raise ValueError(f"{name}: {sorted(overlap)} both fixed and swept")
             hp = {**fixed.get(name, {}), **point}
             for sc in scenarios:
-                plan = engine.plan_strategy(a, the_task.replace(scenario=sc),
-                                            budget.population_size, budget.num_generations, hp,
-                                            devices, backend)
+                extra = {}
+                if _restarts.is_restart_algorithm(a):
+                    plan = _restarts.plan_restart(a, the_task.replace(scenario=sc),
+                                                  max_evaluations, hp, backend)
+                    extra = {"max_evaluations": max_evaluations}
+                else:
+                    plan = engine.plan_strategy(a, the_task.replace(scenario=sc),
+                                                budget.population_size, budget.num_generations,
+                                                hp, devices, backend)
                 configs, ids = {}, {}
                 for s in seeds:
-                    configs[s] = tune_config(plan, s, imports)
+                    configs[s] = tune_config(plan, s, imports, **extra)
                     ids[s] = run_id(configs[s])
                 batches.append(SweepBatch(name, jsonable(point), sc, plan, configs, ids))
     reliability.guard_reevaluation(the_task, len(seeds))
@@ -211,7 +229,9 @@ def prepare_sweep(
                        "population_size": budget.population_size,
                        "num_generations": budget.num_generations,
                        "part": None if part is None else [index, count],
-                       "task": the_task.to_config()})
+                       "task": the_task.to_config(),
+                       **({"max_evaluations": max_evaluations}
+                          if max_evaluations is not None else {})})
     common = with_imports(common, imports)
     return SweepSetup(out, tuple(batches), seeds, the_task, common)
 
@@ -281,13 +301,27 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
             pass
     else:
         callback, close = progress_callback(progress, label)
-    keys = jnp.stack([jax.random.key(s) for s in missing])
-    try:
-        state, history, compile_s, run_s = engine.run_generations(batch.plan, keys, callback)
-    finally:
-        close()
-    winners = engine.natural(batch.plan, state.best_solution)
-    best_fitness = np.asarray(state.best_fitness, dtype=float)
+    extra: list = [{} for _ in missing]
+    if batch.plan.kind == "restart":  # one host-looped restart run per seed
+        try:
+            runs = _restarts.run_restart_seeds(batch.plan, missing, callback)
+        finally:
+            close()
+        winners = np.stack([r["best"] for r in runs])
+        best_fitness = np.asarray([r["best_fitness"] for r in runs], dtype=float)
+        history = [r["history"] for r in runs]
+        compile_s, run_s = 0.0, sum(r["run_s"] for r in runs)
+        extra = [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]}
+                 for r in runs]
+    else:
+        keys = jnp.stack([jax.random.key(s) for s in missing])
+        try:
+            state, history, compile_s, run_s = engine.run_generations(batch.plan, keys,
+                                                                      callback)
+        finally:
+            close()
+        winners = engine.natural(batch.plan, state.best_solution)
+        best_fitness = np.asarray(state.best_fitness, dtype=float)
     rows, c = engine.evaluate_values(winners, batch.plan.task, backend=batch.plan.backend)
     compile_s += c
     reevaluations, c = reliability.reevaluate(winners, batch.plan.task, with_compile_time=True)
@@ -308,7 +342,8 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
             "metrics": rows[i],
             "on_bound": reliability.bound_report(winners[i], batch.plan.task),
             "reevaluation": reevaluations[i],
-            "num_evaluations": batch.plan.population_size * batch.plan.num_generations,
+            "num_evaluations": (None if batch.plan.kind == "restart" else
+                                batch.plan.population_size * batch.plan.num_generations),
             "run_time_s": run_s / len(missing),
             "batch_run_time_s": run_s,
             "batch_compile_time_s": compile_s,
@@ -317,6 +352,7 @@ def _run_batch(batch: SweepBatch, missing: list, progress, fd: int) -> tuple[str
             "backend": batch.plan.backend,
             "finished_at": time.time(),
             "config": batch.configs[s],
+            **extra[i],
         }
         append_record(fd, record)
         records.append(record)
