@@ -145,7 +145,8 @@ def state(c, **kw):
     import jax
 
     s = R.init_carry(jax.random.key(0), jnp.full((D,), 0.5), c, D)
-    s = s._replace(generation=jnp.int32(50), evaluations=jnp.int32(300), best_fitness=jnp.float32(1.0),
+    s = s._replace(generation=jnp.int32(50), evaluations=jnp.int32(300),
+                   best_fitness=jnp.float32(1.0),
                    hist=s.hist.at[:].set(jnp.arange(s.hist.shape[0], dtype=jnp.float32)))
     return s._replace(**{k: (jnp.asarray(v, getattr(s, k).dtype)) for k, v in kw.items()})
 

@@ -43,6 +43,19 @@ from ieho_jax.util.errors import ParameterError
 from .base import check_box, sanitize_fitness
 from .cmaes import cmaes_constants, penalized_fitness
 
+__all__ = [
+    "CHUNK",
+    "DEFAULT_TOLERANCES",
+    "RESTART_ALGORITHMS",
+    "STOP_RULES",
+    "RestartResult",
+    "default_population_size",
+    "is_restart_algorithm",
+    "make_restart_chunk",
+    "padded_size",
+    "restart_minimize",
+]
+
 #: The restart algorithms by name.
 RESTART_ALGORITHMS = ("ipop-cmaes", "bipop-cmaes")
 #: Generations per compiled chunk of a restart.
@@ -349,8 +362,9 @@ def chunk_fn(fitness_fn, lam_pad: int, d: int, fitness_takes_key: bool = False) 
 
 
 class RestartResult(NamedTuple):
-    """A restart run's result; the first five fields as :class:`~ieho_jax.optimizers.run.
-    OptimizeResult` (``state`` is None: there is no single strategy state)."""
+    """A restart run's result: the first five fields as ``OptimizeResult``'s (``state`` is
+    None: there is no single strategy state), then the per-evaluation history and the
+    restart log."""
 
     best_solution: jax.Array  # (D,)
     best_fitness: jax.Array  # ()

@@ -135,7 +135,9 @@ def prepare_compare(
         _restarts.check_restart_budget(
             next(a for a in algorithms if _restarts.is_restart_algorithm(a)),
             num_generations, max_evaluations)
-    if max_evaluations is not None:  # G = max_evaluations // P for the fixed-P algorithms
+    if max_evaluations is not None and not all(_restarts.is_restart_algorithm(a)
+                                               for a in algorithms):
+        # G = max_evaluations // P for the fixed-P algorithms
         num_generations = _restarts.fixed_generations(
             Budget.of(budget, population_size=population_size).population_size,
             num_generations, max_evaluations)

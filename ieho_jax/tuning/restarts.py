@@ -23,6 +23,14 @@ from ieho_jax.util.errors import ParameterError
 
 from . import engine
 
+__all__ = [
+    "RESTART_HYPERPARAMETERS",
+    "check_restart_budget",
+    "fixed_generations",
+    "plan_restart",
+    "run_restart",
+]
+
 #: Hyper-parameters (numeric) and options of the restart algorithms.
 RESTART_HYPERPARAMETERS = ("sigma0", "bound_penalty", "max_restarts")
 #: The restart algorithms' names (``ieho_jax.optimizers.restart.RESTART_ALGORITHMS``).
@@ -67,6 +75,36 @@ def check_hyperparams(algorithm: str, hp: dict) -> dict:
     return dict(hp)
 
 
+_FITNESS: dict = {}
+
+
+def _task_fitness(task, backend: str):
+    """(a Plan binding the task, ``fitness(key, population, params)``), one per (task,
+    backend) so the compiled restart chunks are reused by later runs of the same task."""
+    try:
+        hit = _FITNESS.get((task, backend))
+    except TypeError:  # an unhashable task value: no reuse
+        hit = None
+    if hit is not None:
+        return hit
+    # a Plan only to bind the task's fitness (one device; the population is sliced to its own
+    # size, so population_size here is an upper bound of every padded size)
+    plan = engine.plan_strategy("cmaes", task, 2, 1, {}, None, backend)
+    plan = plan._replace(population_size=1 << 30, mesh=None)
+    objective = engine.population_fitness(plan)
+
+    def fitness(key, population, params):
+        return objective(key, population, params)
+
+    try:
+        if len(_FITNESS) > 32:
+            _FITNESS.clear()
+        _FITNESS[(task, backend)] = (plan, fitness)
+    except TypeError:
+        pass
+    return plan, fitness
+
+
 def run_restart(algorithm: str, task, population_size, max_evaluations: int, seed: int,
                 hp: dict, progress=None, backend: str = "xla") -> dict:
     """One restart run of ``algorithm`` on ``task``: a dict with the natural best values,
@@ -79,14 +117,7 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
     variant = "bipop" if algorithm.lower().startswith("bipop") else "ipop"
     lam0 = (_restart.default_population_size(task.num_dims) if population_size is None
             else check_int("population_size", population_size, 2))
-    # a Plan only to bind the task's fitness (one device; the population is sliced to its own
-    # size, so population_size here is an upper bound of every padded size)
-    plan = engine.plan_strategy("cmaes", task, 2, 1, {}, None, backend)
-    plan = plan._replace(population_size=1 << 30, mesh=None)
-    objective = engine.population_fitness(plan)
-
-    def fitness(key, population, params):
-        return objective(key, population, params)
+    plan, fitness = _task_fitness(task, backend)
 
     lower, upper = task.search_box
     start = time.perf_counter()
