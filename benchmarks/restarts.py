@@ -56,7 +56,7 @@ GROUPS = {
 }
 SIGMA0 = 0.3  # of the box width
 LOWER, UPPER = -5.0, 5.0
-TINY = dict(dims=[2], functions=[1, 3], instances=[1], budget=200.0)
+TINY = dict(dims=[2], functions=[1], instances=[1], budget=1e3)
 
 
 def log(message: str) -> None:
