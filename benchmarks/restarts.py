@@ -240,8 +240,8 @@ def summarise(out, dims, functions, instances, budget_multiplier, impls) -> dict
 def format_table(summary, impls) -> str:
     head = ["variant", "D", "group"] + [f"{i} {m:g}·D" for m in TABLE_BUDGETS for i in impls]
     lines = ["Fraction of COCO's 51 targets reached (instances "
-             f"{summary['instances']}, budget {summary['budget_multiplier']:g}·D; '-' beyond "
-             "the budget run; '*' incomplete cell set)", "",
+             f"{summary['instances']}; '-' beyond the budget the cells were run with; '*' "
+             "incomplete cell set)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in summary["rows"]:
         cells = [row["variant"], str(row["dimension"]), row["group"]]
