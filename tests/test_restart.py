@@ -80,7 +80,8 @@ def test_bipop_alternates_regimes_with_pycma_budget_rule(bipop):
     regimes = [r["regime"] for r in log]
     assert "small" in regimes and "large" in regimes
     small, large = [log[0]["evaluations"]], []
-    max_iter0 = R.default_max_iterations(LAM0, D)
+    max_iter0 = R.default_max_iterations(4 + 3 * math.log(D), D)  # pycma: its float popsize
+    assert max_iter0 == 1620 and log[0]["max_iterations"] == max_iter0
     for r in log[1:]:
         expected = "small" if sum(small) < max(1, sum(large)) else "large"
         assert r["regime"] == expected

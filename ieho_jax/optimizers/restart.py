@@ -87,7 +87,8 @@ def padded_size(population_size: int) -> int:
 
 
 def default_max_iterations(population_size: int, num_dims: int) -> int:
-    """pycma's ``maxiter`` default, ``100 + 150 (D + 3)² // sqrt(λ)``."""
+    """pycma's ``maxiter`` default, ``100 + 150 (D + 3)² // sqrt(λ)`` (λ may be pycma's float
+    default popsize ``4 + 3 ln D``)."""
     return int(100 + 150 * (num_dims + 3) ** 2 // population_size**0.5)
 
 
@@ -451,7 +452,11 @@ def restart_minimize(
         key = jax.random.wrap_key_data(key)
     dtype = lower.dtype
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).astype(np.uint32))
-    max_iter0 = default_max_iterations(lam0, d)
+    # pycma evaluates maxiter once, for the first run, with its popsize expression (the float
+    # 4 + 3 ln D for the default λ0), and keeps that value for every later run; the default λ0
+    # given explicitly (as a config records it) gets the same value, so a rerun is identical
+    default = lam0 == default_population_size(d)
+    max_iter0 = default_max_iterations(4 + 3 * math.log(d) if default else lam0, d)
     total = 0
     best_f, best_x = math.inf, np.asarray(lower + 0.5 * (upper - lower))
     evals_hist, best_hist, log = [], [], []

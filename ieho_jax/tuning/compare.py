@@ -52,14 +52,16 @@ def check_algorithms(algorithms) -> tuple:
                                  "algorithms") from None
     if not algorithms:
         raise ParameterError("{algorithms} must name at least one algorithm", "algorithms")
-    valid = ", ".join(sorted(OPTIMIZERS) + list(_restarts.RESTART_ALGORITHMS))
+    valid = ", ".join(sorted(OPTIMIZERS))
     for a in algorithms:
         if _restarts.is_restart_algorithm(a):
             continue
         if isinstance(a, str) and a.lower() not in OPTIMIZERS or is_gradient_algorithm(a):
             why = (f"{a!r} is a gradient optimiser, which runs with tune only"
                    if is_gradient_algorithm(a) else f"unknown algorithm {a!r}")
-            raise ValueError(f"{why}; the algorithms that can be compared: {valid}")
+            raise ValueError(f"{why}; with max_evaluations= also "
+                             f"{', '.join(_restarts.RESTART_ALGORITHMS)}; the algorithms that "
+                             f"can be compared: {valid}")
         get_factory(a)
     names = [a.lower() if _restarts.is_restart_algorithm(a) else algorithm_name(a)
              for a in algorithms]

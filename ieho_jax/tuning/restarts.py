@@ -122,7 +122,8 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
     lower, upper = task.search_box
     start = time.perf_counter()
     result = _restart.restart_minimize(
-        fitness, (np.asarray(lower), np.asarray(upper)), variant, max_evaluations, lam0,
+        fitness, (np.asarray(lower), np.asarray(upper)), variant, max_evaluations,
+        population_size,
         key=jax.random.key(seed), fitness_args=(task.params(),), fitness_takes_key=True,
         progress=progress, **hp)
     run_s = time.perf_counter() - start
