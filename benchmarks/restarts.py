@@ -209,9 +209,15 @@ def summarise(out, dims, functions, instances, budget_multiplier, impls) -> dict
         for d in dims:
             for group, fids in list(GROUPS.items()) + [("all", range(1, 25))]:
                 fs = [f for f in fids if f in functions]
+                # only functions every implementation has run: a side-by-side comparison
+                paired = [f for f in fs if all(os.path.exists(cell_path(out, i, variant, d, f))
+                                               for i in impls)]
+                complete = paired == fs
+                fs = paired
                 if not fs:
                     continue
-                row = dict(variant=variant, dimension=d, group=group, functions=fs)
+                row = dict(variant=variant, dimension=d, group=group, functions=fs,
+                           all_functions=complete)
                 for impl in impls:
                     runs, complete, budget = [], True, math.inf
                     for f in fs:
@@ -244,7 +250,13 @@ def format_table(summary, impls) -> str:
              "incomplete cell set)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in summary["rows"]:
-        cells = [row["variant"], str(row["dimension"]), row["group"]]
+        group = row["group"]
+        if not row.get("all_functions", True):
+            group += " (f" + ",".join(str(f) for f in row["functions"]) + " only)"
+            if "all" in row["group"] and len(row["functions"]) > 12:
+                missing = sorted(set(range(1, 25)) - set(row["functions"]))
+                group = row["group"] + " (without f" + ",".join(map(str, missing)) + ")"
+        cells = [row["variant"], str(row["dimension"]), group]
         for m in TABLE_BUDGETS:
             for impl in impls:
                 v = row[impl][f"{m:g}"]

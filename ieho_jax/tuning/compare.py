@@ -59,9 +59,7 @@ def check_algorithms(algorithms) -> tuple:
         if isinstance(a, str) and a.lower() not in OPTIMIZERS or is_gradient_algorithm(a):
             why = (f"{a!r} is a gradient optimiser, which runs with tune only"
                    if is_gradient_algorithm(a) else f"unknown algorithm {a!r}")
-            raise ValueError(f"{why}; with max_evaluations= also "
-                             f"{', '.join(_restarts.RESTART_ALGORITHMS)}; the algorithms that "
-                             f"can be compared: {valid}")
+            raise ValueError(f"{why}; the algorithms that can be compared: {valid}")
         get_factory(a)
     names = [a.lower() if _restarts.is_restart_algorithm(a) else algorithm_name(a)
              for a in algorithms]
