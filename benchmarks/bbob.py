@@ -77,8 +77,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers import OPTIMIZERS, get_optimizer, make_run
+from ieho_jax.optimizers import coco as coco_module
 from ieho_jax.optimizers import run as run_module
-from ieho_jax.optimizers.registry import get_factory, static_option_names
+from ieho_jax.optimizers.coco import coco_run_key
+from ieho_jax.optimizers.registry import get_factory, register_optimizer, static_option_names
 from ieho_jax.problems.bbob import (
     GROUP_TITLES,
     GROUPS,
@@ -120,13 +122,48 @@ def log(message: str) -> None:
 # --------------------------------------------------------------------------------------------
 
 
+def restart_names() -> tuple[str, ...]:
+    """The restart CMA-ES variants (``ieho_jax.optimizers.restart``), () without them."""
+    try:
+        from ieho_jax.optimizers.restart import RESTART_ALGORITHMS
+    except ImportError:
+        return ()
+    return tuple(RESTART_ALGORITHMS)
+
+
+def is_restart(label: str) -> bool:
+    return label in restart_names()
+
+
+def register_evosax(label: str) -> bool:
+    """Register ``from_evosax(<name>)`` under ``evosax-<name>`` (case-insensitive) if needed;
+    False when ``label`` names no evosax strategy (or evosax is missing)."""
+    if label in OPTIMIZERS:
+        return True
+    if not label.startswith("evosax-"):
+        return False
+    try:
+        from ieho_jax.optimizers.evosax_adapter import available_strategies, from_evosax
+        names = {n.lower(): n for n in available_strategies()}
+    except ImportError:
+        return False
+    name = names.get(label[len("evosax-"):])
+    if name is None:
+        return False
+    register_optimizer(label, from_evosax(name), replace=True)
+    return True
+
+
 def variants() -> dict[str, tuple[str, dict]]:
-    """label -> (registry name, static options): every registered optimiser and ieho-rs."""
+    """label -> (registry name, static options): every registered optimiser, ieho-rs and the
+    restart CMA-ES variants (run on max_evaluations = budget D, their own population sizes)."""
     out = {}
     for name in OPTIMIZERS:
         out[name] = (name, {})
         if name == "ieho":
             out[RS_LABEL] = ("ieho", dict(RS_OPTIONS))
+    for name in restart_names():
+        out[name] = (name, {})
     return out
 
 
@@ -144,12 +181,19 @@ def source_digest(name: str) -> str:
     """Hash of the code a cell's numbers depend on: the factory's module, the optimiser modules
     it imports from, the run protocol and the BBOB functions (a stored cell is reused only
     while this is unchanged)."""
-    module = sys.modules[get_factory(name).__module__]
+    if is_restart(name):
+        from ieho_jax.optimizers import restart
+        module = restart
+    else:
+        module = sys.modules[get_factory(name).__module__]
     used = {module.__name__} | {
         getattr(v, "__module__", None) or "" for v in vars(module).values()}
     files = {inspect.getsourcefile(sys.modules[m]) for m in used
              if m.startswith("ieho_jax.optimizers.")}
-    files = sorted(files | {run_module.__file__, inspect.getsourcefile(bbob_problem)})
+    files = files | {run_module.__file__, inspect.getsourcefile(bbob_problem)}
+    if is_restart(name):  # run (and replayed) through the COCO export
+        files.add(coco_module.__file__)
+    files = sorted(files)
     digest = hashlib.sha256()
     for path in files:
         with open(path, "rb") as fh:
@@ -181,9 +225,10 @@ def build_solver(name: str, static: dict, population: int, dimension: int, gener
 
 
 def run_keys(function_id: int, instances, seeds):
-    """``(I, S)`` typed keys, the same for every optimiser (common random numbers)."""
-    return jnp.stack([jnp.stack([jax.random.fold_in(jax.random.key(1000 * function_id + i), s)
-                                 for s in seeds]) for i in instances])
+    """``(I, S)`` typed keys, the same for every optimiser (common random numbers):
+    ``coco_run_key``, also the keys of the COCO export's runs."""
+    return jnp.stack([jnp.stack([coco_run_key(function_id, i, s) for s in seeds])
+                      for i in instances])
 
 
 def stacked_data(function_id: int, dimension: int, instances) -> BBOBData:
@@ -228,10 +273,16 @@ def save_cell(path: str, meta: dict, histories: np.ndarray, f_opt: np.ndarray) -
 
 
 def load_cell(path: str):
-    """``(meta, histories (I, S, G) of f, f_opt (I,))`` or None if unreadable."""
+    """``(meta, histories (I, S, G) of f, f_opt (I,))`` or None if unreadable; an evaluation
+    cell (``save_evaluation_cell``) gives ``(meta, runs [(evaluations, best-so-far)], f_opt)``
+    with the values at the generations where the best-so-far changed."""
     try:
         with np.load(path) as z:
             meta = json.loads(str(z["meta"]))
+            if meta.get("resolution") == "evaluations":  # save_evaluation_cell's
+                offsets, evals, vals = z["offsets"], z["change_evaluations"], z["change_value"]
+                runs = [(evals[a:b], vals[a:b]) for a, b in zip(offsets[:-1], offsets[1:])]
+                return meta, runs, np.asarray(z["f_opt"])
             shape = tuple(int(s) for s in z["shape"])
             offsets, gens, vals = z["offsets"], z["change_generation"], z["change_value"]
             runs = [decode_history(gens[a:b], vals[a:b], shape[-1])
@@ -239,6 +290,40 @@ def load_cell(path: str):
             return meta, np.stack(runs).reshape(shape), np.asarray(z["f_opt"])
     except (OSError, ValueError, KeyError):
         return None
+
+
+def save_evaluation_cell(path: str, meta: dict, runs, f_opt: np.ndarray) -> None:
+    """Cells of runs without a fixed P (the restart CMA-ES): per run (instance-major, then
+    seed) the evaluations made after each generation and the best-so-far then, stored at the
+    generations where the best-so-far changed (``meta["resolution"] == "evaluations"``)."""
+    evals, vals, offsets, final = [], [], [0], []
+    for evaluations, history in runs:
+        g, v = encode_history(np.asarray(history, np.float64))
+        evals.append(np.asarray(evaluations, np.int64)[g])
+        vals.append(v)
+        offsets.append(offsets[-1] + len(g))
+        final.append(int(evaluations[-1]))
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf, meta=json.dumps({**meta, "resolution": "evaluations"}), f_opt=f_opt,
+        offsets=np.asarray(offsets, np.int64), change_evaluations=np.concatenate(evals),
+        change_value=np.concatenate(vals), final_evaluations=np.asarray(final, np.int64))
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def evaluation_runtimes(runs, f_opt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(runtimes (runs, targets), final f - f_opt (runs,))`` of an evaluation cell's runs
+    (``f_opt`` per run): the evaluations after the first generation within each target."""
+    targets = 10.0 ** TARGET_EXPONENTS
+    rts = np.full((len(runs), targets.size), np.inf)
+    final = np.empty(len(runs))
+    for k, ((evaluations, values), fo) in enumerate(zip(runs, f_opt)):
+        delta = values - fo
+        reached = delta[:, None] <= targets[None, :]
+        hit = reached.any(axis=0)
+        rts[k, hit] = evaluations[np.argmax(reached, axis=0)[hit]]
+        final[k] = delta[-1]
+    return rts, final
 
 
 def cell_config(label, name, static, dimension, function_id, instances, seeds, population,
@@ -289,13 +374,16 @@ def summarise(out: str, labels, dims, functions, instances, seeds, population,
                     summary["missing"].append(f"{label} D={d} f{f}")
                     continue
                 meta, hist, f_opt = cell
-                delta = (hist - f_opt[:, None, None]).reshape(-1, hist.shape[-1])
-                rts = runtimes(delta, meta["population"])
+                if meta.get("resolution") == "evaluations":
+                    rts, final = evaluation_runtimes(hist, np.repeat(f_opt, len(meta["seeds"])))
+                else:
+                    delta = (hist - f_opt[:, None, None]).reshape(-1, hist.shape[-1])
+                    rts, final = runtimes(delta, meta["population"]), delta[:, -1]
                 group = next(g for g, fs in GROUPS.items() if f in fs)
                 by_group[group].append(rts)
                 summary["cells"][f"{label}|{d}|{f}"] = dict(
                     fraction={f"{b:g}": float(np.mean(rts <= b * d)) for b in TABLE_BUDGETS},
-                    best_delta_median=float(np.median(delta[:, -1])),
+                    best_delta_median=float(np.median(final)),
                     wall_s=meta.get("wall_s"), compile_s=meta.get("compile_s"))
             rows = {g: np.concatenate(v) for g, v in by_group.items() if v}
             if not rows:
@@ -391,9 +479,106 @@ def plot_ecdfs(out: str, summary: dict, labels, dims) -> list[str]:
 # --------------------------------------------------------------------------------------------
 
 
+def coco_config(label, name, static, dims, functions, instances, seeds, population,
+                budget_multiplier) -> dict:
+    """What a label's COCO folder depends on (written beside it as ``<label>.json``)."""
+    return dict(label=label, algorithm=name, options=static, dims=list(dims),
+                functions=list(functions), instances=list(instances), seeds=list(seeds),
+                population=None if is_restart(name) else population,
+                budget_multiplier=budget_multiplier, source=source_digest(name))
+
+
+def coco_export(coco_root, out, label, dims, functions, instances, seeds, population,
+                budget_multiplier, save_cells: bool = False) -> None:
+    """Write ``label``'s runs in COCO's format to ``coco_root/<label>`` (unless done with the
+    same configuration); with ``save_cells`` also store its cells from those same runs (the
+    restart CMA-ES: one run serves both)."""
+    name, static = variants()[label]
+    config = coco_config(label, name, static, dims, functions, instances, seeds, population,
+                         budget_multiplier)
+    folder = os.path.join(coco_root, label)
+    marker = folder + ".json"
+    if os.path.exists(marker):
+        with open(marker) as fh:
+            stored = json.load(fh)
+        if stored.get("complete") and stored.get("config") == config:
+            log(f"[bbob] COCO data of {label} already written ({folder})")
+            return
+        if os.path.isdir(folder):  # our own earlier (partial or other) export: rewrite it
+            import shutil
+
+            shutil.rmtree(folder)
+    elif os.path.exists(folder):
+        raise SystemExit(f"{folder} exists but was not written by this script ({marker} is "
+                         "missing): remove it or give another --coco-data folder")
+    ensure_out_dir(coco_root)
+    atomic_write_json(marker, dict(config=config, complete=False))
+    if not is_restart(name):
+        static = {**clan_options(name, population), **static}
+    per_cell = len(instances) * len(seeds)
+    pending: dict = {}
+    clock = [time.perf_counter()]
+
+    def progress(run):
+        now = time.perf_counter()
+        key = (run.dimension, run.function)
+        pending.setdefault(key, []).append((run, now - clock[0]))
+        clock[0] = now
+        if len(pending[key]) < per_cell:
+            return
+        runs = pending.pop(key)
+        f_opt = np.array([r.f_opt for r, _ in runs[::len(seeds)]])
+        wall = sum(t for _, t in runs)
+        log(f"[bbob] COCO {label} D={run.dimension} f{run.function:02d}: median final "
+            f"f - f_opt {np.median([r.best_f - r.f_opt for r, _ in runs]):.2e}, evaluations "
+            f"{int(np.median([r.evaluations for r, _ in runs]))} (median), "
+            f"{wall:.1f} s with compilation")
+        if save_cells:
+            cell = cell_config(label, name, static, run.dimension, run.function, instances,
+                               seeds, None, None)
+            cell.update(max_evaluations=int(budget_multiplier * run.dimension))
+            meta = {**cell, "wall_s": wall, "compile_s": None, "coco_folder": folder,
+                    "restarts": [len(r.restarts) for r, _ in runs], "dtype": "float64"}
+            save_evaluation_cell(
+                cell_path(out, label, run.dimension, run.function), meta,
+                [(np.cumsum(r.population_sizes), r.history) for r, _ in runs], f_opt)
+
+    coco_module.write_coco_data(
+        folder, name if is_restart(name) else get_factory(name), dims, functions, instances,
+        budget_multiplier=budget_multiplier,
+        population_size=None if is_restart(name) else population, seeds=seeds,
+        options=static, label=label, progress=progress,
+        algorithm_info=f"ieho_jax {label} {json.dumps(static)}, P = "
+                       f"{'own' if is_restart(name) else population}, benchmarks/bbob.py")
+    atomic_write_json(marker, dict(config=config, complete=True))
+
+
+def restart_cells_done(out, label, dims, functions, instances, seeds,
+                       budget_multiplier) -> bool:
+    name, static = variants()[label]
+    for d in dims:
+        for f in functions:
+            config = cell_config(label, name, static, d, f, instances, seeds, None, None)
+            config.update(max_evaluations=int(budget_multiplier * d))
+            stored = load_cell(cell_path(out, label, d, f))
+            if stored is None or any(stored[0].get(k) != v for k, v in config.items()):
+                return False
+    return True
+
+
 def run_cells(out, labels, dims, functions, instances, seeds, population,
-              budget_multiplier) -> None:
+              budget_multiplier, coco_root=None) -> None:
     table = variants()
+    for label in [x for x in labels if is_restart(x)]:
+        # the restart CMA-ES (max_evaluations = budget D, its own population sizes): its
+        # cells come from the COCO export's runs (every candidate replayed through cocoex)
+        if restart_cells_done(out, label, dims, functions, instances, seeds,
+                              budget_multiplier) and coco_root is None:
+            log(f"[bbob] {label}: all cells already done")
+            continue
+        coco_export(coco_root or os.path.join(out, "coco"), out, label, dims, functions,
+                    instances, seeds, population, budget_multiplier, save_cells=True)
+    labels = [x for x in labels if not is_restart(x)]
     total = len(labels) * len(dims) * len(functions)
     done = 0
     t_start = time.perf_counter()
@@ -462,6 +647,9 @@ def parse_args(argv=None):
     parser.add_argument("--tiny", action="store_true",
                         help="smoke test defaults: f1 and f21, D = 2, instances 1-2, pso and gwo, "
                              "P = 16, 1e3 D evaluations (explicit flags still apply)")
+    parser.add_argument("--coco-data", metavar="DIR",
+                        help="also write every optimiser's runs in COCO's data format to "
+                             "DIR/<label> (replayed through cocoex; for python -m cocopp)")
     parser.add_argument("--summary-only", action="store_true",
                         help="only rebuild the tables and figures from the stored cells")
     args = parser.parse_args(argv)
@@ -474,6 +662,9 @@ def parse_args(argv=None):
     for k, v in defaults.items():
         if getattr(args, k) is None:
             setattr(args, k, v)
+    for label in args.algorithms:
+        if label not in available and register_evosax(label):
+            available = variants()
     unknown = [a for a in args.algorithms if a not in available]
     if unknown:
         parser.error(f"unknown optimiser(s) {unknown}; available: {list(available)}")
@@ -482,6 +673,8 @@ def parse_args(argv=None):
         parser.error("need functions in 1..24, dims >= 2, instances >= 1 and seeds >= 1")
     if args.population < 2 or args.budget_multiplier <= 0:
         parser.error("need population >= 2 and budget-multiplier > 0")
+    if args.coco_data and not set(args.dims) <= set(coco_module.COCO_DIMENSIONS):
+        parser.error(f"--coco-data needs COCO's dimensions {list(coco_module.COCO_DIMENSIONS)}")
     return args
 
 
@@ -498,8 +691,16 @@ def main(argv=None) -> dict:
             log(f"[bbob] {len(args.algorithms)} optimisers x {len(args.functions)} functions x "
                 f"D {args.dims}, instances {args.instances} x {args.seeds} run(s), P = "
                 f"{args.population}, budget {args.budget_multiplier:g} D -> {out}")
+            coco_root = os.path.abspath(args.coco_data) if args.coco_data else None
             run_cells(out, args.algorithms, args.dims, args.functions, args.instances, seeds,
-                      args.population, args.budget_multiplier)
+                      args.population, args.budget_multiplier, coco_root)
+            if coco_root is not None:
+                for label in args.algorithms:
+                    if not is_restart(label):
+                        coco_export(coco_root, out, label, args.dims, args.functions,
+                                    args.instances, seeds, args.population,
+                                    args.budget_multiplier)
+                log(f"[bbob] COCO data in {coco_root}: python -m cocopp {coco_root}/<label>")
         summary = summarise(out, args.algorithms, args.dims, args.functions, args.instances,
                             seeds, args.population, args.budget_multiplier)
     cells = summary["cells"].values()

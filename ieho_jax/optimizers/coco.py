@@ -34,6 +34,7 @@ it a clear ImportError says so.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Sequence as SequenceABC
@@ -57,7 +58,8 @@ from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from .base import Strategy, check_strategy, with_invariants
 from .registry import algorithm_name, get_factory, static_option_names
 
-__all__ = ["COCO_DIMENSIONS", "CocoExport", "CocoRun", "coco_run_key", "write_coco_data"]
+__all__ = ["COCO_DIMENSIONS", "FINAL_TARGET", "RESTART_OPTIONS", "CocoExport", "CocoRun",
+           "coco_run_key", "write_coco_data"]
 
 #: The dimensions of COCO's ``bbob`` suite (the observer accepts no others).
 COCO_DIMENSIONS = (2, 3, 5, 10, 20, 40)
@@ -92,6 +94,25 @@ def coco_run_key(function_id: int, instance: int, seed: int) -> jax.Array:
     """The typed key of the run of (function, instance, seed): ``fold_in(key(1000 f + i), s)``
     (``benchmarks/bbob.py`` uses the same, common random numbers for every optimiser)."""
     return jax.random.fold_in(jax.random.key(1000 * int(function_id) + int(instance)), int(seed))
+
+
+#: COCO's final target, ``f_opt + 1e-8``: a restart CMA-ES stops there (pycma's ``ftarget``;
+#: COCO records nothing of a run beyond it); a fixed-size run spends its generations.
+FINAL_TARGET = 1e-8
+
+#: Keyword arguments of ``restart_minimize`` that a restart CMA-ES's ``options`` may set.
+RESTART_OPTIONS = ("sigma0", "bound_penalty", "max_restarts", "tolerances")
+
+
+def _restart_variant(algorithm) -> str | None:
+    """``"ipop"`` / ``"bipop"`` for the restart CMA-ES names, else None."""
+    if not isinstance(algorithm, str):
+        return None
+    try:
+        from .restart import is_restart_algorithm
+    except ImportError:  # pragma: no cover - a build without the restart CMA-ES
+        return None
+    return algorithm.lower().split("-")[0] if is_restart_algorithm(algorithm) else None
 
 
 def _import_cocoex():
@@ -137,18 +158,21 @@ def _observer_options(path: str, label: str, info: str) -> str:
             f'algorithm_info: "{info}"')
 
 
-def _make_trace(strategy: Strategy, functions, chunk: int) -> tuple[Callable, Callable]:
-    """``(init(key, lower, upper, params) -> carry, chunk(carry, params, data) -> (carry,
-    (populations (chunk, P, D), fitness (chunk, P), best-so-far (chunk,))))``, jitted: the
-    generations of ``make_run`` (the same key splits, ask / evaluate / tell) with every
-    population kept."""
+def _strategy_runner(strategy: Strategy, functions, chunk: int) -> Callable:
+    """``run(key, lower, upper, data, generations) -> iterator of (candidates (n, D), our
+    fitness (n,), best-so-far after the generation, restart before it)``: the generations of
+    ``make_run`` (the same key splits, ask / evaluate / tell), in jitted chunks of ``chunk``
+    generations that keep every population."""
     fitness_fn = make_switch_fitness(functions)
+    params = strategy.default_params
 
-    def init(key, lower, upper, params):
+    @jax.jit
+    def init(key, lower, upper):
         k_init, k_run = jax.random.split(key)
         return k_run, strategy.init(k_init, lower, upper, params)
 
-    def run_chunk(carry, params, data):
+    @jax.jit
+    def run_chunk(carry, data):
         def generation(carry, _):
             key, state = carry
             key, k_ask, k_fitness = jax.random.split(key, 3)
@@ -160,7 +184,73 @@ def _make_trace(strategy: Strategy, functions, chunk: int) -> tuple[Callable, Ca
 
         return jax.lax.scan(generation, carry, None, length=chunk)
 
-    return jax.jit(init), jax.jit(run_chunk)
+    def run(key, lower, upper, data, generations, target):
+        del target  # a fixed number of generations
+        carry = init(key, lower, upper)
+        done = 0
+        while done < generations:
+            carry, (populations, fitness, best) = run_chunk(carry, data)
+            populations, fitness, best = (np.asarray(a, np.float64)
+                                          for a in (populations, fitness, best))
+            for g in range(min(chunk, generations - done)):  # extra generations: dropped
+                yield populations[g], fitness[g], float(best[g]), False
+            done += chunk
+
+    return run
+
+
+def _from_bits(bits, dtype) -> np.ndarray:
+    """Float64 values from ``bitcast_convert_type(x, uint32)`` of an ``x`` of ``dtype``
+    (float64: pairs of words, ``(..., 2)``)."""
+    bits = np.ascontiguousarray(bits)
+    if np.dtype(dtype) == np.float64:
+        return bits.view(np.float64)[..., 0]
+    return bits.view(np.dtype(dtype)).astype(np.float64)
+
+
+def _restart_runner(variant: str, dimension: int, functions, options: Mapping) -> Callable:
+    """The same iterator for a restart CMA-ES run (:mod:`ieho_jax.optimizers.restart`):
+    every evaluated population is sent to the host by an ordered ``io_callback`` inside the
+    fitness (one fitness object per runner, so its compiled chunks are reused by every run);
+    the padded candidates beyond a generation's evaluation count are dropped and the restart
+    boundaries come from the run's log."""
+    from jax.experimental import io_callback
+
+    from . import restart
+
+    fitness_fn = make_switch_fitness(functions)
+    records: list = []
+
+    def record(population_bits, fitness_bits, dtype):
+        records.append((_from_bits(population_bits, dtype), _from_bits(fitness_bits, dtype)))
+
+    def fitness_and_record(population, data):
+        fitness = fitness_fn(population, data)
+        # as raw bits: a float64 callback argument can reach the host as float32 when x64 is
+        # on only in a context (seen inside the restart's scan and cond)
+        io_callback(functools.partial(record, dtype=population.dtype), None,
+                    jax.lax.bitcast_convert_type(population, jnp.uint32),
+                    jax.lax.bitcast_convert_type(fitness, jnp.uint32), ordered=True)
+        return fitness
+
+    def run(key, lower, upper, data, max_evaluations, target):
+        records.clear()
+        result = restart.restart_minimize(
+            fitness_and_record, (lower, upper), variant, max_evaluations=max_evaluations,
+            key=key, fitness_args=(data,), target_fitness=target, **options)
+        evaluations = np.asarray(result.evaluation_history[:, 0], np.int64)
+        counts = np.diff(np.concatenate([[0], evaluations]))
+        starts = np.cumsum([0] + [r["generations"] for r in result.restarts])[:-1]
+        if len(records) != len(counts) or starts[-1] >= max(len(counts), 1):
+            raise RuntimeError(f"restart run: {len(records)} evaluated generations recorded, "
+                               f"{len(counts)} in its history")  # pragma: no cover
+        history = np.asarray(result.history, np.float64)
+        restarted = set(starts[1:].tolist())
+        for g, ((population, fitness), n) in enumerate(zip(records, counts)):
+            yield population[:n], fitness[:n], float(history[g]), g in restarted
+        records.clear()
+
+    return run
 
 
 def write_coco_data(
@@ -171,7 +261,7 @@ def write_coco_data(
     instances: Sequence[int] = (1, 2, 3, 4, 5),
     *,
     budget_multiplier: float = 1e4,
-    population_size: int = 40,
+    population_size: int | None = None,
     seeds: Sequence[int] = (0,),
     options: Mapping[str, Any] | None = None,
     label: str | None = None,
@@ -185,15 +275,20 @@ def write_coco_data(
     Args:
       folder: a new (or empty) folder; COCO writes its ``bbobexp_f<F>.info`` files and
         ``data_f<F>/`` there. ``python -m cocopp folder`` post-processes it.
-      algorithm: a registered optimiser name or a factory (as ``get_optimizer`` takes).
+      algorithm: a registered optimiser name or a factory (as ``get_optimizer`` takes), or a
+        restart CMA-ES, ``"ipop-cmaes"`` / ``"bipop-cmaes"``
+        (:mod:`ieho_jax.optimizers.restart`), which runs on ``max_evaluations`` = budget x D
+        and whose restarts are signalled to COCO's observer.
       dimensions: some of COCO's ``bbob`` dimensions (:data:`COCO_DIMENSIONS`).
       functions: BBOB function ids (1-24).
       instances: COCO instance ids (1-5 are COCO's first five).
       budget_multiplier: evaluations per run / D; a run is ``G = floor(budget D / P)``
-        generations of ``P`` candidates.
-      population_size: P.
+        generations of ``P`` candidates (a restart run: at most ``budget D`` evaluations).
+      population_size: P (default 40); of a restart CMA-ES its first λ (default its own,
+        ``4 + floor(3 ln D)``).
       seeds: runs per instance (each a separate COCO trial of that instance).
-      options: static options of the optimiser's factory (e.g. ``num_clans``).
+      options: static options of the optimiser's factory (e.g. ``num_clans``); of a restart
+        CMA-ES, keyword arguments of ``restart_minimize`` (``sigma0``, ``max_restarts``, ...).
       label: the algorithm's name in the COCO files (``algorithm_name``; cocopp's legend);
         default the algorithm's name. No white space.
       algorithm_info: the ``.info`` files' comment line.
@@ -209,8 +304,12 @@ def write_coco_data(
     The runs are in float64 (``jax.enable_x64`` inside): COCO's targets go to ``f_opt + 1e-8``.
     """
     path = _check_folder(folder)
-    factory = get_factory(algorithm)
-    name = algorithm_name(algorithm)
+    restart_variant = _restart_variant(algorithm)
+    if restart_variant is None:
+        factory = get_factory(algorithm)
+        name = algorithm_name(algorithm)
+    else:
+        name = algorithm.lower()
     label = name if label is None else label
     if not isinstance(label, str) or not label or any(c.isspace() for c in label):
         raise ParameterError(f"{{label}} must be a non-empty name without white space, got "
@@ -226,7 +325,9 @@ def write_coco_data(
     functions = _check_ids("functions", functions, 1, 24)
     instances = _check_ids("instances", instances, 1)
     seeds = _check_ids("seeds", seeds, 0)
-    population_size = check_int("population_size", population_size, 2)
+    if population_size is not None or restart_variant is None:
+        population_size = check_int("population_size",
+                                    40 if population_size is None else population_size, 2)
     chunk = check_int("chunk_generations", chunk_generations, 1)
     if isinstance(budget_multiplier, bool) or not isinstance(
             budget_multiplier, (int, float, np.integer, np.floating)) or not (
@@ -234,7 +335,7 @@ def write_coco_data(
         raise ParameterError(f"{{budget_multiplier}} must be a positive number, got "
                              f"{budget_multiplier!r}", "budget_multiplier")
     for d in dims:
-        if budget_multiplier * d < population_size:
+        if budget_multiplier * d < (population_size or 1):
             raise ParameterError(f"{{budget_multiplier}} {budget_multiplier:g} x D = {d} is "
                                  f"less than one generation of P = {population_size}",
                                  "budget_multiplier")
@@ -242,7 +343,8 @@ def write_coco_data(
         raise ParameterError(f"{{tolerance}} must be a number >= 0, got {tolerance!r}",
                              "tolerance")
     options = dict(options or {})
-    valid = [k for k in static_option_names(algorithm) if k != "num_generations"]
+    valid = (RESTART_OPTIONS if restart_variant is not None else
+             [k for k in static_option_names(algorithm) if k != "num_generations"])
     unknown = [k for k in options if k not in valid]
     if unknown:
         raise ParameterError(f"unknown {{options}} {unknown} for {name!r}; valid: {valid}",
@@ -264,12 +366,17 @@ def write_coco_data(
         if written != path:  # pragma: no cover - only if COCO changes its naming
             raise RuntimeError(f"COCO writes to {written!r}, not to {path!r}")
         for d in dims:
-            generations = int(budget_multiplier * d // population_size)
-            strategy = with_invariants(check_strategy(factory(
-                population_size, d, num_generations=generations, **options)))
-            params = strategy.default_params
-            init, run_chunk = _make_trace(strategy, functions, chunk)
             lower, upper = np.full(d, LOWER), np.full(d, UPPER)
+            if restart_variant is not None:
+                budget = int(budget_multiplier * d)
+                run = _restart_runner(restart_variant, d, functions, {
+                    **options, **({} if population_size is None
+                                  else {"population_size": population_size})})
+            else:
+                budget = int(budget_multiplier * d // population_size)  # generations
+                strategy = with_invariants(check_strategy(factory(
+                    population_size, d, num_generations=budget, **options)))
+                run = _strategy_runner(strategy, functions, chunk)
             for f in functions:
                 for i in instances:
                     f_opt = float(bbob_problem(f, d, i).f_opt)
@@ -279,13 +386,13 @@ def write_coco_data(
                         problem = suite.get_problem_by_function_dimension_instance(f, d, i)
                         problem.observe_with(observer)
                         try:
-                            run = _replay(problem, init, run_chunk, coco_run_key(f, i, s),
-                                          lower, upper, params, data, generations, chunk,
-                                          tolerance)
+                            replayed = _replay(problem, observer, run(
+                                coco_run_key(f, i, s), lower, upper, data, budget,
+                                f_opt + FINAL_TARGET), tolerance)
                         finally:
                             problem.free()
                         record = CocoRun(function=f, dimension=d, instance=i, seed=s,
-                                         f_opt=f_opt, **run)
+                                         f_opt=f_opt, **replayed)
                         runs.append(record)
                         if progress is not None:
                             progress(record)
@@ -293,30 +400,26 @@ def write_coco_data(
     return CocoExport(folder=path, label=label, runs=tuple(runs))
 
 
-def _replay(problem, init, run_chunk, key, lower, upper, params, data, generations: int,
-            chunk: int, tolerance: float) -> dict:
-    """Run one optimisation and feed every candidate, in order, to the observed ``problem``."""
-    carry = init(key, lower, upper, params)
-    history, sizes = [], []
+def _replay(problem, observer, generations, tolerance: float) -> dict:
+    """Feed every candidate of ``generations`` (the runner's iterator), in order, to the
+    observed ``problem``; a restart is signalled before its first candidate."""
+    history, sizes, restarts = [], [], []
     worst = 0.0
-    done = 0
-    while done < generations:
-        carry, (populations, fitness, best) = run_chunk(carry, params, data)
-        populations, fitness = np.asarray(populations, np.float64), np.asarray(fitness,
-                                                                              np.float64)
-        take = min(chunk, generations - done)  # the last chunk's extra generations: dropped
-        for g in range(take):
-            coco = np.array([problem(x) for x in populations[g]])
-            difference = np.abs(coco - fitness[g]) / np.maximum(1.0, np.abs(coco))
-            worst = max(worst, float(np.max(difference)))
-            if worst > tolerance:
-                raise RuntimeError(
-                    f"our fitness and COCO's differ by {worst:.3g} (relative) on "
-                    f"{problem.id} at generation {done + g}: is x64 on and the instance right?")
-        history.append(np.asarray(best, np.float64)[:take])
-        sizes.append(np.full(take, populations.shape[1], np.int64))
-        done += take
+    for g, (candidates, ours, best, restarted) in enumerate(generations):
+        if restarted:
+            observer.signal_restart(problem)
+            restarts.append(g)
+        coco = np.array([problem(x) for x in candidates])
+        difference = np.abs(coco - ours) / np.maximum(1.0, np.abs(coco))
+        worst = max(worst, float(np.max(difference, initial=0.0)))
+        if worst > tolerance:
+            raise RuntimeError(
+                f"our fitness and COCO's differ by {worst:.3g} (relative) on {problem.id} at "
+                f"generation {g}: is x64 on and the instance right?")
+        history.append(best)
+        sizes.append(len(candidates))
     return dict(evaluations=int(problem.evaluations),
                 best_f=float(problem.best_observed_fvalue1),
-                history=np.concatenate(history), population_sizes=np.concatenate(sizes),
-                restarts=np.zeros(0, np.int64), max_relative_difference=worst)
+                history=np.asarray(history, np.float64),
+                population_sizes=np.asarray(sizes, np.int64),
+                restarts=np.asarray(restarts, np.int64), max_relative_difference=worst)
