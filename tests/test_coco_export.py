@@ -92,3 +92,34 @@ def test_bad_input_is_refused_before_running(tmp_path):
     with pytest.raises(ParameterError, match="options"):
         write_coco_data(tmp_path / "new", "pso", [2], [1], options={"num_clans": 2})
     assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.slow
+def test_restart_cmaes_replay_signals_restarts(tmp_path):
+    """IPOP-CMA-ES: COCO counts exactly the evaluations the run made (never the padding), a
+    restart is signalled at each restart boundary and the run stops at the final target."""
+    restart = pytest.importorskip("ieho_jax.optimizers.restart")
+    cocopp = pytest.importorskip("cocopp")
+    from ieho_jax.optimizers.coco import FINAL_TARGET, write_coco_data
+
+    budget = 600  # 1200 evaluations in 2-D: λ = 6, 12, 24, ... until spent
+    export = write_coco_data(tmp_path / "ipop", "ipop-cmaes", [2], [1, 21], [1],
+                             budget_multiplier=budget)
+    sphere, gallagher = export.runs
+    for r in export.runs:
+        assert r.evaluations == int(r.population_sizes.sum()) <= budget * 2
+        assert r.max_relative_difference < 1e-12
+        assert np.all(np.diff(r.history) <= 0)
+    # the sphere is solved: the run stops at f_opt + 1e-8, within its first restarts
+    assert sphere.best_f - sphere.f_opt <= FINAL_TARGET and sphere.evaluations < budget * 2
+    # Gallagher's 101 peaks (instance 1) is not solved in 1200 evaluations: restarts happen,
+    # each on a larger population, and the budget is spent exactly
+    assert gallagher.evaluations == budget * 2 and gallagher.restarts.size >= 1
+    sizes = [gallagher.population_sizes[a] for a in [0, *gallagher.restarts.tolist()]]
+    assert sizes == sorted(sizes) and sizes[1] == 2 * sizes[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = {d.funcId: d for d in cocopp.pproc.DataSetList(export.folder)}
+    assert ds[21].maxevals[0] == gallagher.evaluations
+    assert ds[21].finalfunvals[0] == pytest.approx(gallagher.best_f - gallagher.f_opt, rel=1e-8)
+    del restart
