@@ -83,3 +83,26 @@ def test_history_encoding_round_trip():
     rts = bench.runtimes(np.stack([h, h - 10.0]), population=4)
     # target 10^2 reached at generation 0 (4 evaluations); 10^-8 never by the first run
     assert rts[0, 0] == 4 and np.isinf(rts[0, -1]) and rts[1, -1] == 4
+
+
+def test_evaluation_cells_round_trip(tmp_path):
+    """Cells of runs without a fixed P (the restart CMA-ES): stored at the generations where the
+    best-so-far changed, read back, runtimes = evaluations after the first generation within
+    each target."""
+    import bbob as bench
+
+    f_opt = np.array([10.0, -3.0])
+    runs = [(np.array([6, 12, 18, 30, 42]), 10.0 + np.array([50.0, 50.0, 0.5, 0.5, 1e-9])),
+            (np.array([8, 16, 24]), -3.0 + np.array([200.0, 5.0, 5.0]))]
+    path = str(tmp_path / "cell.npz")
+    bench.save_evaluation_cell(path, {"seeds": [0], "label": "x"}, runs, f_opt)
+    meta, stored, fo = bench.load_cell(path)
+    assert meta["resolution"] == "evaluations" and meta["label"] == "x"
+    np.testing.assert_array_equal(fo, f_opt)
+    assert [e.tolist() for e, _ in stored] == [[6, 18, 42], [8, 16]]
+    rts, final = bench.evaluation_runtimes(stored, f_opt)
+    targets = 10.0 ** bench.TARGET_EXPONENTS
+    expect0 = np.where(targets >= 50.0, 6, np.where(targets >= 0.5, 18, 42.0))
+    expect1 = np.where(targets >= 200.0, 8, np.where(targets >= 5.0, 16, np.inf))
+    np.testing.assert_array_equal(rts, np.stack([expect0, expect1]))
+    np.testing.assert_allclose(final, [1e-9, 5.0], rtol=1e-6)
