@@ -3,6 +3,7 @@
     python benchmarks/bbob.py                  # full: see the defaults below
     python benchmarks/bbob.py --tiny           # smoke test: 2 functions, D = 2, 2 optimisers
     python benchmarks/bbob.py --dims 2 5 --functions 1 8 15 --algorithms pso cmaes
+    python benchmarks/bbob.py --algorithms ipop-cmaes evosax-cma_es cmaes --coco-data DIR --cocopp
 
 Setup (COCO's ``bbob`` suite, as ``ieho_jax.problems.bbob`` reproduces it):
 
@@ -41,11 +42,23 @@ Outputs (``--out``, default ``benchmarks/out/bbob/``):
   rerun skips cells whose file exists with the same configuration (resumable; files are
   written atomically); ``--summary-only`` rebuilds the tables and figures from them.
 
-COCO's own data format for ``cocopp`` is NOT written: its ``.dat`` / ``.tdat`` / ``.info``
-records hold, per evaluation at which a target is hit, the exact evaluation number and the
-current f-value and solution, which a generation-level best-so-far history does not have
-(runtimes here are known to within one generation and no solutions are kept); files that look
-like cocopp data but are not exactly it would be worse than none.
+COCO's own data format for ``cocopp`` (``--coco-data DIR``): a best-so-far history per
+generation is not COCO data (COCO's ``.dat`` / ``.tdat`` / ``.info`` records hold the exact
+evaluation at which each target was hit, its f-value and solution), so the runs are *replayed*
+instead: ``ieho_jax.optimizers.coco.write_coco_data`` reruns each label's runs (the same keys:
+the same runs as the cells) and feeds every candidate, in order, to a ``cocoex.Problem`` with
+the ``bbob`` observer attached, into ``DIR/<label>`` (``DIR/<label>.json``: its configuration;
+a folder written with the same one is skipped). ``--cocopp`` then runs ``cocopp`` on those
+folders against ``refalgs/best2009-bbob`` (shipped with cocopp), ECDFs only, and copies its
+all-function ECDF per dimension to ``cocopp_ecdf_d<D>.png`` beside ours.
+
+Restart CMA-ES (``ipop-cmaes``, ``bipop-cmaes``, when ``ieho_jax.optimizers.restart`` is
+there): no fixed P or G; a run gets ``max_evaluations = budget D`` evaluations with its own
+population sizes (``4 + floor(3 ln D)`` first) and stops at ``f_opt + 1e-8`` (COCO's final
+target; nothing beyond it counts). Its cells come from the COCO export's runs (into
+``--coco-data`` or ``out/coco``), stored at evaluation resolution (the evaluations after every
+generation where the best-so-far changed). ``evosax-<name>`` labels run
+``from_evosax(<name>)`` (registered on the fly when evosax is installed).
 
 One compilation per (optimiser, dimension): the function id reaches ``lax.switch``
 (``make_switch_fitness`` over the functions to run) as a traced scalar and the instances' data
@@ -553,6 +566,38 @@ def coco_export(coco_root, out, label, dims, functions, instances, seeds, popula
     atomic_write_json(marker, dict(config=config, complete=True))
 
 
+def run_cocopp(coco_root: str, labels, out: str, dims) -> list[str]:
+    """``cocopp`` on the COCO folders of ``labels`` against the reference that ships with it
+    (``refalgs/best2009-bbob.tar.gz``; offline: its archive look-ups only warn), ECDFs only
+    (``--rld-only --no-rld-single-fcts``), PNG; the all-functions ECDF per dimension is copied to
+    ``out/cocopp_ecdf_d<D>.png``. Returns those paths."""
+    import glob
+    import shutil
+    import warnings
+
+    import cocopp
+
+    folders = [os.path.join(coco_root, x) for x in labels]
+    missing = [f for f in folders if not os.path.exists(f + ".json")]
+    if missing:
+        raise SystemExit(f"no COCO data for {missing}: run with --coco-data first")
+    reference = os.path.join(os.path.dirname(cocopp.__file__), "refalgs", "best2009-bbob.tar.gz")
+    target = os.path.join(out, "cocopp")
+    cocopp.genericsettings.figure_file_formats = ["png"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cocopp.main(["--rld-only", "--no-rld-single-fcts", "--no-interactive", "--no-svg",
+                     "-o", target, *folders, reference])
+    paths = []
+    for d in dims:
+        found = sorted(glob.glob(os.path.join(target, "*", f"pprldmany_{d:02d}D_noiselessall.png")),
+                       key=os.path.getmtime)
+        if found:
+            paths.append(os.path.join(out, f"cocopp_ecdf_d{d:02d}.png"))
+            shutil.copyfile(found[-1], paths[-1])
+    return paths
+
+
 def restart_cells_done(out, label, dims, functions, instances, seeds,
                        budget_multiplier) -> bool:
     name, static = variants()[label]
@@ -650,6 +695,9 @@ def parse_args(argv=None):
     parser.add_argument("--coco-data", metavar="DIR",
                         help="also write every optimiser's runs in COCO's data format to "
                              "DIR/<label> (replayed through cocoex; for python -m cocopp)")
+    parser.add_argument("--cocopp", action="store_true",
+                        help="then run cocopp on the --coco-data folders of --algorithms "
+                             "against best2009 (ECDFs only, out/cocopp; needs --coco-data)")
     parser.add_argument("--summary-only", action="store_true",
                         help="only rebuild the tables and figures from the stored cells")
     args = parser.parse_args(argv)
@@ -673,6 +721,8 @@ def parse_args(argv=None):
         parser.error("need functions in 1..24, dims >= 2, instances >= 1 and seeds >= 1")
     if args.population < 2 or args.budget_multiplier <= 0:
         parser.error("need population >= 2 and budget-multiplier > 0")
+    if args.cocopp and not args.coco_data:
+        parser.error("--cocopp needs --coco-data DIR (where the COCO folders are)")
     if args.coco_data and not set(args.dims) <= set(coco_module.COCO_DIMENSIONS):
         parser.error(f"--coco-data needs COCO's dimensions {list(coco_module.COCO_DIMENSIONS)}")
     return args
@@ -716,6 +766,10 @@ def main(argv=None) -> dict:
     atomic_write_text(os.path.join(out, "bbob_table.md"), table)
     atomic_write_json(os.path.join(out, "bbob_summary.json"), summary)
     figures = plot_ecdfs(out, summary, args.algorithms, args.dims)
+    if args.cocopp:
+        t1 = time.perf_counter()
+        figures += run_cocopp(os.path.abspath(args.coco_data), args.algorithms, out, args.dims)
+        log(f"[bbob] cocopp took {time.perf_counter() - t1:.0f} s")
     print(table)
     log(f"[bbob] done in {summary['total_s'] / 60:.1f} min; wrote {out}/bbob_table.md, "
         f"bbob_summary.json, {', '.join(os.path.basename(p) for p in figures)}")
