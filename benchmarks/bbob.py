@@ -577,10 +577,19 @@ def run_cocopp(coco_root: str, labels, out: str, dims) -> list[str]:
 
     import cocopp
 
-    folders = [os.path.join(coco_root, x) for x in labels]
-    missing = [f for f in folders if not os.path.exists(f + ".json")]
-    if missing:
-        raise SystemExit(f"no COCO data for {missing}: run with --coco-data first")
+    folders = []
+    for label in labels:
+        folder = os.path.join(coco_root, label)
+        if not os.path.exists(folder + ".json"):
+            log(f"[bbob] cocopp: no COCO data of {label} in {coco_root} (left out)")
+            continue
+        with open(folder + ".json") as fh:
+            if not json.load(fh).get("complete"):
+                log(f"[bbob] cocopp: the COCO data of {label} is incomplete (an interrupted "
+                    "export): cocopp sees only the runs written")
+        folders.append(folder)
+    if not folders:
+        raise SystemExit(f"no COCO data in {coco_root}: run with --coco-data first")
     reference = os.path.join(os.path.dirname(cocopp.__file__), "refalgs", "best2009-bbob.tar.gz")
     target = os.path.join(out, "cocopp")
     cocopp.genericsettings.figure_file_formats = ["png"]
