@@ -56,7 +56,7 @@ GROUPS = {
 }
 SIGMA0 = 0.3  # of the box width
 LOWER, UPPER = -5.0, 5.0
-TINY = dict(dims=[2], functions=[1, 3], instances=[1], budget=200.0)
+TINY = dict(dims=[2], functions=[1], instances=[1], budget=1e3)
 
 
 def log(message: str) -> None:
@@ -209,9 +209,15 @@ def summarise(out, dims, functions, instances, budget_multiplier, impls) -> dict
         for d in dims:
             for group, fids in list(GROUPS.items()) + [("all", range(1, 25))]:
                 fs = [f for f in fids if f in functions]
+                # only functions every implementation has run: a side-by-side comparison
+                paired = [f for f in fs if all(os.path.exists(cell_path(out, i, variant, d, f))
+                                               for i in impls)]
+                complete = paired == fs
+                fs = paired
                 if not fs:
                     continue
-                row = dict(variant=variant, dimension=d, group=group, functions=fs)
+                row = dict(variant=variant, dimension=d, group=group, functions=fs,
+                           all_functions=complete)
                 for impl in impls:
                     runs, complete, budget = [], True, math.inf
                     for f in fs:
@@ -240,11 +246,17 @@ def summarise(out, dims, functions, instances, budget_multiplier, impls) -> dict
 def format_table(summary, impls) -> str:
     head = ["variant", "D", "group"] + [f"{i} {m:g}·D" for m in TABLE_BUDGETS for i in impls]
     lines = ["Fraction of COCO's 51 targets reached (instances "
-             f"{summary['instances']}, budget {summary['budget_multiplier']:g}·D; '-' beyond "
-             "the budget run; '*' incomplete cell set)", "",
+             f"{summary['instances']}; '-' beyond the budget the cells were run with; '*' "
+             "incomplete cell set)", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in summary["rows"]:
-        cells = [row["variant"], str(row["dimension"]), row["group"]]
+        group = row["group"]
+        if not row.get("all_functions", True):
+            group += " (f" + ",".join(str(f) for f in row["functions"]) + " only)"
+            if "all" in row["group"] and len(row["functions"]) > 12:
+                missing = sorted(set(range(1, 25)) - set(row["functions"]))
+                group = row["group"] + " (without f" + ",".join(map(str, missing)) + ")"
+        cells = [row["variant"], str(row["dimension"]), group]
         for m in TABLE_BUDGETS:
             for impl in impls:
                 v = row[impl][f"{m:g}"]

@@ -80,7 +80,8 @@ def test_bipop_alternates_regimes_with_pycma_budget_rule(bipop):
     regimes = [r["regime"] for r in log]
     assert "small" in regimes and "large" in regimes
     small, large = [log[0]["evaluations"]], []
-    max_iter0 = R.default_max_iterations(LAM0, D)
+    max_iter0 = R.default_max_iterations(4 + 3 * math.log(D), D)  # pycma: its float popsize
+    assert max_iter0 == 1620 and log[0]["max_iterations"] == max_iter0
     for r in log[1:]:
         expected = "small" if sum(small) < max(1, sum(large)) else "large"
         assert r["regime"] == expected
@@ -145,7 +146,8 @@ def state(c, **kw):
     import jax
 
     s = R.init_carry(jax.random.key(0), jnp.full((D,), 0.5), c, D)
-    s = s._replace(generation=jnp.int32(50), evaluations=jnp.int32(300), best_fitness=jnp.float32(1.0),
+    s = s._replace(generation=jnp.int32(50), evaluations=jnp.int32(300),
+                   best_fitness=jnp.float32(1.0),
                    hist=s.hist.at[:].set(jnp.arange(s.hist.shape[0], dtype=jnp.float32)))
     return s._replace(**{k: (jnp.asarray(v, getattr(s, k).dtype)) for k, v in kw.items()})
 

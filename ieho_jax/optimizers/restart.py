@@ -43,6 +43,19 @@ from ieho_jax.util.errors import ParameterError
 from .base import check_box, sanitize_fitness
 from .cmaes import cmaes_constants, penalized_fitness
 
+__all__ = [
+    "CHUNK",
+    "DEFAULT_TOLERANCES",
+    "RESTART_ALGORITHMS",
+    "STOP_RULES",
+    "RestartResult",
+    "default_population_size",
+    "is_restart_algorithm",
+    "make_restart_chunk",
+    "padded_size",
+    "restart_minimize",
+]
+
 #: The restart algorithms by name.
 RESTART_ALGORITHMS = ("ipop-cmaes", "bipop-cmaes")
 #: Generations per compiled chunk of a restart.
@@ -74,7 +87,8 @@ def padded_size(population_size: int) -> int:
 
 
 def default_max_iterations(population_size: int, num_dims: int) -> int:
-    """pycma's ``maxiter`` default, ``100 + 150 (D + 3)² // sqrt(λ)``."""
+    """pycma's ``maxiter`` default, ``100 + 150 (D + 3)² // sqrt(λ)`` (λ may be pycma's float
+    default popsize ``4 + 3 ln D``)."""
     return int(100 + 150 * (num_dims + 3) ** 2 // population_size**0.5)
 
 
@@ -349,8 +363,9 @@ def chunk_fn(fitness_fn, lam_pad: int, d: int, fitness_takes_key: bool = False) 
 
 
 class RestartResult(NamedTuple):
-    """A restart run's result; the first five fields as :class:`~ieho_jax.optimizers.run.
-    OptimizeResult` (``state`` is None: there is no single strategy state)."""
+    """A restart run's result: the first five fields as ``OptimizeResult``'s (``state`` is
+    None: there is no single strategy state), then the per-evaluation history and the
+    restart log."""
 
     best_solution: jax.Array  # (D,)
     best_fitness: jax.Array  # ()
@@ -437,7 +452,11 @@ def restart_minimize(
         key = jax.random.wrap_key_data(key)
     dtype = lower.dtype
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).astype(np.uint32))
-    max_iter0 = default_max_iterations(lam0, d)
+    # pycma evaluates maxiter once, for the first run, with its popsize expression (the float
+    # 4 + 3 ln D for the default λ0), and keeps that value for every later run; the default λ0
+    # given explicitly (as a config records it) gets the same value, so a rerun is identical
+    default = lam0 == default_population_size(d)
+    max_iter0 = default_max_iterations(4 + 3 * math.log(d) if default else lam0, d)
     total = 0
     best_f, best_x = math.inf, np.asarray(lower + 0.5 * (upper - lower))
     evals_hist, best_hist, log = [], [], []
