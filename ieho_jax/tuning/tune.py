@@ -33,6 +33,7 @@ from ieho_jax.sim.task import Task, make_task, task_options
 from ieho_jax.tuning import checkpoint as _ckpt
 from ieho_jax.tuning import compat, engine, reliability
 from ieho_jax.tuning import pareto as _pareto
+from ieho_jax.tuning import restarts as _restarts
 from ieho_jax.tuning.budget import Budget
 from ieho_jax.util.checks import check_int, check_real, float_dtype, jsonable, unavailable_as_none
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
@@ -223,6 +224,7 @@ def tune(
     objectives: Sequence[str] | None = None,
     constraints: Mapping[str, float] | None = None,
     reference_point: Sequence[float] | None = None,
+    max_evaluations: int | None = None,
     **options,
 ) -> TuneResult:
     """Tune a controller's parameters with one optimiser run (docs/model.md#optimisers).
@@ -281,6 +283,9 @@ def tune(
         single-rollout objectives, not gradient algorithms).
       reference_point: the hypervolume's reference point of a multi-objective run (M
         numbers; default 1.1 x the front's nadir).
+      max_evaluations: the evaluation budget: required by "ipop-cmaes" / "bipop-cmaes" (the
+        total over all restarts; population_size is the first run's λ0, default
+        ``4 + ⌊3 ln D⌋``; docs/model.md#restart_cma_es), else ``G = max_evaluations // P``.
       **options: every setting of :class:`~ieho_jax.Task` (``controller``, ``tuned``, ``T``,
         ``tau_max``, ``noise``, ``rho``, ... and the objective's own settings, e.g. the robust
         objective's ``ensemble``; see the Task's table) — and hyper-parameters of the
@@ -299,6 +304,23 @@ def tune(
     task_opts, hp = _split_options(options, hyperparams)
     the_task = make_task(task, scenario=scenario, objective=objective, dt=dt, bounds=bounds,
                           eval_dt=eval_dt, **task_opts)
+    if _restarts.is_restart_algorithm(algorithm):
+        if objectives is not None or constraints or reference_point is not None:
+            raise ParameterError(f"{{objectives}}, {{constraints}} and {{reference_point}} do "
+                                 f"not apply to {algorithm!r} (a single-objective restart "
+                                 "run without constraints)", "objectives", "algorithm")
+        if checkpoint is not None:
+            raise ValueError("checkpoint is not supported for restart algorithms (a restart "
+                             "run is short: rerun it)")
+        n = _restarts.check_restart_budget(algorithm, num_generations, max_evaluations)
+        guard_report(the_task)
+        return _tune_restart(algorithm, the_task, population_size, n,
+                             (budget.seed if budget is not None else 0) if seed is None
+                             else seed, hp, progress, t0, imports, backend)
+    if max_evaluations is not None:
+        num_generations = _restarts.fixed_generations(
+            Budget.of(budget, population_size=population_size).population_size,
+            num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations,
                        seeds=None if seed is None else (seed,))
@@ -396,6 +418,24 @@ def _result(plan, seed, best, best_fitness, history, compile_s, run_s, t0, evalu
         constraints=(_pareto.constraint_report(metrics, plan.constraints)
                      if plan.constraints else None),
     )
+
+
+def _tune_restart(algorithm, task: Task, population_size, max_evaluations, seed, hp,
+                  progress, t0, imports, backend) -> TuneResult:
+    """ipop-cmaes / bipop-cmaes (:mod:`ieho_jax.tuning.restarts`); compile time is inside
+    ``run_time_s`` (each restart compiles its padded size on first use)."""
+    backend = engine.task_backend(backend, task)
+    callback, close = progress_callback(progress, f"{algorithm} {task.scenario.name}")
+    try:
+        out = _restarts.run_restart(algorithm, task, population_size, max_evaluations, seed,
+                                    hp, callback, backend)
+    finally:
+        close()
+    plan = out["plan"]
+    config = tune_config(plan._replace(num_generations=None), seed, imports,
+                         max_evaluations=max_evaluations, restarts=out["restarts"])
+    return _result(plan, seed, out["best"], out["best_fitness"], out["history"], 0.0,
+                   out["run_s"], t0, out["evaluations"], 1, config)
 
 
 def guard_report(task: Task) -> None:
