@@ -153,13 +153,7 @@ def resolve_budget(algorithm, population_size, num_generations, max_evaluations)
     takes ``max_evaluations`` (not ``num_generations``); a fixed-population one takes either,
     ``max_evaluations`` meaning ``G = max_evaluations // P``."""
     if restart.is_restart_algorithm(algorithm):
-        if num_generations is not None:
-            raise ParameterError(f"{algorithm!r} restarts with growing populations: give it "
-                                 "{max_evaluations} (the total evaluations over all restarts), "
-                                 "not {num_generations}", "num_generations", "max_evaluations")
-        if max_evaluations is None:
-            raise ParameterError(f"{algorithm!r} needs {{max_evaluations}} (the total "
-                                 "evaluations over all restarts)", "max_evaluations")
+        restart.check_restart_budget(algorithm, num_generations, max_evaluations)
         return population_size, None
     if population_size is None:
         population_size = DEFAULT_POPULATION_SIZE

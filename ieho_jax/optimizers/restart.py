@@ -76,6 +76,18 @@ def is_restart_algorithm(algorithm) -> bool:
     return isinstance(algorithm, str) and algorithm.lower() in RESTART_ALGORITHMS
 
 
+def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> int:
+    """``max_evaluations`` of a restart run, checked (``num_generations`` refused)."""
+    if num_generations is not None:
+        raise ParameterError(f"{algorithm!r} restarts with growing populations: give it "
+                             "{max_evaluations} (the total evaluations over all restarts), "
+                             "not {num_generations}", "num_generations", "max_evaluations")
+    if max_evaluations is None:
+        raise ParameterError(f"{algorithm!r} needs {{max_evaluations}} (the total evaluations "
+                             "over all restarts)", "max_evaluations")
+    return check_int("max_evaluations", max_evaluations, 1)
+
+
 def default_population_size(num_dims: int) -> int:
     """Hansen's default λ0 = 4 + ⌊3 ln D⌋."""
     return 4 + int(3 * math.log(num_dims))

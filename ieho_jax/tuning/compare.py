@@ -11,8 +11,6 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers.gradient import is_gradient_algorithm
@@ -241,26 +239,8 @@ def run_compare(
             callback, close = (lambda d, t, b, a=algorithm: progress(a, d, t, b)), (lambda: None)
         else:
             callback, close = progress_callback(progress, f"{algorithm} x{len(missing)} seeds")
-        extra: list = [{} for _ in missing]
-        if plan.kind == "restart":  # one host-looped restart run per seed
-            try:
-                runs = _restarts.run_restart_seeds(plan, missing, callback)
-            finally:
-                close()
-            winners = np.stack([r["best"] for r in runs])
-            best_fitness = np.asarray([r["best_fitness"] for r in runs], dtype=float)
-            history = [r["history"] for r in runs]
-            compile_s, run_s = 0.0, sum(r["run_s"] for r in runs)
-            extra = [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]}
-                     for r in runs]
-        else:
-            keys = jnp.stack([jax.random.key(s) for s in missing])
-            try:
-                state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
-            finally:
-                close()
-            winners = engine.natural(plan, state.best_solution)
-            best_fitness = np.asarray(state.best_fitness, dtype=float)
+        winners, best_fitness, history, compile_s, run_s, extra = _restarts.run_plan_seeds(
+            plan, missing, callback, close)
         per_scenario = {}
         for sc in setup.eval_scenarios:
             rows, c = engine.evaluate_values(winners, setup.task.replace(scenario=sc),

@@ -15,6 +15,7 @@ from __future__ import annotations
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ieho_jax.optimizers import restart as _restart
@@ -38,16 +39,8 @@ RESTART_ALGORITHMS = _restart.RESTART_ALGORITHMS
 is_restart_algorithm = _restart.is_restart_algorithm
 
 
-def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> int:
-    """``max_evaluations`` of a restart run, checked (``num_generations`` refused)."""
-    if num_generations is not None:
-        raise ParameterError(f"{algorithm!r} restarts with growing populations: give it "
-                             "{max_evaluations} (the total evaluations over all restarts), "
-                             "not {num_generations}", "num_generations", "max_evaluations")
-    if max_evaluations is None:
-        raise ParameterError(f"{algorithm!r} needs {{max_evaluations}} (the total evaluations "
-                             "over all restarts)", "max_evaluations")
-    return check_int("max_evaluations", max_evaluations, 1)
+#: ``max_evaluations`` of a restart run, checked (``num_generations`` refused).
+check_restart_budget = _restart.check_restart_budget
 
 
 def fixed_generations(population_size: int, num_generations, max_evaluations):
@@ -178,3 +171,28 @@ def grid_names(algorithm: str) -> tuple[list[str], list[str]]:
 def name_of(algorithm) -> str | None:
     """A restart algorithm's recorded name, else None."""
     return algorithm.lower() if is_restart_algorithm(algorithm) else None
+
+
+def run_plan_seeds(plan, seeds, callback, close) -> tuple:
+    """Run ``seeds`` of a compare / sweep plan, a restart plan (one host-looped run per seed)
+    or a fixed-population one (one compiled call): ``(winners (S, D) natural, best_fitness (S,),
+    histories, compile_s, run_s, extra)``, ``extra`` holding per seed what a restart run's
+    record adds (its evaluation count and restart log; ``{}`` otherwise). ``close()`` is
+    called once the runs end (the progress bar's)."""
+    seeds = list(seeds)
+    try:
+        if plan.kind == "restart":
+            runs = run_restart_seeds(plan, seeds, callback)
+        else:
+            keys = jnp.stack([jax.random.key(s) for s in seeds])
+            state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
+    finally:
+        close()
+    if plan.kind == "restart":
+        return (np.stack([r["best"] for r in runs]),
+                np.asarray([r["best_fitness"] for r in runs], dtype=float),
+                [r["history"] for r in runs], 0.0, sum(r["run_s"] for r in runs),
+                [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]} for r in runs])
+    return (engine.natural(plan, state.best_solution),
+            np.asarray(state.best_fitness, dtype=float), history, compile_s, run_s,
+            [{} for _ in seeds])

@@ -34,8 +34,6 @@ import time
 from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 from ieho_jax.optimizers.registry import algorithm_name, get_factory, static_option_names
 from ieho_jax.sharding import num_devices
@@ -391,27 +389,8 @@ def _batch_records(batch: SweepBatch, missing: list, progress, label: str) -> li
             pass
     else:
         callback, close = progress_callback(progress, label)
-    extra: list = [{} for _ in missing]
-    if batch.plan.kind == "restart":  # one host-looped restart run per seed
-        try:
-            runs = _restarts.run_restart_seeds(batch.plan, missing, callback)
-        finally:
-            close()
-        winners = np.stack([r["best"] for r in runs])
-        best_fitness = np.asarray([r["best_fitness"] for r in runs], dtype=float)
-        history = [r["history"] for r in runs]
-        compile_s, run_s = 0.0, sum(r["run_s"] for r in runs)
-        extra = [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]}
-                 for r in runs]
-    else:
-        keys = jnp.stack([jax.random.key(s) for s in missing])
-        try:
-            state, history, compile_s, run_s = engine.run_generations(batch.plan, keys,
-                                                                      callback)
-        finally:
-            close()
-        winners = engine.natural(batch.plan, state.best_solution)
-        best_fitness = np.asarray(state.best_fitness, dtype=float)
+    winners, best_fitness, history, compile_s, run_s, extra = _restarts.run_plan_seeds(
+        batch.plan, missing, callback, close)
     rows, c = engine.evaluate_values(winners, batch.plan.task, backend=batch.plan.backend)
     compile_s += c
     reevaluations, c = reliability.reevaluate(winners, batch.plan.task, with_compile_time=True)
