@@ -1,7 +1,9 @@
 """Our NSGA-II (:mod:`ieho_jax.optimizers.nsga2`) against pymoo's ``NSGA2`` at equal budgets.
 
 Problems (pymoo's definitions, ``pymoo.problems.get_problem``; ours are the same formulas in
-JAX, checked against pymoo's on random points before the runs): ZDT1, ZDT2, ZDT3 (D = 30,
+JAX, checked against pymoo's on random points before the runs; DTLZ2's cosines are written as
+sines of the complementary angle so that they are not negative at the box's edge in float32,
+see :func:`dtlz2`): ZDT1, ZDT2, ZDT3 (D = 30,
 M = 2) and DTLZ2 (D = 12, M = 3). Both run P = 100 for G generations (pymoo: the initial
 population then G - 1 generations of 100 offspring, ``("n_gen", G)``; ours: G generations of
 the convention of ``ieho_jax.optimizers.base``): P * G evaluations each, G = 250 by default.
@@ -53,10 +55,18 @@ def zdt(which: int):
 
 
 def dtlz2(x, m: int = 3):
+    """DTLZ2 (M = 3) with ``cos(x pi / 2)`` written ``sin((1 - x) pi / 2)``: the same function,
+    but exactly 0 at ``x = 1`` in float32, where ``cos(float32(pi / 2)) = -4.4e-8``. With the
+    cosine, a point on the edge ``x_0 = 1`` or ``x_1 = 1`` gets ``f = -4.4e-8 (1 + g)`` < 0,
+    more negative the farther it is from the front (the larger ``g``): no point inside the box
+    dominates it, so such points pile up on the first front and never converge (DTLZ2's
+    hypervolume 2 % below pymoo's, which computes in float64, where ``cos(pi / 2) = +6e-17``
+    and the order of ``g`` is kept)."""
     g = jnp.sum((x[:, m - 1:] - 0.5) ** 2, axis=1)
     a = x[:, : m - 1] * (jnp.pi / 2)
-    f1 = (1 + g) * jnp.cos(a[:, 0]) * jnp.cos(a[:, 1])
-    f2 = (1 + g) * jnp.cos(a[:, 0]) * jnp.sin(a[:, 1])
+    c = (1.0 - x[:, : m - 1]) * (jnp.pi / 2)  # cos(a) = sin(c), >= 0 on the box
+    f1 = (1 + g) * jnp.sin(c[:, 0]) * jnp.sin(c[:, 1])
+    f2 = (1 + g) * jnp.sin(c[:, 0]) * jnp.sin(a[:, 1])
     f3 = (1 + g) * jnp.sin(a[:, 0])
     return jnp.stack([f1, f2, f3], axis=1)
 

@@ -221,6 +221,35 @@ def test_minimize_multi_checks_before_compiling():
                              num_generations=1)
 
 
+def test_benchmark_dtlz2_is_not_negative_at_the_box_edge_in_float32():
+    """benchmarks/nsga2_vs_pymoo.py's DTLZ2 in float32: with ``cos(pi / 2) = -4.4e-8`` a point
+    on the edge x_0 = 1 or x_1 = 1 had f < 0, the more negative the worse its g, so no point
+    dominated the unconverged ones (the hypervolume 2 % below pymoo's)."""
+    import os
+    import sys
+
+    from pymoo.problems import get_problem
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+    from nsga2_vs_pymoo import dtlz2
+
+    x = np.random.default_rng(0).random((64, 12))
+    x[:8, 1] = 1.0  # f1 = 0
+    x[8:16, 0] = 1.0  # f1 = f2 = 0
+    x[16:24, 0] = 0.0  # f3 = 0
+    f = np.asarray(dtlz2(jnp.asarray(x, jnp.float32)))
+    assert f.dtype == np.float32
+    np.testing.assert_allclose(f, get_problem("dtlz2", n_var=12, n_obj=3).evaluate(x),
+                               atol=1e-5)
+    assert np.all(f >= 0)
+    assert np.all(f[:8, 0] == 0) and np.all(f[8:16, :2] == 0) and np.all(f[16:24, 2] == 0)
+    # on the edge x_1 = 1, the point farther from the front (larger g) is dominated
+    near, far = x[0].copy(), x[0].copy()
+    near[2:], far[2:] = 0.5, 0.9
+    fn, ff = np.asarray(dtlz2(jnp.asarray(np.stack([near, far]), jnp.float32)))
+    assert np.all(fn <= ff) and np.any(fn < ff)
+
+
 def test_operators_stay_in_the_box_and_move():
     key = jax.random.key(0)
     lower, upper = jnp.zeros(5), jnp.ones(5)
