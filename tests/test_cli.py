@@ -23,7 +23,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TINY = ["--T", "3", "--dt", "0.01", "--eval-dt", "0.01", "--population-size", "10",
         "--num-generations", "2"]
 CLANS = ["--num-clans", "5"]
-POPULATION = "cmaes, de, eho, gwo, ieho, pso, random"  # the registered population algorithms
+# the registered population algorithms (and the restart variants, which need max_evaluations)
+POPULATION = ("cmaes, de, eho, gwo, ieho, nsga2, pso, random (and with max_evaluations: "
+              "ipop-cmaes, bipop-cmaes)")
 
 
 def env():

@@ -429,7 +429,7 @@ def restart_minimize(
       variant: "ipop" (λ doubles at every restart) or "bipop" (Hansen 2009's two regimes).
       max_evaluations: the total evaluations over all restarts (required).
       population_size: the first run's λ0 (default ``4 + ⌊3 ln D⌋``).
-      seed / key: the run's randomness (one run; ``key`` a typed or raw key).
+      seed: the run's randomness (one run); key: a typed or raw key used instead of seed.
       sigma0: the first run's σ in box-normalised coordinates (fraction of the box width).
       bound_penalty: as CMA-ES's (docs/model.md#cma_es).
       target_fitness: stop everything once the best-so-far is <= this (pycma's ftarget).

@@ -51,7 +51,8 @@ def check_algorithms(algorithms) -> tuple:
                                  "algorithms") from None
     if not algorithms:
         raise ParameterError("{algorithms} must name at least one algorithm", "algorithms")
-    valid = ", ".join(sorted(OPTIMIZERS))
+    valid = ", ".join(sorted(OPTIMIZERS)) + (
+        f" (and with max_evaluations: {', '.join(_restarts.RESTART_ALGORITHMS)})")
     for a in algorithms:
         if _restarts.is_restart_algorithm(a):
             continue

@@ -135,9 +135,11 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
 
 def plan_restart(algorithm: str, task, max_evaluations: int, hyperparams=None,
                  backend: str = "xla"):
-    """An :class:`~ieho_jax.tuning.engine.Plan` of kind ``"restart"`` for compare / sweep:
-    λ0 (``population_size`` among the hyper-parameters, default ``4 + ⌊3 ln D⌋``) as its
-    population_size, ``max_evaluations`` in ``chunks`` (the plan has no generation count)."""
+    """The compare / sweep plan of a restart run (a Plan of kind "restart").
+
+    Its population_size is λ0 (``population_size`` among the hyper-parameters, default
+    ``4 + ⌊3 ln D⌋``) and its ``chunks`` hold ``max_evaluations`` (the plan has no generation
+    count)."""
     hp = dict(hyperparams or {})
     lam0 = hp.pop("population_size", None)
     lam0 = (_restart.default_population_size(task.num_dims) if lam0 is None
