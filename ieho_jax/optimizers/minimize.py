@@ -167,11 +167,7 @@ def resolve_budget(algorithm, population_size, num_generations, max_evaluations)
 
     max_evaluations = check_int("max_evaluations", max_evaluations, 1)
     population_size = check_int("population_size", population_size, 2)
-    if max_evaluations < population_size:
-        raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
-                             f"generation of population_size {population_size}",
-                             "max_evaluations")
-    return population_size, max_evaluations // population_size
+    return population_size, restart.generations_of_budget(population_size, max_evaluations)
 
 
 def _minimize(fitness_fn, bounds, algorithm, population_size, num_generations, seed, key,

@@ -88,6 +88,17 @@ def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> in
     return check_int("max_evaluations", max_evaluations, 1)
 
 
+def generations_of_budget(population_size: int, max_evaluations: int) -> int:
+    """``G = max_evaluations // P`` of a fixed-population run given an evaluation budget
+    (both already checked ints); a ParameterError when the budget is less than one
+    generation."""
+    if max_evaluations < population_size:
+        raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
+                             f"generation of population_size {population_size}",
+                             "max_evaluations")
+    return max_evaluations // population_size
+
+
 def default_population_size(num_dims: int) -> int:
     """Hansen's default λ0 = 4 + ⌊3 ln D⌋."""
     return 4 + int(3 * math.log(num_dims))

@@ -131,16 +131,8 @@ def prepare_compare(
     imports = import_modules(imports)  # before any name is looked up in a registry
     algorithms = check_algorithms(algorithms)
     check_backend(backend)
-    if any(_restarts.is_restart_algorithm(a) for a in algorithms):
-        _restarts.check_restart_budget(
-            next(a for a in algorithms if _restarts.is_restart_algorithm(a)),
-            num_generations, max_evaluations)
-    if max_evaluations is not None and not all(_restarts.is_restart_algorithm(a)
-                                               for a in algorithms):
-        # G = max_evaluations // P for the fixed-P algorithms
-        num_generations = _restarts.fixed_generations(
-            Budget.of(budget, population_size=population_size).population_size,
-            num_generations, max_evaluations)
+    num_generations = _restarts.budget_generations(algorithms, budget, population_size,
+                                                   num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     opts, unknown = task_options(task_opts)

@@ -23,9 +23,11 @@ from ieho_jax.util.checks import check_int
 from ieho_jax.util.errors import ParameterError
 
 from . import engine
+from .budget import Budget
 
 __all__ = [
     "RESTART_HYPERPARAMETERS",
+    "budget_generations",
     "check_restart_budget",
     "fixed_generations",
     "plan_restart",
@@ -53,11 +55,24 @@ def fixed_generations(population_size: int, num_generations, max_evaluations):
         raise ParameterError("give {max_evaluations} or {num_generations}, not both (or "
                              "consistent ones, as a config holds them)", "max_evaluations",
                              "num_generations")
-    if max_evaluations < population_size:
-        raise ParameterError(f"{{max_evaluations}} ({max_evaluations}) is less than one "
-                             f"generation of population_size {population_size}",
-                             "max_evaluations")
-    return max_evaluations // population_size
+    return _restart.generations_of_budget(population_size, max_evaluations)
+
+
+def budget_generations(algorithms, budget, population_size, num_generations,
+                       max_evaluations):
+    """``num_generations`` of a compare / sweep of ``algorithms``: the restart algorithms'
+    budget checked (:func:`check_restart_budget`: ``max_evaluations`` needed,
+    ``num_generations`` refused) and, given ``max_evaluations``, ``G = max_evaluations // P``
+    for the fixed-population ones (:func:`fixed_generations`, P from ``budget`` /
+    ``population_size``)."""
+    restart = [a for a in algorithms if is_restart_algorithm(a)]
+    if restart:
+        check_restart_budget(restart[0], num_generations, max_evaluations)
+    if max_evaluations is not None and len(restart) < len(algorithms):
+        num_generations = fixed_generations(
+            Budget.of(budget, population_size=population_size).population_size,
+            num_generations, max_evaluations)
+    return num_generations
 
 
 def check_hyperparams(algorithm: str, hp: dict) -> dict:
@@ -155,13 +170,8 @@ def plan_restart(algorithm: str, task, max_evaluations: int, hyperparams=None,
 
 def run_restart_seeds(plan, seeds, progress=None) -> list[dict]:
     """One restart run per seed of a ``"restart"`` plan (one after the other)."""
-    out = []
-    for seed in seeds:
-        cb = None if progress is None else (
-            lambda d, t, b: progress(d, t, b))
-        out.append(run_restart(plan.algorithm, plan.task, plan.population_size,
-                               plan.chunks[0], seed, dict(plan.hyper), cb, plan.backend))
-    return out
+    return [run_restart(plan.algorithm, plan.task, plan.population_size, plan.chunks[0], seed,
+                        dict(plan.hyper), progress, plan.backend) for seed in seeds]
 
 
 def grid_names(algorithm: str) -> tuple[list[str], list[str]]:
@@ -185,16 +195,15 @@ def run_plan_seeds(plan, seeds, callback, close) -> tuple:
     try:
         if plan.kind == "restart":
             runs = run_restart_seeds(plan, seeds, callback)
-        else:
-            keys = jnp.stack([jax.random.key(s) for s in seeds])
-            state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
+            return (np.stack([r["best"] for r in runs]),
+                    np.asarray([r["best_fitness"] for r in runs], dtype=float),
+                    [r["history"] for r in runs], 0.0, sum(r["run_s"] for r in runs),
+                    [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]}
+                     for r in runs])
+        keys = jnp.stack([jax.random.key(s) for s in seeds])
+        state, history, compile_s, run_s = engine.run_generations(plan, keys, callback)
     finally:
         close()
-    if plan.kind == "restart":
-        return (np.stack([r["best"] for r in runs]),
-                np.asarray([r["best_fitness"] for r in runs], dtype=float),
-                [r["history"] for r in runs], 0.0, sum(r["run_s"] for r in runs),
-                [{"num_evaluations": r["evaluations"], "restarts": r["restarts"]} for r in runs])
     return (engine.natural(plan, state.best_solution),
             np.asarray(state.best_fitness, dtype=float), history, compile_s, run_s,
             [{} for _ in seeds])

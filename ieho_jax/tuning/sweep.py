@@ -170,15 +170,8 @@ def prepare_sweep(
     check_backend(backend)
     # a scenario named twice is tuned on once (as compare evaluates it once)
     scenarios = tuple(dict.fromkeys(check_scenarios(scenarios)))
-    restart = [a for a in algorithms if _restarts.is_restart_algorithm(a)]
-    if restart:
-        _restarts.check_restart_budget(restart[0], num_generations, max_evaluations)
-    if max_evaluations is not None and not all(_restarts.is_restart_algorithm(a)
-                                               for a in algorithms):
-        # G = max_evaluations // P for the fixed-P algorithms
-        num_generations = _restarts.fixed_generations(
-            Budget.of(budget, population_size=population_size).population_size,
-            num_generations, max_evaluations)
+    num_generations = _restarts.budget_generations(algorithms, budget, population_size,
+                                                   num_generations, max_evaluations)
     budget = Budget.of(budget, population_size=population_size,
                        num_generations=num_generations, seeds=seeds)
     seeds = budget.seeds
