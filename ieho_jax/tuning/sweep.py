@@ -29,7 +29,6 @@ import itertools
 import json
 import os
 import pickle
-import sys
 import time
 from typing import Any, Callable, Iterable, Mapping, NamedTuple, Sequence
 
@@ -57,7 +56,7 @@ from ieho_jax.util.errors import ParameterError, ParameterTypeError
 from ieho_jax.util.files import check_out_file, locked
 from ieho_jax.util.plugins import import_modules, with_imports
 from ieho_jax.util.processes import alone, process_count, process_index, writer_choice
-from ieho_jax.util.progress import progress_callback
+from ieho_jax.util.progress import ProgressBar, progress_callback
 
 # ----------------------------------------------------------------------------------------
 # Validation
@@ -526,7 +525,7 @@ def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[di
             missing = store.missing(batch, setup.seeds)
             if missing:
                 todo.append((_label(batch, len(missing)), batch_spec(setup, batch, missing)))
-        bar = _batch_bar(progress, len(todo))
+        report, close_bar = _batch_bar(progress, len(todo))
         futures = {}
         try:
             for label, spec in todo:
@@ -544,8 +543,8 @@ def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[di
                     records = store.append(records)
                 done += 1
                 best = min([best] + [r["best_fitness"] for r in records])
-                if bar is not None:
-                    bar(label, done, len(todo), best)
+                if report is not None:
+                    report(label, done, len(todo), best)
                 if on_batch is not None:
                     on_batch(label, records)
         except BaseException:
@@ -553,8 +552,7 @@ def _run_on_executor(setup: SweepSetup, executor, progress, on_batch) -> list[di
                 future.cancel()
             raise
         finally:
-            if bar is not None and hasattr(bar, "close"):
-                bar.close()
+            close_bar()
     finally:
         store.close()
     if failures:
@@ -572,29 +570,16 @@ def _one_line(exc: BaseException, limit: int = 300) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-class _BatchBar:
-    """A tqdm bar over finished batches (progress=True with an executor)."""
-
-    def __init__(self, total: int):
-        from tqdm.auto import tqdm
-
-        self.bar = tqdm(total=total, desc="sweep", unit="batch", file=sys.stderr,
-                        dynamic_ncols=True)
-
-    def __call__(self, label, done, total, best) -> None:
-        self.bar.update(done - self.bar.n)
-        self.bar.set_postfix_str(f"best fitness {best:.6g}")
-
-    def close(self) -> None:
-        self.bar.close()
-
-
 def _batch_bar(progress, total: int):
+    """(report or None, close) over the executor's finished batches: ``progress`` itself
+    when callable, a bar of ``total`` batches for progress=True (open at once)."""
     if callable(progress):
-        return progress
+        return progress, lambda: None
     if progress and total:
-        return _BatchBar(total)
-    return None
+        bar = ProgressBar("sweep", unit="batch")
+        bar(0, total)
+        return (lambda label, done, n, best: bar(done, n, best)), bar.close
+    return None, lambda: None
 
 
 def _label(batch: SweepBatch, n: int) -> str:

@@ -14,14 +14,15 @@ COMPILING = "compiling the generation step (first call) ..."
 
 
 class ProgressBar:
-    """A tqdm bar over generations on stderr; call it as ``bar(done, total, best_fitness)``.
+    """A tqdm bar over generations (or another ``unit``) on stderr; call it as
+    ``bar(done, total, best_fitness)`` (``best_fitness`` None: no postfix).
 
     ``start()`` shows ``"<desc>: compiling ..."`` until the first report replaces it with the
     bar; ``close()`` ends both.
     """
 
-    def __init__(self, desc: str = "tuning"):
-        self.desc = desc
+    def __init__(self, desc: str = "tuning", unit: str = "gen"):
+        self.desc, self.unit = desc, unit
         self.bar = None
         self._status = None
 
@@ -42,15 +43,16 @@ class ProgressBar:
             self._status.stop()
             self._status = None
 
-    def __call__(self, done: int, total: int, best: float) -> None:
+    def __call__(self, done: int, total: int, best: float | None = None) -> None:
         from tqdm.auto import tqdm
 
         if self.bar is None:
             self._stop_status()
-            self.bar = tqdm(total=total, desc=self.desc, unit="gen", file=sys.stderr,
+            self.bar = tqdm(total=total, desc=self.desc, unit=self.unit, file=sys.stderr,
                             dynamic_ncols=True)
         self.bar.update(done - self.bar.n)
-        self.bar.set_postfix_str(f"best fitness {best:.6g}")
+        if best is not None:
+            self.bar.set_postfix_str(f"best fitness {best:.6g}")
 
     def close(self) -> None:
         self._stop_status()
