@@ -250,40 +250,42 @@ def _load() -> str:
         return "load average unknown"
 
 
+def _table(rows: list[dict], section: str, header: list[str], cells) -> list[str]:
+    """The Markdown table of every row's ``section`` entries (none: no table);
+    ``cells(row, entry)`` gives one line's cells."""
+    if not any(section in r for r in rows):
+        return []
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for r in rows:
+        for p in r.get(section, []):
+            lines.append("| " + " | ".join(cells(r, p)) + " |")
+    return lines + [""]
+
+
+def _robust_cells(r: dict, p: dict) -> list[str]:
+    layout = p["layout"] if p["block"] is None else f"{p['layout']} ({p['block']})"
+    return [f"{p['population']:,}", f"{p['K'] or '-'}", layout, f"{r['devices']}",
+            f"{p['wall_s']:.4g}", f"{p['wall_ns']:.1f}", f"{p['cpu_ns']:.1f}",
+            f"{p['ratio_wall']:.2f}", f"{p['ratio_cpu']:.2f}"]
+
+
 def markdown(rows: list[dict], cfg: dict, load_before: str, load_after: str) -> str:
     lines = [f"{os.cpu_count()} CPU core(s); {load_before} before, {load_after} after; "
              f"N = {cfg['steps']} steps at dt = 5 ms; median of {cfg['repeats']} interleaved "
              "calls, compile apart; ns per robot-step (wall / process CPU time)", ""]
-    if any("populations" in r for r in rows):
-        lines += ["| P | devices | compile s | run s | ns / robot-step (wall) | "
-                  "ns / robot-step (CPU) |", "|---|---|---|---|---|---|"]
-        for r in rows:
-            for p in r.get("populations", []):
-                lines.append(f"| {p['population']:,} | {r['devices']} | "
-                             f"{p['compile_s']:.2f} | {p['wall_s']:.4g} | "
-                             f"{p['wall_ns']:.1f} | {p['cpu_ns']:.1f} |")
-        lines.append("")
-    if any("robust" in r for r in rows):
-        lines += ["| P | K | layout (realisations per block) | devices | run s | "
-                  "ns / robot-step (wall) | ns / robot-step (CPU) | time / (K x one) wall | "
-                  "CPU |", "|---|---|---|---|---|---|---|---|---|"]
-        for r in rows:
-            for p in r.get("robust", []):
-                layout = p["layout"] if p["block"] is None else f"{p['layout']} ({p['block']})"
-                lines.append(f"| {p['population']:,} | {p['K'] or '-'} | {layout} | "
-                             f"{r['devices']} | {p['wall_s']:.4g} | {p['wall_ns']:.1f} | "
-                             f"{p['cpu_ns']:.1f} | {p['ratio_wall']:.2f} | "
-                             f"{p['ratio_cpu']:.2f} |")
-        lines.append("")
-    if any("seeds" in r for r in rows):
-        lines += ["| seeds S | P | G | devices | compile s | run s | ns / robot-step (wall) | "
-                  "ns / robot-step (CPU) |", "|---|---|---|---|---|---|---|---|"]
-        for r in rows:
-            for p in r.get("seeds", []):
-                lines.append(f"| {p['seeds']} | {p['population']} | {p['generations']} | "
-                             f"{r['devices']} | {p['compile_s']:.2f} | {p['wall_s']:.4g} | "
-                             f"{p['wall_ns']:.1f} | {p['cpu_ns']:.1f} |")
-        lines.append("")
+    ns = ["ns / robot-step (wall)", "ns / robot-step (CPU)"]
+    lines += _table(rows, "populations", ["P", "devices", "compile s", "run s", *ns],
+                    lambda r, p: [f"{p['population']:,}", f"{r['devices']}",
+                                  f"{p['compile_s']:.2f}", f"{p['wall_s']:.4g}",
+                                  f"{p['wall_ns']:.1f}", f"{p['cpu_ns']:.1f}"])
+    lines += _table(rows, "robust", ["P", "K", "layout (realisations per block)", "devices",
+                                     "run s", *ns, "time / (K x one) wall", "CPU"],
+                    _robust_cells)
+    lines += _table(rows, "seeds", ["seeds S", "P", "G", "devices", "compile s", "run s", *ns],
+                    lambda r, p: [f"{p['seeds']}", f"{p['population']}", f"{p['generations']}",
+                                  f"{r['devices']}", f"{p['compile_s']:.2f}",
+                                  f"{p['wall_s']:.4g}", f"{p['wall_ns']:.1f}",
+                                  f"{p['cpu_ns']:.1f}"])
     return "\n".join(lines)
 
 
