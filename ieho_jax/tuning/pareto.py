@@ -169,8 +169,7 @@ def _search_fitness(task: Task, names, cons, noisy: bool, backend: str):
 
 
 def tune_pareto(plan: engine.Plan, names, cons, seed: int, reference_point, t0: float,
-                progress=None, config_extra: Mapping | None = None,
-                config_fn=None) -> ParetoResult:
+                progress=None, config_fn=None) -> ParetoResult:
     """Run ``plan`` (an ``nsga2`` plan: its sizes, hyper-parameters and task) on the metric
     objectives ``names`` under the checked constraints ``cons``; see the module docstring.
     ``config_fn(plan, seed, **extra)`` writes the config (tune's)."""
@@ -208,11 +207,10 @@ def tune_pareto(plan: engine.Plan, names, cons, seed: int, reference_point, t0: 
     if ref is None and len(front):
         ref = default_reference(front)
     hv = nsga2.hypervolume(front, ref) if len(front) else 0.0
-    if progress is not None and callable(progress) and progress is not True:
+    if callable(progress):
         progress(g, g, hv)
     extra = {"objectives": list(names), "constraints": dict(cons),
-             **({} if reference_point is None else {"reference_point": ref.tolist()}),
-             **dict(config_extra or {})}
+             **({} if reference_point is None else {"reference_point": ref.tolist()})}
     for row in eval_metrics:
         row["violation"] = violation_of(row, cons) if cons else 0.0
     return ParetoResult(
