@@ -55,6 +55,7 @@ from ieho_jax.problems.bbob import (
 from ieho_jax.util.checks import check_int
 from ieho_jax.util.errors import ParameterError, ParameterTypeError
 
+from . import restart as _restart
 from .base import Strategy, check_strategy, with_invariants
 from .registry import algorithm_name, get_factory, static_option_names
 
@@ -102,17 +103,6 @@ FINAL_TARGET = 1e-8
 
 #: Keyword arguments of ``restart_minimize`` that a restart CMA-ES's ``options`` may set.
 RESTART_OPTIONS = ("sigma0", "bound_penalty", "max_restarts", "tolerances")
-
-
-def _restart_variant(algorithm) -> str | None:
-    """``"ipop"`` / ``"bipop"`` for the restart CMA-ES names, else None."""
-    if not isinstance(algorithm, str):
-        return None
-    try:
-        from .restart import is_restart_algorithm
-    except ImportError:  # pragma: no cover - a build without the restart CMA-ES
-        return None
-    return algorithm.lower().split("-")[0] if is_restart_algorithm(algorithm) else None
 
 
 def _import_cocoex():
@@ -216,8 +206,6 @@ def _restart_runner(variant: str, dimension: int, functions, options: Mapping) -
     boundaries come from the run's log."""
     from jax.experimental import io_callback
 
-    from . import restart
-
     fitness_fn = make_switch_fitness(functions)
     records: list = []
 
@@ -235,7 +223,7 @@ def _restart_runner(variant: str, dimension: int, functions, options: Mapping) -
 
     def run(key, lower, upper, data, max_evaluations, target):
         records.clear()
-        result = restart.restart_minimize(
+        result = _restart.restart_minimize(
             fitness_and_record, (lower, upper), variant, max_evaluations=max_evaluations,
             key=key, fitness_args=(data,), target_fitness=target, **options)
         evaluations = np.asarray(result.evaluation_history[:, 0], np.int64)
@@ -304,7 +292,7 @@ def write_coco_data(
     The runs are in float64 (``jax.enable_x64`` inside): COCO's targets go to ``f_opt + 1e-8``.
     """
     path = _check_folder(folder)
-    restart_variant = _restart_variant(algorithm)
+    restart_variant = _restart.restart_variant(algorithm)
     if restart_variant is None:
         factory = get_factory(algorithm)
         name = algorithm_name(algorithm)

@@ -76,6 +76,11 @@ def is_restart_algorithm(algorithm) -> bool:
     return isinstance(algorithm, str) and algorithm.lower() in RESTART_ALGORITHMS
 
 
+def restart_variant(algorithm) -> str | None:
+    """``"ipop"`` / ``"bipop"`` for the restart CMA-ES names, else None."""
+    return algorithm.lower().split("-")[0] if is_restart_algorithm(algorithm) else None
+
+
 def check_restart_budget(algorithm: str, num_generations, max_evaluations) -> int:
     """``max_evaluations`` of a restart run, checked (``num_generations`` refused)."""
     if num_generations is not None:
@@ -565,7 +570,7 @@ def minimize_restart(fitness_fn, bounds, algorithm: str, population_size, seed, 
     if unknown:
         raise ValueError(f"{algorithm} has no hyper-parameter {', '.join(unknown)}; its "
                          f"hyper-parameters and options are {list(RESTART_OPTIONS)}")
-    variant = "bipop" if algorithm.lower().startswith("bipop") else "ipop"
+    variant = restart_variant(algorithm)
     lower, upper = check_box(bounds)
     check_restart_args(variant, max_evaluations, population_size, int(lower.shape[0]),
                        hp.get("max_restarts", 9))

@@ -122,7 +122,7 @@ def run_restart(algorithm: str, task, population_size, max_evaluations: int, see
     given = hp.pop("population_size", None)  # a compare / sweep record's λ0
     population_size = given if population_size is None else population_size
     hp = check_hyperparams(algorithm, hp)
-    variant = "bipop" if algorithm.lower().startswith("bipop") else "ipop"
+    variant = _restart.restart_variant(algorithm)
     lam0 = (_restart.default_population_size(task.num_dims) if population_size is None
             else check_int("population_size", population_size, 2))
     plan, fitness = _task_fitness(task, backend)
