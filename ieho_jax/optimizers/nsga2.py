@@ -385,9 +385,7 @@ def _split_fitness(out, p: int, m: int):
     if cv is not None and getattr(cv, "shape", None) != (p,):
         raise ValueError(f"the constraint violation must be shaped ({p},), got "
                          f"{getattr(cv, 'shape', type(cv).__name__)}")
-    f = jnp.asarray(f, float_dtype())
-    cv = jnp.zeros((p,), f.dtype) if cv is None else jnp.asarray(cv, f.dtype)
-    return sanitize(f, cv)
+    return sanitize(jnp.asarray(f, float_dtype()), cv)  # no violation: all feasible
 
 
 def make_mo_run(fitness_fn: Callable, population_size: int, num_dims: int,
