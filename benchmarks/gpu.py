@@ -127,12 +127,14 @@ def _robust_generation(size: int, num: int, backend: str, T: float, reps: int) -
 
 
 def _values(task, size: int):
+    """``size`` candidates uniform in the task's box (float32, key 0)."""
     import jax
     import jax.numpy as jnp
 
-    lower, upper = task.box
-    u = jax.random.uniform(jax.random.key(0), (size, task.num_dims), jnp.float32)
-    return jnp.asarray(lower, jnp.float32) + jnp.asarray(upper - lower, jnp.float32) * u
+    from ieho_jax.optimizers.base import uniform_population
+
+    lower, upper = (jnp.asarray(b, jnp.float32) for b in task.box)
+    return uniform_population(jax.random.key(0), lower, upper, size)
 
 
 def estimate_s(last: dict | None, size: int, reps: int, realisations: int = 1) -> float:

@@ -79,13 +79,15 @@ def _compile(fn, *args):
     return program, time.perf_counter() - start
 
 
-def _values(task, size: int, seed: int = 0):
+def _values(task, size: int):
+    """``size`` candidates uniform in the task's box (float32, key 0)."""
     import jax
     import jax.numpy as jnp
 
-    lower, upper = task.box
-    u = jax.random.uniform(jax.random.key(seed), (size, task.num_dims), jnp.float32)
-    return jnp.asarray(lower, jnp.float32) + jnp.asarray(upper - lower, jnp.float32) * u
+    from ieho_jax.optimizers.base import uniform_population
+
+    lower, upper = (jnp.asarray(b, jnp.float32) for b in task.box)
+    return uniform_population(jax.random.key(0), lower, upper, size)
 
 
 def measure_populations(cfg: dict) -> list[dict]:
